@@ -116,9 +116,7 @@ def check_gains(g: Gains) -> None:
     if not (isinstance(g.sigma, int | float) and math.isfinite(g.sigma) and g.sigma > 0):
         raise FTCError(f"gains field 'sigma'={g.sigma!r} must be a positive finite number")
     if dims["nI"] > dims["p"]:
-        raise FTCError(
-            f"gains have {dims['nI']} integral channels but only {dims['p']} input(s)"
-        )
+        raise FTCError(f"gains have {dims['nI']} integral channels but only {dims['p']} input(s)")
 
 
 def gains_from_json(data: Any, source: str = "gains") -> Gains:
@@ -226,9 +224,7 @@ def paper_gains() -> Gains:
         sigma=2.0,
         KP=np.array([[[3.3281, 0.8310, -1.5013, 3.0854]], [[3.3004, 0.8133, -1.4455, 2.9962]]]),
         KI=np.ones((2, 1, 1)),
-        KD=np.array(
-            [[[-0.1793, -0.0042, 0.0432, -0.0033]], [[-0.1781, -0.0039, 0.0432, -0.0029]]]
-        ),
+        KD=np.array([[[-0.1793, -0.0042, 0.0432, -0.0033]], [[-0.1781, -0.0039, 0.0432, -0.0029]]]),
         Kf=np.array([[[4.7715]], [[4.4014]]]),
         H_int=ki,
         name="paper",

@@ -74,9 +74,7 @@ class Params:
     def scaled(self, factors: dict[str, float]) -> Params:
         """Return a copy with the named fields multiplied by the given factors."""
         check_names(factors)
-        return replace(
-            self, **{k: getattr(self, k) * _as_float(k, v) for k, v in factors.items()}
-        )
+        return replace(self, **{k: getattr(self, k) * _as_float(k, v) for k, v in factors.items()})
 
 
 def check_names(values: dict[str, Any]) -> None:
