@@ -1,0 +1,61 @@
+"""The ``ftc`` command line: it parses arguments and calls the library, nothing more.
+
+Every subcommand lives in ``ftc/commands/<name>.py`` with ``add_arguments(parser)`` and
+``run(args) -> int``. A user's mistake (:class:`ftc.FTCError`) is printed as one line
+``ftc <command>: error: ...`` with exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ftc import FTCError, __version__
+
+#: Subcommand name -> (module, one-line help).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "model": ("ftc.commands.model", "print the T-S model built from physical parameters"),
+    "design": ("ftc.commands.design", "design certified observer and PID-FTTC gains by LMIs"),
+    "certify": ("ftc.commands.certify", "certify a gains file on the closed-loop error system"),
+    "validate": ("ftc.commands.validate", "run validation scenarios on the MuJoCo plant"),
+    "inspect": ("ftc.commands.inspect", "summarise a Rerun recording without a viewer"),
+    "campaign": ("ftc.commands.campaign", "run a robustness campaign (local or Dask)"),
+}
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    parser = argparse.ArgumentParser(
+        prog="ftc",
+        description="Validation suite for the adaptive PID fault-tolerant tracking controller "
+        "of Elouni et al. on a MuJoCo flexible joint robot.",
+    )
+    parser.add_argument("--version", action="version", version=f"ftc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    modules: dict[str, object] = {}
+    for name, (modname, help_text) in COMMANDS.items():
+        mod = importlib.import_module(modname)
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        mod.add_arguments(p)
+        modules[name] = mod
+    return parser, modules
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser, modules = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(modules[args.command].run(args) or 0)
+    except FTCError as exc:
+        print(f"ftc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"ftc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

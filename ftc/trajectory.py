@@ -1,0 +1,33 @@
+"""Column names of a run's trajectory table (one row per control step).
+
+A trajectory is plain data: ``dict[str, numpy.ndarray]``, every column of shape ``(T,)``
+for one run, or ``(B, T)`` for a batch of runs. Row ``k`` holds the signals at
+``t = k * dt``: the plant state measured at that instant, and the inputs applied over
+``[t, t + dt)`` (so the last row's inputs are those of the final step).
+"""
+
+from __future__ import annotations
+
+STATE = ("theta_m", "omega_m", "theta_l", "omega_l")
+
+#: All columns, in table order, with their meaning.
+COLUMNS: dict[str, str] = {
+    "t": "time [s]",
+    **{s: f"plant state {s} (MuJoCo) [rad, rad/s]" for s in STATE},
+    **{f"ref_{s}": f"reference model (5) state {s}" for s in STATE},
+    **{f"est_{s}": f"observer (7) estimate of {s}" for s in STATE},
+    "u": "nominal input u(t) [V]",
+    "u_f": "PID-FTTC law (8) output [V] (equals u when the controller is off)",
+    "u_act": "actuator input the plant received [V] (after fault and saturation)",
+    "f": "effective additive actuator fault u_act - u_f [V]",
+    "fhat": "observer fault estimate [V]",
+    "d": "disturbance d(t) (held over its period)",
+    "xi": "premise sin(theta_l)/theta_l from the measured link angle",
+    "mu_1": "membership of vertex 1 (xi at its upper bound), clipped to [0, 1]",
+    "mu_2": "membership of vertex 2",
+    "in_sector": "1 when |theta_l| <= pi/2 (the T-S model is exact), else 0",
+}
+
+STATE_COLUMNS = STATE
+REF_COLUMNS = tuple(f"ref_{s}" for s in STATE)
+EST_COLUMNS = tuple(f"est_{s}" for s in STATE)
