@@ -228,7 +228,7 @@ def printed_ts_model(outputs: str = "full") -> TSModel:
     gains so that its eigenvalues match the paper's own model (see ``docs/deviations.md``).
     """
     base = build_ts_model(outputs=outputs)
-    A0 = np.array(
+    common = np.array(
         [
             [0.0, 1.0, 0.0, 0.0],
             [-48.6, -1.25, 48.6, 0.0],
@@ -236,9 +236,12 @@ def printed_ts_model(outputs: str = "full") -> TSModel:
             [1.95, 0.0, 0.0, 0.0],
         ]
     )
-    A = np.stack([A0.copy(), A0.copy()])
+    A = np.stack([common.copy(), common.copy()])
     A[0, 3, 2], A[1, 3, 2] = -2.28, -2.16
     B = np.array([[0.0], [21.6], [0.0], [0.0]])
+    # The affine split A(xi) = A0 + xi A_xi through both printed vertices, so that
+    # A0 + hi A_xi = A_1 and A0 + lo A_xi = A_2 as for build_ts_model.
+    A_xi = (A[0] - A[1]) / (base.hi - base.lo)
     return TSModel(
         A=A,
         B=np.stack([B, B]),
@@ -246,7 +249,7 @@ def printed_ts_model(outputs: str = "full") -> TSModel:
         C=base.C,
         lo=base.lo,
         hi=base.hi,
-        A0=A0,
-        A_xi=(A[0] - A[1]) / (base.hi - base.lo),
+        A0=A[0] - base.hi * A_xi,
+        A_xi=A_xi,
         premise=base.premise,
     )
