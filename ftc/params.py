@@ -54,7 +54,7 @@ class Params:
             validate_value(f.name, getattr(self, f.name))
         if self.m * self.h**2 >= self.Jl:
             raise FTCError(
-                f"parameter Jl={self.Jl!r} must exceed m*h^2={self.m * self.h**2!r} "
+                f"parameter Jl={self.Jl!r} must exceed m*h^2={self.m * self.h**2:.6g} "
                 "(the link's inertia about its own centre of mass would be negative)"
             )
 
@@ -130,9 +130,14 @@ def load_params(path: str | Path | None) -> Params:
     if path is None:
         return Params()
     data = read_toml(path)
-    if "params" in data and isinstance(data["params"], dict):
+    if "params" in data:
+        if not isinstance(data["params"], dict):
+            raise FTCError(f"{path}: 'params' must be a table ([params]), not a value")
         extra = [k for k in data if k != "params"]
         if extra:
             raise FTCError(f"{path}: unexpected top-level key {extra[0]!r} beside [params]")
         data = data["params"]
-    return params_from_mapping(data)
+    try:
+        return params_from_mapping(data)
+    except FTCError as exc:
+        raise FTCError(f"{path}: {exc}") from None
