@@ -6,7 +6,7 @@ State mapping (documented in ``docs/model.md``)::
 
 The MuJoCo full-physics state used by ``rollout`` is ``[time, qpos0, qpos1, qvel0, qvel1]``.
 ``ctrl`` is the motor voltage; ``qfrc_applied`` carries generalised torques used to realise
-the velocity rows of the disturbance R d (see :mod:`ftc.faults`).
+the velocity rows of the disturbance R d (see :mod:`ftc.disturbance`).
 """
 
 from __future__ import annotations
@@ -48,8 +48,16 @@ class PlantSettings:
             raise FTCError(
                 f"integrator={self.integrator!r}: expected one of {', '.join(INTEGRATORS)}"
             )
-        if not (np.isfinite(self.timestep) and self.timestep > 0):
-            raise FTCError(f"timestep={self.timestep!r} must be a positive number")
+        ts = self.timestep
+        if isinstance(ts, bool) or not isinstance(ts, int | float):
+            raise FTCError(f"timestep={ts!r} must be a positive number")
+        if not (np.isfinite(ts) and ts > 0):
+            raise FTCError(f"timestep={ts!r} must be a positive number")
+
+
+def _one_line(exc: BaseException) -> str:
+    """MuJoCo's (often multi-line) error message squeezed onto one line."""
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:
@@ -60,7 +68,7 @@ def load_spec(path: str | Path | None = None) -> mujoco.MjSpec:
     try:
         return mujoco.MjSpec.from_file(str(p))
     except ValueError as exc:
-        raise FTCError(f"invalid MJCF {p}: {str(exc).splitlines()[0]}") from None
+        raise FTCError(f"invalid MJCF {p}: {_one_line(exc)}") from None
 
 
 def apply_params(
@@ -73,13 +81,15 @@ def apply_params(
     """
     try:
         rotor_joint = spec.joint("theta_m")
+        link_joint = spec.joint("theta_l")
         spring = spec.tendon("spring")
         motor = spec.actuator("motor")
         link = spec.body("link")
         rotor = spec.body("rotor")
     except (KeyError, ValueError) as exc:
         raise FTCError(f"MJCF model lacks a required named element: {exc}") from None
-    for name, el in (("theta_m", rotor_joint), ("spring", spring), ("motor", motor)):
+    named = (("theta_m", rotor_joint), ("theta_l", link_joint), ("spring", spring))
+    for name, el in (*named, ("motor", motor)):
         if el is None:
             raise FTCError(f"MJCF model lacks the element named {name!r}")
     if link is None or rotor is None:
@@ -118,9 +128,15 @@ def load_model(
     """Compile the MJCF model with ``params`` swapped in through MjSpec."""
     spec = apply_params(load_spec(mjcf), params or Params(), settings)
     try:
-        return spec.compile()
+        model = spec.compile()
     except ValueError as exc:
-        raise FTCError(f"MuJoCo refused the model: {str(exc).splitlines()[0]}") from None
+        raise FTCError(f"MuJoCo refused the model: {_one_line(exc)}") from None
+    if (model.nq, model.nv, model.nu) != (2, 2, 1):
+        raise FTCError(
+            f"MJCF model has nq={model.nq}, nv={model.nv}, nu={model.nu}; the flexible "
+            "joint needs exactly two hinges (theta_m, theta_l) and one actuator"
+        )
+    return model
 
 
 def get_x(data: mujoco.MjData) -> np.ndarray:
@@ -179,13 +195,19 @@ class BatchPlant:
     def step(
         self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None = None
     ) -> np.ndarray:
-        """Advance full-physics states (B, 5) by one step under ctrl (B,) and qfrc (B, 2)."""
+        """Advance full-physics states (B, 5) by one step under ctrl (B,) and qfrc (B, 2).
+
+        ``qfrc=None`` applies no generalised force on this step. The result is a new
+        array (B, 5), not a view of an internal buffer.
+        """
+        state = np.ascontiguousarray(state, dtype=float)
+        if state.shape != (self.nbatch, 5):
+            raise FTCError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
         self._ctrl[:, 0, 0] = ctrl
-        if qfrc is not None:
-            self._ctrl[:, 0, 1:] = qfrc
+        self._ctrl[:, 0, 1:] = 0.0 if qfrc is None else qfrc
         kwargs = dict(control_spec=CONTROL_SPEC, nstep=1, state=self._state, skip_checks=True)
         if self._roller is not None:
             self._roller.rollout(self.models, self.datas, state, self._ctrl, **kwargs)
         else:
             mj_rollout.rollout(self.models, self.datas, state, self._ctrl, **kwargs)
-        return self._state[:, 0, :]
+        return self._state[:, 0, :].copy()
