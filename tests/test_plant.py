@@ -212,8 +212,11 @@ def test_random_bounded_control_raises_no_warning_and_no_contact() -> None:
     assert np.isfinite(get_x(data)).all() and np.abs(get_x(data)).max() > 0.1
 
 
-def test_warning_detector_sees_a_real_warning() -> None:
+def test_warning_detector_sees_a_real_warning(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A negative control for the test above: a NaN state does raise a MuJoCo warning."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends the warning to ./MUJOCO_LOG.TXT
     model = load_model()
     data = mujoco.MjData(model)
     data.qpos[0] = np.nan
@@ -238,14 +241,15 @@ def test_state_mapping() -> None:
     assert np.array_equal(full[X_FROM_FULLPHYSICS], x)
 
 
-def test_batch_plant_equals_mj_step_per_scenario() -> None:
+@pytest.mark.parametrize("nthread", [1, 2])
+def test_batch_plant_equals_mj_step_per_scenario(nthread: int) -> None:
     rng = np.random.default_rng(5)
     params = [Params(), Params().scaled({"m": 1.2}), Params().scaled({"k": 0.5})]
     models = [load_model(p) for p in params]
     x0 = rng.uniform(-0.5, 0.5, size=(3, 4))
     ctrl = rng.uniform(-1, 1, size=(20, 3))
     qfrc = rng.uniform(-1e-3, 1e-3, size=(20, 3, 2))
-    plant = BatchPlant(models)
+    plant = BatchPlant(models, nthread=nthread)
     state = fullphysics_from_x(x0)
     for k in range(20):
         state = plant.step(state, ctrl[k], qfrc[k] if k < 10 else None)
