@@ -184,8 +184,9 @@ class BatchPlant:
             raise FTCError("a batch needs at least one model")
         self.models = list(models)
         self.nbatch = len(self.models)
-        nthread = nthread if nthread is not None else min(2, self.nbatch)
-        nthread = max(1, nthread)
+        # One thread by default: per-step rollout calls pay more for thread hand-off than
+        # they gain (measured in bench/); campaigns parallelise across processes instead.
+        nthread = max(1, nthread if nthread is not None else 1)
         self.datas = [mujoco.MjData(self.models[0]) for _ in range(nthread)]
         self._roller = mj_rollout.Rollout(nthread=nthread) if nthread > 1 else None
         self._state = np.empty((self.nbatch, 1, 5))

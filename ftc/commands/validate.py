@@ -1,15 +1,49 @@
-"""`ftc validate` (not implemented yet)."""
+"""``ftc validate [SCENARIO ...] [--out DIR]``: run validation scenarios on the MuJoCo plant.
+
+With no scenario it runs the paper suite ``validation/paper`` (cases a-e of section 4.2).
+Exit status 0 only when every criterion of every run passes; 1 when one fails; 2 on bad
+input (reported before any simulation starts).
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
 
-from ftc import FTCError
+from ftc import ROOT
+from ftc.report import summary_table, write_junit, write_report, write_trajectory
+from ftc.validation_suite import collect_scenarios, judge, report_header, run_suite
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*")
+    parser.add_argument(
+        "scenarios", nargs="*", metavar="SCENARIO",
+        help="scenario TOML files or directories (default: validation/paper)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "recordings" / "validate",
+        help="output directory (default: recordings/validate)",
+    )  # fmt: skip
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--no-recordings", action="store_true", help="skip the .rrd files")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise FTCError("'validate' is not implemented yet")
+    started = time.perf_counter()
+    scenarios = collect_scenarios(args.scenarios)
+    out: Path = args.out
+    print(f"ftc validate: {len(scenarios)} scenario(s) -> {out}", flush=True)
+    results = run_suite(scenarios)
+    runs = judge(results)
+    for r, entry in zip(results, runs, strict=True):
+        path = out / f"{r.scenario.name}.parquet"
+        write_trajectory(path, r.trajectory)
+        entry["files"] = {"trajectory": path.name}
+    report = {**report_header(started), "passed": all(r["passed"] for r in runs), "runs": runs}
+    write_report(out / "report.json", report)
+    write_junit(out / "junit.xml", runs)
+    print(summary_table(runs))
+    verdict = "PASS" if report["passed"] else "FAIL"
+    print(f"\n{verdict}: report {out / 'report.json'}, JUnit {out / 'junit.xml'}")
+    return 0 if report["passed"] else 1

@@ -1,0 +1,150 @@
+"""From scenarios to engine inputs and back: resolve gains, build plants and signals, run.
+
+Scenarios that share an output matrix run together as one batch of :func:`run_batch`.
+Gains ``"design"`` are designed once per distinct (design parameters, outputs) pair by
+:func:`ftc.synthesis.design.design_gains`; ``"paper"`` are the printed gains, which run
+with the printed model they were designed on (``printed_ts_model``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ftc import FTCError
+from ftc.closedloop import LoopMatrices
+from ftc.faults import fault_arrays
+from ftc.gains import Gains, load_gains, paper_gains
+from ftc.plant import BatchPlant, PlantSettings, load_model
+from ftc.scenario import Scenario
+from ftc.signals import disturbance_signal, noise_signal, streams
+from ftc.simulate import BatchInputs, run_batch
+from ftc.ts import TSModel, build_ts_model, output_matrix, printed_ts_model
+
+
+@dataclass
+class RunResult:
+    """One scenario's outcome: metrics, divergence time, trajectory columns (T,) or None."""
+
+    scenario: Scenario
+    gains: Gains
+    design_model: TSModel
+    metrics: dict[str, float]
+    diverged_at: float
+    trajectory: dict[str, np.ndarray] | None
+
+
+_DESIGN_CACHE: dict[tuple, Gains] = {}
+
+
+def resolve_gains(s: Scenario) -> Gains:
+    """The gains a scenario asks for, checked against its output matrix."""
+    spec = s.controller.gains
+    if spec == "paper":
+        g = paper_gains()
+    elif spec == "design":
+        key = (s.design_params, s.outputs)
+        if key not in _DESIGN_CACHE:
+            from ftc.synthesis.design import design_gains
+
+            _DESIGN_CACHE[key] = design_gains(build_ts_model(s.design_params, s.outputs))
+        g = _DESIGN_CACHE[key]
+    else:
+        g = load_gains(spec)
+    C = output_matrix(s.outputs)
+    if g.C.shape != C.shape or not np.array_equal(g.C, C):
+        raise FTCError(
+            f"{s.source}: controller.gains {spec!r} were made for C of shape {g.C.shape} "
+            f"but the scenario has outputs={s.outputs!r} (C of shape {C.shape})"
+        )
+    return g
+
+
+def design_model(s: Scenario, g: Gains) -> TSModel:
+    """The T-S model the controller and observer run on: the one the gains were made for."""
+    if g.settings.get("model") == "printed":
+        return printed_ts_model(s.outputs)
+    return build_ts_model(s.design_params, s.outputs)
+
+
+def prepare(scenarios: list[Scenario]) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
+    """Build the batch inputs of scenarios sharing dt, duration and outputs."""
+    s0 = scenarios[0]
+    for s in scenarios:
+        if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
+            raise FTCError("a batch must share dt, duration and outputs")
+    gains = [resolve_gains(s) for s in scenarios]
+    models = [design_model(s, g) for s, g in zip(scenarios, gains, strict=True)]
+    mats = LoopMatrices.stack(models, gains, [s.controller.observer for s in scenarios])
+    T = s0.steps
+    t = np.arange(T) * s0.dt
+    q = models[0].R.shape[-1]
+    u = np.stack([s.input.evaluate(t) for s in scenarios])
+    d = np.empty((len(scenarios), T, q))
+    noise = []
+    for b, s in enumerate(scenarios):
+        d_rng, n_rng = streams(s.seed)
+        d[b] = disturbance_signal(s.disturbance, t, d_rng, q)
+        noise.append(noise_signal(np.asarray(s.noise_std), T, n_rng))
+    noise_arr = None
+    if any(nz is not None for nz in noise):
+        m = mats.C.shape[0]
+        noise_arr = np.stack([np.zeros((T, m)) if nz is None else nz for nz in noise])
+    plant_models = [load_model(s.params, PlantSettings(s.integrator, s.dt)) for s in scenarios]
+    inp = BatchInputs(
+        plant=BatchPlant(plant_models),
+        mats=mats,
+        R=models[0].R[0],
+        Jm=np.array([s.params.Jm for s in scenarios]),
+        Jl=np.array([s.params.Jl for s in scenarios]),
+        u=u,
+        d=d,
+        noise=noise_arr,
+        actuator=fault_arrays(
+            [list(s.faults) for s in scenarios], t, np.array([s.voltage_limit for s in scenarios])
+        ),
+        controller_on=np.array([s.controller.enabled for s in scenarios]),
+        derivative=np.array([s.controller.derivative for s in scenarios]),
+        tau=np.array([s.controller.derivative_tau for s in scenarios]),
+        dt=s0.dt,
+        window_start=np.array([s.window_start for s in scenarios]),
+    )
+    return inp, gains, models
+
+
+def run_scenarios(scenarios: list[Scenario], record: bool = True) -> list[RunResult]:
+    """Run scenarios, batching those that can share a batch; results in input order."""
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        groups.setdefault((s.dt, s.steps, s.outputs), []).append(i)
+    results: list[RunResult | None] = [None] * len(scenarios)
+    for idx in groups.values():
+        batch = [scenarios[i] for i in idx]
+        inp, gains, models = prepare(batch)
+        out = run_batch(inp, record=record)
+        for b, i in enumerate(idx):
+            traj = None
+            if out.trajectory is not None:
+                traj = {k: v[b] for k, v in out.trajectory.items()}
+            results[i] = RunResult(
+                scenario=scenarios[i],
+                gains=gains[b],
+                design_model=models[b],
+                metrics=out.metrics[b],
+                diverged_at=float(out.diverged_at[b]),
+                trajectory=traj,
+            )
+    return [r for r in results if r is not None]
+
+
+def fault_events(s: Scenario) -> list[tuple[float, str, str]]:
+    """Fault onset and end times of a scenario as (t, level, text) events."""
+    ev = []
+    for f in s.faults:
+        a, b = f.window
+        ev.append((a, "WARN", f"fault onset: {f.type}"))
+        if math.isfinite(b) and b < s.duration:
+            ev.append((b, "INFO", f"fault end: {f.type}"))
+    return sorted(ev)

@@ -1,0 +1,128 @@
+"""``ftc validate``: load scenarios, run them on the MuJoCo plant, judge and write results.
+
+The steps are plain functions so that campaigns and tests reuse them:
+:func:`collect_scenarios` (all input checked before any work), :func:`run_suite`
+(simulate, then add model-mismatch statistics), :func:`judge` (criteria), and
+:func:`write_outputs` (tables, recordings, report.json, JUnit XML, figures).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+from ftc import FTCError, __version__
+from ftc.metrics import evaluate_criteria
+from ftc.runner import RunResult, fault_events, resolve_gains, run_scenarios
+from ftc.scenario import VALIDATION_DIR, Scenario, load_scenario
+
+DEFAULT_SUITE = VALIDATION_DIR / "paper"
+
+
+def collect_scenarios(paths: list[str]) -> list[Scenario]:
+    """Scenario files from paths (files, or directories of ``*.toml``), fully validated."""
+    files: list[Path] = []
+    for raw in paths or [str(DEFAULT_SUITE)]:
+        p = Path(raw)
+        if p.is_dir():
+            found = sorted(p.glob("*.toml"))
+            if not found:
+                raise FTCError(f"no scenario files (*.toml) in {p}")
+            files.extend(found)
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise FTCError(f"scenario file not found: {p}")
+    scenarios = [load_scenario(f) for f in files]
+    names = [s.name for s in scenarios]
+    for s in scenarios:
+        if names.count(s.name) > 1:
+            raise FTCError(f"two scenarios are named {s.name!r}")
+        for c in s.criteria:
+            if c.relative_to is not None and c.relative_to not in names:
+                raise FTCError(
+                    f"{s.source}: criterion on {c.metric} is relative_to {c.relative_to!r}, "
+                    "which is not among the scenarios being run"
+                )
+    for s in scenarios:
+        resolve_gains(s)  # designs and gains files checked before any simulation starts
+    return scenarios
+
+
+def judge(results: list[RunResult]) -> list[dict[str, Any]]:
+    """Per-run report entries with every criterion's threshold, value and verdict."""
+    by_name = {r.scenario.name: r.metrics for r in results}
+    runs = []
+    for r in results:
+        s = r.scenario
+        crit = evaluate_criteria(s.criteria, r.metrics, by_name)
+        diverged = not math.isnan(r.diverged_at)
+        runs.append(
+            {
+                "name": s.name,
+                "description": s.description,
+                "source": s.source,
+                "settings": {
+                    "duration": s.duration,
+                    "dt": s.dt,
+                    "seed": s.seed,
+                    "integrator": s.integrator,
+                    "outputs": s.outputs,
+                    "controller": vars(s.controller),
+                    "plant": s.params.to_dict(),
+                    "design_params": s.design_params.to_dict(),
+                    "window_start": s.window_start,
+                },
+                "gains": {"name": r.gains.name, "provenance": r.gains.provenance},
+                "metrics": r.metrics,
+                "criteria": crit,
+                "diverged": diverged,
+                "diverged_at": r.diverged_at,
+                "events": [list(e) for e in events_of(r)],
+                "passed": (not diverged) and all(c["passed"] for c in crit),
+            }
+        )
+    return runs
+
+
+def events_of(r: RunResult) -> list[tuple[float, str, str]]:
+    """Fault onset/end, divergence and sector crossings of a run, time-ordered."""
+    ev = list(fault_events(r.scenario))
+    if not math.isnan(r.diverged_at):
+        ev.append((r.diverged_at, "ERROR", "run diverged: stopped"))
+    traj = r.trajectory
+    if traj is not None:
+        ins = traj["in_sector"]
+        t = traj["t"]
+        for k in range(1, ins.shape[0]):
+            if ins[k] != ins[k - 1] and not math.isnan(ins[k]):
+                text = "left the sector |theta_l| <= pi/2" if ins[k] == 0 else "back in sector"
+                ev.append((float(t[k]), "WARN", text))
+    return sorted(ev)
+
+
+def report_header(started: float) -> dict[str, Any]:
+    import cvxpy
+    import mujoco
+    import numpy
+
+    return {
+        "tool": f"ftc {__version__}",
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "wall_time_s": round(time.perf_counter() - started, 3),
+        "versions": {
+            "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
+            "numpy": numpy.__version__,
+            "cvxpy": cvxpy.__version__,
+        },
+    }
+
+
+def run_suite(scenarios: list[Scenario]) -> list[RunResult]:
+    """Simulate every scenario (recording trajectories)."""
+    return run_scenarios(scenarios, record=True)
