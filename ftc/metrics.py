@@ -27,7 +27,12 @@ OUTPUT_NAMES_FULL = STATE
 
 
 class MetricAccumulator:
-    """Online sums for the metrics of a batch of runs."""
+    """Online sums for the metrics of a batch of runs (a few array ops per step).
+
+    Windowed errors are stacked as ``[y_r - y (m), f - fhat, x - xhat (n)]`` and
+    whole-run signals as ``[u_act, u_f - u, f]``, so each step costs two squared sums
+    and two running maxima.
+    """
 
     def __init__(self, B: int, C: np.ndarray, window_start: np.ndarray, dt: float) -> None:
         self.C = C
@@ -35,60 +40,53 @@ class MetricAccumulator:
         self.ws = np.asarray(window_start, dtype=float)
         self.dt = dt
         m, n = C.shape
+        self.m, self.n = m, n
         self.count = np.zeros(B)
-        self.track_sq = np.zeros((B, m))
-        self.track_max = np.zeros((B, m))
-        self.fault_sq = np.zeros(B)
-        self.fault_max = np.zeros(B)
-        self.est_sq = np.zeros((B, n))
-        self.effort_sq = np.zeros(B)
-        self.effort_max = np.zeros(B)
-        self.ftc_sq = np.zeros(B)
+        self.win_sq = np.zeros((B, m + 1 + n))
+        self.win_max = np.zeros((B, m + 1 + n))
+        self.run_sq = np.zeros((B, 3))
+        self.run_max = np.zeros((B, 3))
         self.total = np.zeros(B)
-        self.out_time = np.zeros(B)
+        self.out_steps = np.zeros(B)
 
-    def add(self, k, t, alive, x, xr, xhat, u, u_f, u_act, fhat, in_sector) -> None:
-        """Accumulate one step (arrays with leading batch axis)."""
+    def add(self, t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l) -> None:
+        """Accumulate one step (arrays with a leading batch axis)."""
         live = alive.astype(float)
         win = live * (t >= self.ws)
-        e = (xr - x) @ self.C.T
         f = u_act - u_f
-        ef = f - fhat[:, 0]
+        e = np.concatenate([(xr - x) @ self.C.T, (f - fhat[:, 0])[:, None], x - xhat], axis=1)
+        e *= win[:, None]
         self.count += win
-        self.track_sq += win[:, None] * e * e
-        self.track_max = np.maximum(self.track_max, win[:, None] * np.abs(e))
-        self.fault_sq += win * ef * ef
-        self.fault_max = np.maximum(self.fault_max, live * np.abs(f))
-        es = x - xhat
-        self.est_sq += win[:, None] * es * es
+        self.win_sq += e * e
+        np.maximum(self.win_max, np.abs(e), out=self.win_max)
+        r = np.stack([u_act, u_f - u, f], axis=1) * live[:, None]
         self.total += live
-        self.effort_sq += live * u_act * u_act
-        self.effort_max = np.maximum(self.effort_max, live * np.abs(u_act))
-        dv = u_f - u
-        self.ftc_sq += live * dv * dv
-        self.out_time += live * (~in_sector) * self.dt
+        self.run_sq += r * r
+        np.maximum(self.run_max, np.abs(r), out=self.run_max)
+        self.out_steps += live * (np.abs(theta_l) > np.pi / 2)
 
     def results(self, diverged_at: np.ndarray) -> list[dict[str, float]]:
         """Plain per-run metric dictionaries; NaN metrics for diverged runs."""
+        m = self.m
         out = []
         for b in range(self.count.shape[0]):
-            c = max(self.count[b], 1.0)
-            tot = max(self.total[b], 1.0)
+            win_rms = np.sqrt(self.win_sq[b] / max(self.count[b], 1.0))
+            run_rms = np.sqrt(self.run_sq[b] / max(self.total[b], 1.0))
             r: dict[str, float] = {}
             for j, name in enumerate(self.names):
-                r[f"track_rms.{name}"] = math.sqrt(self.track_sq[b, j] / c)
-                r[f"track_max.{name}"] = float(self.track_max[b, j])
-            r["fault_est_rms"] = math.sqrt(self.fault_sq[b] / c)
-            r["fault_max"] = float(self.fault_max[b])
+                r[f"track_rms.{name}"] = float(win_rms[j])
+                r[f"track_max.{name}"] = float(self.win_max[b, j])
+            r["fault_est_rms"] = float(win_rms[m])
+            r["fault_max"] = float(self.run_max[b, 2])
             r["fault_est_rms_rel"] = (
                 r["fault_est_rms"] / r["fault_max"] if r["fault_max"] > 0 else math.nan
             )
             for j, name in enumerate(STATE):
-                r[f"state_est_rms.{name}"] = math.sqrt(self.est_sq[b, j] / c)
-            r["effort_rms"] = math.sqrt(self.effort_sq[b] / tot)
-            r["effort_max"] = float(self.effort_max[b])
-            r["ftc_effort_rms"] = math.sqrt(self.ftc_sq[b] / tot)
-            r["time_out_of_sector"] = float(self.out_time[b])
+                r[f"state_est_rms.{name}"] = float(win_rms[m + 1 + j])
+            r["effort_rms"] = float(run_rms[0])
+            r["effort_max"] = float(self.run_max[b, 0])
+            r["ftc_effort_rms"] = float(run_rms[1])
+            r["time_out_of_sector"] = float(self.out_steps[b] * self.dt)
             dead = not math.isnan(diverged_at[b])
             if dead:
                 r = {k: math.nan for k in r}

@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ftc.closedloop import LoopMatrices, blend, matvec, rk4_affine, solve_p
-from ftc.disturbance import disturbance_qfrc, position_increment
+from ftc.closedloop import LoopMatrices, matvec, rk4_affine_from_k1, solve_p
+from ftc.disturbance import disturbance_qfrc
 from ftc.faults import ActuatorArrays
 from ftc.metrics import MetricAccumulator
 from ftc.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
-from ftc.trajectory import COLUMNS, EST_COLUMNS, REF_COLUMNS, STATE_COLUMNS
+from ftc.trajectory import COLUMNS
 
 #: A run is stopped and marked diverged when a state leaves these bounds (or is NaN).
 ANGLE_BOUND = 100.0  # rad
@@ -66,178 +66,134 @@ class BatchOutput:
     trajectory: dict[str, np.ndarray] | None  # columns (B, T) when recorded
 
 
-def control_law(
-    mats: LoopMatrices,
-    mu: np.ndarray,
-    eyr: np.ndarray,
-    xI: np.ndarray,
-    fhat: np.ndarray,
-    deriv_rhs: np.ndarray,
-    deriv_gain: np.ndarray,
-) -> np.ndarray:
-    """v = u_f - u of (8), with the derivative term's algebraic loop solved exactly.
-
-    The derivative estimate is affine in v: ``e_yr' = deriv_rhs - deriv_gain v`` (B, m)
-    with ``deriv_gain`` (B, m, p). Then
-    ``(I + K_D deriv_gain) v = K_P e_yr + K_I x_I - K_f fhat + K_D deriv_rhs``,
-    solvable iff Assumption 4 holds (checked once before the run).
-    """
-    KP, KI, KD, Kf = (blend(getattr(mats, k), mu) for k in ("KP", "KI", "KD", "Kf"))
-    rhs = matvec(KP, eyr) + matvec(KI, xI) - matvec(Kf, fhat) + matvec(KD, deriv_rhs)
-    lhs = np.eye(KP.shape[1]) + KD @ deriv_gain
-    return solve_p(lhs, rhs)
-
-
 def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
-    """Run the closed loop for every scenario of the batch; see the module docstring."""
+    """Run the closed loop for every scenario of the batch; see the module docstring.
+
+    The derivative estimate used by the D term is affine in ``v = u_f - u``:
+    ``e_yr' = rhs - gain v``. Its algebraic loop is then solved exactly,
+    ``(I + K_D gain) v = K_P e_yr + K_I x_I - K_f fhat + K_D rhs``, which is solvable iff
+    Assumption 4 holds (checked once before the run). ``rhs``/``gain`` per variant:
+
+    * ``model`` (default, causal): the T-S model at the estimated state with the fault
+      estimate, ``rhs = C (x_r' - A xhat - B (u + fhat))``, ``gain = C B``;
+    * ``ideal`` (the paper's analysis, (16)-(18); not causal): the true state, fault and
+      disturbance, ``rhs = C (x_r' - A x - B (a u + b) - R d)``, ``gain = a C B`` for the
+      actuator model ``u_act = a u_f + b`` (saturation and stuck windows ignored here);
+    * ``filtered``: a first-order filtered difference of the measured e_yr
+      (time constant ``tau``), ``gain = 0``.
+    """
     mats, dt = inp.mats, inp.dt
     B, T = inp.u.shape
     C = mats.C
     m, n = C.shape
-    p = mats.Bm.shape[-1]
+    p = mats.B_all.shape[-1]
     mats.check_assumption4()
 
     x0 = np.broadcast_to(inp.x0, (B, n)).astype(float)
     state = fullphysics_from_x(x0)
-    xr = x0.copy()
-    z = x0 - matvec(mats.T2, x0 @ C.T)  # observer starts at the true state: xhat(0) = x(0)
+    # stacked software state [x_r; z]; the observer starts at the true state
+    w = np.concatenate([x0, x0 - matvec(mats.T2, x0 @ C.T)], axis=1)
     fhat = np.zeros((B, p))
     xI = np.zeros((B, mats.H.shape[1]))
     w_filt = np.zeros((B, m))
-    eyr_prev = None
-    ey_prev = None
-    phi_prev = None
+    eyr_prev = ey_prev = gphi_prev = None
     held = np.zeros(B)
     was_stuck = np.zeros(B, dtype=bool)
     alive = np.ones(B, dtype=bool)
     diverged_at = np.full(B, np.nan)
-    on = inp.controller_on
+    on = inp.controller_on.astype(float)
     use_ideal = inp.derivative == "ideal"
     use_filtered = inp.derivative == "filtered"
     any_special = bool(use_ideal.any() or use_filtered.any())
     R = inp.R
     Rd_all = inp.d @ R.T  # (B, T, n)
+    qfrc_all = disturbance_qfrc(R, inp.d.reshape(B * T, -1), np.repeat(inp.Jm, T),
+                                np.repeat(inp.Jl, T)).reshape(B, T, 2)  # fmt: skip
+    dpos_all = dt * Rd_all[:, :, [0, 2]]  # position rows of R d, as per-step increments
+    bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
     t_grid = np.arange(T) * dt
+    eye_p = np.eye(p)
+    mu = np.empty((B, 2))
     acc = MetricAccumulator(B, C, inp.window_start, dt)
-    traj = {k: np.full((B, T), np.nan) for k in COLUMNS} if record else None
+    rows = np.full((B, T, len(COLUMNS)), np.nan) if record else None
 
     for k in range(T):
         t = t_grid[k]
         x = state[:, _XI]
-        y_true = x @ C.T
-        y = y_true if inp.noise is None else y_true + inp.noise[:, k]
+        y = x @ C.T if inp.noise is None else x @ C.T + inp.noise[:, k]
         theta_l = y[:, 2]
         xi = np.sinc(theta_l / np.pi)
-        in_sector = np.abs(theta_l) <= np.pi / 2
-        mu1 = (np.clip(xi, mats.lo, mats.hi) - mats.lo) / (mats.hi - mats.lo)
-        mu = np.stack([mu1, 1.0 - mu1], axis=1)
+        mu[:, 0] = (np.clip(xi, mats.lo, mats.hi) - mats.lo) / (mats.hi - mats.lo)
+        mu[:, 1] = 1.0 - mu[:, 0]
+        bl = mats.blend(mu)
 
+        xr, z = w[:, :n], w[:, n:]
         xhat = z + matvec(mats.T2, y)
         ey = y - xhat @ C.T
-        if ey_prev is not None:
-            fhat = fhat + matvec(
-                mats.Gamma, matvec(phi_prev, (ey - ey_prev) + mats.sigma[:, None] * dt * ey_prev)
-            )
-        phi = blend(mats.Phi, mu)
-
-        A = blend(mats.A, mu)
-        Bb = blend(mats.Bm, mu)
-        u = inp.u[:, k]
-        Bu = matvec(Bb, u[:, None])
-        xr_dot = matvec(A, xr) + Bu
+        if ey_prev is not None:  # exact discrete sum of the adaptation law in (7)
+            fhat = fhat + matvec(gphi_prev, (ey - ey_prev) + (mats.sigma[:, None] * dt) * ey_prev)
         eyr = xr @ C.T - y
-        CB = C @ Bb  # (B, m, p)
+        u = inp.u[:, k]
 
-        # derivative estimate e_yr' = rhs - gain v  (model-based, the default)
-        rhs = (xr_dot - matvec(A, xhat) - matvec(Bb, fhat + u[:, None])) @ C.T
+        # x_r' is the first RK4 stage of the reference block
+        c_ref = bl.Bm[:, :, 0] * u[:, None]
+        xr_dot = matvec(bl.A, xr) + c_ref
+        CB = C @ bl.Bm  # (B, m, p)
+        rhs = (xr_dot - matvec(bl.A, xhat) - matvec(bl.Bm, fhat + u[:, None])) @ C.T
         gain = CB
         if any_special:
-            a_gain = inp.actuator.gain[:, k]
-            rhs_ideal = (
-                xr_dot
-                - matvec(A, x)
-                - matvec(Bb, a_gain[:, None] * u[:, None] + inp.actuator.add[:, k, None])
-                - Rd_all[:, k]
-            ) @ C.T
-            rhs = np.where(use_ideal[:, None], rhs_ideal, rhs)
-            gain = np.where(use_ideal[:, None, None], CB * a_gain[:, None, None], gain)
+            a, b_add = inp.actuator.gain[:, k], inp.actuator.add[:, k]
+            ideal = xr_dot - matvec(bl.A, x) - bl.Bm[:, :, 0] * (a * u + b_add)[:, None]
+            ideal -= Rd_all[:, k]
+            rhs = np.where(use_ideal[:, None], ideal @ C.T, rhs)
+            gain = np.where(use_ideal[:, None, None], CB * a[:, None, None], gain)
             if eyr_prev is not None:
                 w_filt = (inp.tau[:, None] * w_filt + (eyr - eyr_prev)) / (inp.tau[:, None] + dt)
             rhs = np.where(use_filtered[:, None], w_filt, rhs)
             gain = np.where(use_filtered[:, None, None], 0.0, gain)
-        v = control_law(mats, mu, eyr, xI, fhat, rhs, gain)
-        u_f = u + np.where(on, v[:, 0], 0.0)
+        KD = bl.K[:, :, -m:]
+        v = solve_p(eye_p + KD @ gain, matvec(bl.K, np.concatenate([eyr, xI, fhat, rhs], axis=1)))
+        u_f = u + on * v[:, 0]
 
         stuck_now = inp.actuator.stuck[:, k]
-        onset = stuck_now & ~was_stuck
-        if onset.any():
+        if stuck_now.any() or was_stuck.any():
+            onset = stuck_now & ~was_stuck
             sv = inp.actuator.stuck_value[:, k]
             held = np.where(onset, np.where(np.isnan(sv), u_f, sv), held)
-        was_stuck = stuck_now
+            was_stuck = stuck_now
         u_act = inp.actuator.apply(k, u_f, held)
 
-        d_k = inp.d[:, k]
-        qfrc = disturbance_qfrc(R, d_k, inp.Jm, inp.Jl)
         if record:
-            row = traj
-            row["t"][:, k] = t
-            for j, name in enumerate(STATE_COLUMNS):
-                row[name][:, k] = x[:, j]
-                row[REF_COLUMNS[j]][:, k] = xr[:, j]
-                row[EST_COLUMNS[j]][:, k] = xhat[:, j]
-            row["u"][:, k] = u
-            row["u_f"][:, k] = u_f
-            row["u_act"][:, k] = u_act
-            row["f"][:, k] = u_act - u_f
-            row["fhat"][:, k] = fhat[:, 0]
-            row["d"][:, k] = d_k[:, 0]
-            row["xi"][:, k] = xi
-            row["mu_1"][:, k] = mu[:, 0]
-            row["mu_2"][:, k] = mu[:, 1]
-            row["in_sector"][:, k] = in_sector
-        acc.add(k, t, alive, x, xr, xhat, u, u_f, u_act, fhat, in_sector)
+            rows[:, k] = np.concatenate(
+                [np.full((B, 1), t), x, xr, xhat,
+                 np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], inp.d[:, k, 0], xi], axis=1),
+                 mu, (np.abs(theta_l) <= np.pi / 2)[:, None]],
+                axis=1,
+            )  # fmt: skip
+        acc.add(t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l)
 
-        new_state = inp.plant.step(state, u_act, qfrc)
-        new_state[:, _QPOS] += position_increment(R, d_k, dt)[:, [0, 2]]
+        new_state = inp.plant.step(state, u_act, qfrc_all[:, k])
+        new_state[:, _QPOS] += dpos_all[:, k]
 
-        xr = rk4_affine(A, Bu, xr, dt)
-        Nb = blend(mats.N, mu)
-        c_obs = (
-            matvec(blend(mats.G, mu), u_f[:, None])
-            + matvec(blend(mats.L, mu), y)
-            + matvec(blend(mats.F, mu), fhat)
-        )
-        z = rk4_affine(Nb, c_obs, z, dt)
+        c_obs = matvec(bl.Cin, np.concatenate([u[:, None], u_f[:, None], y, fhat], axis=1))
+        k1 = np.concatenate([xr_dot, matvec(bl.M[:, n:, n:], z) + c_obs[:, n:]], axis=1)
+        w = rk4_affine_from_k1(bl.M, c_obs, w, k1, dt)
         xI = xI + dt * matvec(mats.H, eyr)
-        ey_prev, phi_prev, eyr_prev = ey, phi, eyr
+        ey_prev, gphi_prev, eyr_prev = ey, bl.GPhi, eyr
 
-        xn = new_state[:, _XI]
-        bad = (
-            ~(
-                np.isfinite(xn).all(axis=1)
-                & (np.abs(xn[:, [0, 2]]) <= ANGLE_BOUND).all(axis=1)
-                & (np.abs(xn[:, [1, 3]]) <= RATE_BOUND).all(axis=1)
-                & np.isfinite(z).all(axis=1)
-                & np.isfinite(fhat).all(axis=1)
-            )
-            & alive
-        )
+        bad = ~(np.abs(new_state[:, _XI]) <= bound).all(axis=1) & alive  # NaN fails too
         if bad.any():
             diverged_at[bad] = t + dt
             alive &= ~bad
             # freeze diverged runs at rest so MuJoCo never sees non-finite numbers
             new_state[bad] = 0.0
-            for arr in (xr, z, fhat, xI, w_filt):
+            for arr in (w, fhat, xI, w_filt, ey_prev):
                 arr[bad] = 0.0
-            if ey_prev is not None:
-                ey_prev[bad] = 0.0
         state = new_state.copy()
 
+    traj = None
     if record:
-        dead = ~np.isnan(diverged_at)
-        for b in np.flatnonzero(dead):
-            kdead = int(round(diverged_at[b] / dt))
-            for col in traj.values():
-                col[b, kdead:] = np.nan
-            traj["t"][b] = t_grid
+        for b in np.flatnonzero(~np.isnan(diverged_at)):
+            rows[b, int(round(diverged_at[b] / dt)) :, 1:] = np.nan
+        traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
     return BatchOutput(acc.results(diverged_at), diverged_at, traj)
