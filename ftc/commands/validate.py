@@ -40,7 +40,19 @@ def run(args: argparse.Namespace) -> int:
         path = out / f"{r.scenario.name}.parquet"
         write_trajectory(path, r.trajectory)
         entry["files"] = {"trajectory": path.name}
-    report = {**report_header(started), "passed": all(r["passed"] for r in runs), "runs": runs}
+    figures = []
+    if not args.no_figures:
+        from ftc.figures import paper_figures
+
+        figures = [
+            f.name for f in paper_figures({r.scenario.name: r.trajectory for r in results}, out)
+        ]
+    report = {
+        **report_header(started),
+        "passed": all(r["passed"] for r in runs),
+        "figures": figures,
+        "runs": runs,
+    }
     write_report(out / "report.json", report)
     write_junit(out / "junit.xml", runs)
     print(summary_table(runs))
