@@ -1,0 +1,508 @@
+"""Certified LMI design of the observer (7) and the PID-FTTC law (8) (``--method lmi``).
+
+The derivation is in ``docs/design.md``; in short:
+
+* **Matched fault.** ``K_f = I``: the fault enters through the input matrix, so the
+  fault-to-tracking gain ``B_i Delta_j^-1 (K_f - I)`` of the error system is exactly zero.
+* **D term.** ``K_D`` is fixed (zero by default). With the causal model-based derivative
+  ``(e_yr')_est = C (A (e_t + e_s) - B (v + fhat))`` the D term only re-parametrises the
+  proportional gain: the tracking block becomes ``A_i - B_i Delta^-1 (K_P C + K_D C A_i)``,
+  which for ``C = I4`` any ``K_P`` already spans. A user ``K_D`` (vertex-independent) is
+  accepted and folded into the plant: ``A'_i = (I - B_i Delta^-1 K_D C) A_i``.
+* **Integral action.** One channel ``x_I' = H_int e_yr`` (default the link angle,
+  ``H_int = [0 0 1 0]``), so ``n_I = p = 1``.
+* **Separation.** The error matrix is block upper-triangular: ``(e_s, e_f)`` does not see
+  ``(e_t, x_I)``. The two diagonal blocks are designed separately and certified jointly
+  (:func:`ftc.synthesis.certificate.certify`).
+
+Tracking LMI (state feedback on ``zeta_c = (e_t, x_I)``, vertex pairs ``(i, j)``)::
+
+    He(Acal_i X - Bcal_i Y_j) + 2 alpha_t X <= -eps I,   I <= X <= kappa I,
+    [[rho_t I, Y_j], [Y_j^T, X]] >= 0,                  minimise rho_t,
+
+with ``Acal_i = [[A'_i, 0], [H_int C, 0]]``, ``Bcal_i = [B_i Delta^-1; 0]`` and
+``Kcal_j = [K_Pj C, K_Ij] = Y_j X^-1``. The last LMI bounds ``Kcal_j X Kcal_j^T <= rho_t``,
+hence ``|Kcal_j| <= sqrt(rho_t)``. For ``C = [I3 0]`` (``outputs="partial"``) ``X`` is
+block-diagonal between the measured coordinates and the unmeasured ones and the
+corresponding columns of ``Y_j`` are zero, so ``Kcal_j`` has a zero ``omega_l`` column
+(a structural constraint: convex, conservative).
+
+Observer LMI. With ``eta = e_f + Gamma Phi C e_s`` (vertex-independent ``Phi``) the
+estimation block is a standard observer error::
+
+    [e_s; eta]' = (Acal_o,k - Lcal Ccal) [e_s; eta],   Ccal = [C, 0],
+    Acal_o,k = [[T1 A_k, G_k], [0, 0]],   Lcal = [G_k Gamma Phi - E_k; sigma Gamma Phi],
+
+and ``P_o Acal_o,k + Acal_o,k^T P_o - W Ccal - Ccal^T W^T + 2 alpha_o P_o <= -eps I`` with
+``W = P_o Lcal`` (one common ``Lcal``), ``I <= P_o <= kappa I``, ``[[rho_o I, W^T], [W,
+P_o]] >= 0``. Recovery: ``Phi = Gamma^-1 Lbot / sigma``, ``E_k = G_k Gamma Phi - Ltop``,
+``N_k = T1 A_k + E_k C`` (30), ``L_k = N_k T2 - E_k`` (28), ``G_k = T1 B_k`` (31), with
+``T1, T2`` from (24). ``sigma`` and ``Gamma`` do not change the error dynamics (they only
+scale ``Phi``).
+
+Departures from the paper: this is not Theorem 1 (for that see
+:mod:`ftc.synthesis.theorem1`); the observer gain and ``Phi`` are vertex-independent (this
+makes the ``eta`` change of variables a constant similarity and the vertex representation
+exact); the integral action has one channel, not ``n``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from ftc import FTCError
+from ftc.gains import Gains
+from ftc.params import Params
+from ftc.synthesis import lmi
+from ftc.ts import TSModel
+
+#: Default integral channel: the link angle theta_l (state 3) when it is measured.
+LINK_ANGLE = 2
+
+#: Weight of the trace regulariser beside the gain bound: it keeps the Lyapunov variable
+#: away from its scale bound (an unregularised optimum sits on ``X = kappa I`` in some
+#: direction, which Clarabel reports as "optimal_inaccurate").
+REG = 1e-2
+
+#: Default design settings (also the CLI defaults).
+DEFAULTS: dict[str, Any] = {
+    "decay_tracking": 0.5,
+    "decay_observer": 1.0,
+    "design_margin": 0.1,
+    "sigma": 2.0,
+    "Gamma": 1.0,
+    "kappa": 1e4,
+}
+
+
+def observer_split(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[T1 T2] = [I_n; C]^+`` (24); then ``T1 + T2 C = I_n`` (23)."""
+    n = C.shape[1]
+    T = np.linalg.pinv(np.vstack([np.eye(n), C]))
+    T1, T2 = T[:, :n], T[:, n:]
+    if not np.allclose(T1 + T2 @ C, np.eye(n), atol=1e-12):
+        raise FTCError("(23) fails: [I; C]^+ does not give T1 + T2 C = I")
+    return T1, T2
+
+
+def default_h_int(C: np.ndarray) -> np.ndarray:
+    """``H_int`` picking the link angle out of ``y`` (row of C that measures theta_l)."""
+    rows = np.flatnonzero(np.isclose(C[:, LINK_ANGLE], 1.0) & (np.abs(C).sum(axis=1) == 1.0))
+    if rows.size == 0:
+        raise FTCError("C does not measure the link angle theta_l: give H_int explicitly")
+    H = np.zeros((1, C.shape[0]))
+    H[0, rows[0]] = 1.0
+    return H
+
+
+def _measured_split(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Measured and unmeasured state indices for a selection matrix C (rows of I)."""
+    n = C.shape[1]
+    if C.shape[0] == n and np.linalg.matrix_rank(C) == n:
+        return np.arange(n), np.arange(0)
+    is_sel = np.all(np.isin(C, (0.0, 1.0))) and np.all(C.sum(axis=1) == 1.0)
+    if not (is_sel and np.linalg.matrix_rank(C) == C.shape[0]):
+        raise FTCError(
+            "partial-output design needs C to select states (rows of the identity); "
+            "this C mixes states"
+        )
+    meas = np.flatnonzero(C.sum(axis=0) > 0)
+    return meas, np.setdiff1d(np.arange(n), meas)
+
+
+def _as_matrix(x: Any, shape: tuple[int, int], name: str) -> np.ndarray:
+    arr = np.array(x, dtype=float)
+    if arr.size == shape[0] * shape[1]:
+        arr = arr.reshape(shape)
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise FTCError(f"{name} must be a finite {shape[0]}x{shape[1]} matrix")
+    return arr
+
+
+def derivative_rows(ts: TSModel) -> np.ndarray:
+    """Outputs whose model derivative is vertex-independent and input-free.
+
+    For such a row ``r`` (``C_r B_i = 0`` and ``C_r A_i`` the same at every vertex) the
+    model-based derivative ``(e_yr')_est,r = C_r A (e_t + e_s)`` is linear in the error
+    with a constant row, and a D gain on it leaves ``Delta = I`` (Assumption 4 holds
+    trivially). For this robot: theta_m (derivative omega_m) and theta_l (omega_l).
+    """
+    A, B, C = ts.A, ts.B, ts.C
+    rows = [
+        r
+        for r in range(C.shape[0])
+        if np.all(C[r] @ B == 0) and all(np.array_equal(C[r] @ a, C[r] @ A[0]) for a in A)
+    ]
+    return np.array(rows, dtype=int)
+
+
+def _tracking_plant(
+    ts: TSModel, H_int: np.ndarray, KD: np.ndarray
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``Acal_i = [[A'_i, 0], [H_int C, 0]]``, ``Bcal_i = [B_i Delta_i^-1; 0]`` with a fixed
+    K_D folded in: ``A'_i = (I - B_i Delta_i^-1 K_D C) A_i``."""
+    A, B, C = ts.A, ts.B, ts.C
+    h, n, p = B.shape
+    nI = H_int.shape[0]
+    Acal, Bcal = [], []
+    for i in range(h):
+        Dinv = np.linalg.inv(np.eye(p) + KD @ C @ B[i])
+        Ai = (np.eye(n) - B[i] @ Dinv @ KD @ C) @ A[i]
+        Acal.append(np.block([[Ai, np.zeros((n, nI))], [H_int @ C, np.zeros((nI, nI))]]))
+        Bcal.append(np.vstack([B[i] @ Dinv, np.zeros((nI, p))]))
+    return Acal, Bcal
+
+
+def state_feedback_lmi(
+    Acal: list[np.ndarray],
+    Bcal: list[np.ndarray],
+    decay: float,
+    kappa: float,
+    what: str,
+    relax: str,
+    zero_columns: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Decay-rate state feedback for the pairs ``(i, j)``: ``Kcal_j = Y_j X^-1``.
+
+    ``He(Acal_i X - Bcal_i Y_j) + 2 decay X <= -eps I``, ``I <= X <= kappa I``,
+    ``[[rho I, Y_j], [Y_j^T, X]] >= 0``; minimise ``rho + REG tr(X)/n``. With
+    ``zero_columns`` the structural constraint ``X[u, others] = 0``, ``Y_j[:, u] = 0`` makes
+    those columns of ``Kcal_j`` zero.
+    """
+    h = len(Acal)
+    nt, p = Bcal[0].shape
+    eps = lmi.margin(*Acal, *Bcal)
+    X = cp.Variable((nt, nt), symmetric=True)
+    Y = [cp.Variable((p, nt)) for _ in range(h)]
+    rho = cp.Variable(nonneg=True)
+    cons = [X >> np.eye(nt), X << kappa * np.eye(nt)]
+    if zero_columns is not None and zero_columns.size:
+        others = np.setdiff1d(np.arange(nt), zero_columns)
+        for u in zero_columns:
+            cons.append(X[int(u), others] == 0)
+            cons += [Yj[:, int(u)] == 0 for Yj in Y]
+    for i in range(h):
+        for j in range(h):
+            M = Acal[i] @ X - Bcal[i] @ Y[j]
+            cons.append(lmi.sym(M + M.T + 2 * decay * X) << -eps * np.eye(nt))
+    for j in range(h):
+        cons.append(lmi.bmat_sym([[rho * np.eye(p), Y[j]], [None, X]]) >> 0)
+    prob = cp.Problem(cp.Minimize(rho + REG * cp.trace(X) / nt), cons)
+    info = lmi.solve(prob, what, relax)
+    Xv = (X.value + X.value.T) / 2
+    Kcal = [Yj.value @ np.linalg.inv(Xv) for Yj in Y]
+    worst = max(
+        lmi.max_eig_sym(
+            (Acal[i] - Bcal[i] @ Kcal[j]) @ Xv
+            + Xv @ (Acal[i] - Bcal[i] @ Kcal[j]).T
+            + 2 * decay * Xv
+        )
+        for i in range(h)
+        for j in range(h)
+    )
+    if worst >= 0 or lmi.min_eig_sym(Xv) <= 0:
+        raise FTCError(
+            f"{what} was reported solved but fails the numpy re-check (max eig "
+            f"{worst:.2e}); {relax}"
+        )
+    return {"Kcal": Kcal, "X": Xv, "info": info, "lmi_max_eig": worst, "rho": float(rho.value)}
+
+
+def design_tracking(
+    ts: TSModel,
+    H_int: np.ndarray,
+    KD: np.ndarray | None,
+    decay: float,
+    kappa: float,
+    partial: str = "derivative",
+) -> dict[str, Any]:
+    """Tracking LMI: returns ``KP`` (h, p, m), ``KI`` (h, p, nI), ``KD`` (h, p, m), info.
+
+    Full outputs: state feedback on ``(e_t, x_I)`` with the user's fixed ``K_D`` folded in.
+    Partial outputs (``C = [I3 0]``):
+
+    * ``partial="derivative"`` (default): the design is a full-state one and the
+      unmeasured ``omega_l`` column of the state gain is realised by the D term on
+      theta_l, whose model derivative is exactly ``omega_l`` (see :func:`derivative_rows`);
+      ``K_P C + K_D C A = K_state`` holds exactly at every vertex.
+    * ``partial="structural"``: ``X`` block-diagonal and ``Y`` zero on the unmeasured
+      states. This is infeasible for this robot whatever the decay rate: ``A_44 = 0`` and
+      ``B_4 = 0`` make the omega_l diagonal entry of the LMI equal to ``2 alpha X_44 >= 0``.
+      The check is made before any solve and reported as such.
+    """
+    A, B, C = ts.A, ts.B, ts.C
+    h, n, p = B.shape
+    m = C.shape[0]
+    meas, unmeas = _measured_split(C)
+    Cp = np.linalg.pinv(C)
+    head = f"tracking LMI (decay {decay:.3g} 1/s, {h * h} vertex pairs"
+    if unmeas.size == 0 or partial == "structural":
+        K_D = np.zeros((p, m)) if KD is None else KD
+        Acal, Bcal = _tracking_plant(ts, H_int, K_D)
+        if unmeas.size:
+            for u in unmeas:
+                pairs = zip(Acal, Bcal, strict=True)
+                if all(a[u, u] == 0 and np.all(b[u] == 0) for a, b in pairs):
+                    raise FTCError(
+                        f"{head}, structural constraint) is infeasible for every decay rate: "
+                        f"state {u + 1} is unmeasured, has no self-damping (A[{u + 1},{u + 1}]"
+                        f" = 0) and no input (B[{u + 1}] = 0), so with X block-diagonal the "
+                        f"LMI's diagonal entry is 2 alpha X[{u + 1},{u + 1}] >= 0; use "
+                        "--partial-method derivative or --outputs full"
+                    )
+        res = state_feedback_lmi(
+            Acal,
+            Bcal,
+            decay,
+            kappa,
+            head + (", structural constraint)" if unmeas.size else ")"),
+            "lower --decay-tracking or raise kappa",
+            zero_columns=unmeas,
+        )
+        Kcal = res["Kcal"]
+        KP = np.stack([Kc[:, :n] @ Cp for Kc in Kcal])
+        KDs = np.stack([K_D] * h)
+    elif partial == "derivative":
+        if KD is not None and np.any(KD != 0):
+            raise FTCError("with partial outputs K_D is set by the design: do not give --kd")
+        rows = derivative_rows(ts)
+        CA = C @ A[0]
+        if rows.size == 0 or np.linalg.matrix_rank(CA[np.ix_(rows, unmeas)]) < unmeas.size:
+            raise FTCError(
+                "partial-output design: the unmeasured states are not reached by the model "
+                "derivative of any output; use --outputs full"
+            )
+        Acal, Bcal = _tracking_plant(ts, H_int, np.zeros((p, m)))
+        res = state_feedback_lmi(
+            Acal,
+            Bcal,
+            decay,
+            kappa,
+            head + ", full state; omega_l by the D term)",
+            "lower --decay-tracking or raise kappa",
+        )
+        Kcal = res["Kcal"]
+        KP_l, KD_l = [], []
+        for Kc in Kcal:
+            Ks = Kc[:, :n]
+            kd_r = np.linalg.lstsq(CA[np.ix_(rows, unmeas)].T, Ks[:, unmeas].T, rcond=None)[0].T
+            Kd = np.zeros((p, m))
+            Kd[:, rows] = kd_r
+            KP_l.append((Ks - Kd @ CA) @ Cp)
+            KD_l.append(Kd)
+        KP, KDs = np.stack(KP_l), np.stack(KD_l)
+    else:
+        raise FTCError(f"partial={partial!r}: expected 'derivative' or 'structural'")
+    KI = np.stack([Kc[:, n:] for Kc in Kcal])
+    # numpy re-check: the tracking block of the error system built from the recovered
+    # gains (as ftc.synthesis.error_system does) is the designed closed loop, pair by pair.
+    err = 0.0
+    for i in range(h):
+        for j in range(h):
+            Dinv = np.linalg.inv(np.eye(p) + KDs[j] @ C @ B[i])
+            top = np.hstack(
+                [A[i] - B[i] @ Dinv @ (KP[j] @ C + KDs[j] @ C @ A[i]), -B[i] @ Dinv @ KI[j]]
+            )
+            ref = (Acal[i] - Bcal[i] @ Kcal[j])[:n]
+            err = max(err, float(np.abs(top - ref).max() / max(1.0, np.abs(ref).max())))
+    if err > 1e-9:
+        raise FTCError(f"{head}): gain recovery failed (error {err:.1e}); use --outputs full")
+    res.update({"KP": KP, "KI": KI, "KD": KDs})
+    return res
+
+
+def design_observer(
+    ts: TSModel,
+    T1: np.ndarray,
+    decay: float,
+    kappa: float,
+) -> dict[str, Any]:
+    """Observer LMI in the ``eta`` coordinates: returns ``Lcal`` ((n+p) x m), ``P_o``, info."""
+    A, B, C = ts.A, ts.B, ts.C
+    h, n, p = B.shape
+    m = C.shape[0]
+    no = n + p
+    Ccal = np.hstack([C, np.zeros((m, p))])
+    Ao = [
+        np.block([[T1 @ A[k], T1 @ B[k]], [np.zeros((p, n)), np.zeros((p, p))]]) for k in range(h)
+    ]
+    eps = lmi.margin(*Ao, Ccal)
+    P = cp.Variable((no, no), symmetric=True)
+    W = cp.Variable((no, m))
+    rho = cp.Variable(nonneg=True)
+    cons = [P >> np.eye(no), P << kappa * np.eye(no)]
+    for k in range(h):
+        M = P @ Ao[k] - W @ Ccal
+        cons.append(lmi.sym(M + M.T + 2 * decay * P) << -eps * np.eye(no))
+    cons.append(lmi.bmat_sym([[rho * np.eye(m), W.T], [None, P]]) >> 0)
+    prob = cp.Problem(cp.Minimize(rho + REG * cp.trace(P) / no), cons)
+    what = f"observer LMI (decay {decay:.3g} 1/s, {h} vertices)"
+    info = lmi.solve(prob, what, "lower --decay-observer or raise kappa")
+    Pv = (P.value + P.value.T) / 2
+    Lcal = np.linalg.solve(Pv, W.value)
+    worst = max(
+        lmi.max_eig_sym((Ao[k] - Lcal @ Ccal).T @ Pv + Pv @ (Ao[k] - Lcal @ Ccal) + 2 * decay * Pv)
+        for k in range(h)
+    )
+    if worst >= 0 or lmi.min_eig_sym(Pv) <= 0:
+        raise FTCError(
+            f"{what} was reported solved but fails the numpy re-check (max eig {worst:.2e}); "
+            "lower --decay-observer"
+        )
+    return {"Lcal": Lcal, "P": Pv, "info": info, "lmi_max_eig": worst, "rho": rho.value}
+
+
+def design_gains(
+    ts_model: TSModel,
+    decay_tracking: float = DEFAULTS["decay_tracking"],
+    decay_observer: float = DEFAULTS["decay_observer"],
+    design_margin: float = DEFAULTS["design_margin"],
+    sigma: float = DEFAULTS["sigma"],
+    Gamma: float | np.ndarray = DEFAULTS["Gamma"],
+    kappa: float = DEFAULTS["kappa"],
+    H_int: np.ndarray | None = None,
+    KD: np.ndarray | None = None,
+    partial: str = "derivative",
+    params: Params | dict[str, float] | None = None,
+    model: str = "table1",
+    name: str = "design",
+) -> Gains:
+    """Design certified observer and PID-FTTC gains by two LMIs (see the module docstring).
+
+    Parameters
+    ----------
+    ts_model
+        Design model (vertices and C; ``C = I4`` or ``[I3 0]``).
+    decay_tracking, decay_observer
+        Required decay rates [1/s] of the tracking and estimation loops. The LMIs are
+        solved for ``(1 + design_margin)`` times these, so that the certificate's own
+        bisection (with its margins) still finds the required rates.
+    sigma, Gamma
+        Adaptation law scalars of (7); they scale Phi and leave the error dynamics alone.
+    kappa
+        Bound on the condition number of the Lyapunov variables.
+    H_int
+        Integral channel(s), ``(nI, m)`` with ``nI <= p``; default the link angle.
+    KD
+        Fixed, vertex-independent derivative gain ``(p, m)``; default zero. Not allowed
+        with ``partial="derivative"``, where the design sets it.
+    partial
+        Partial-output formulation, see :func:`design_tracking`.
+    params, model
+        Recorded in the settings (so that ``ftc certify`` rebuilds the same model).
+
+    Returns
+    -------
+    Gains
+        With provenance (method, solver, statuses, solve times, library versions) and the
+        design settings.
+
+    Raises
+    ------
+    FTCError
+        If an LMI is infeasible or its solution fails the numpy re-check; the message names
+        the LMI and what to relax.
+    """
+    t0 = time.perf_counter()
+    A, B, C = ts_model.A, ts_model.B, ts_model.C
+    h, n, p = B.shape
+    m = C.shape[0]
+    for label, val in (("decay_tracking", decay_tracking), ("decay_observer", decay_observer)):
+        if not (np.isfinite(val) and val > 0):
+            raise FTCError(f"{label}={val!r} must be a positive decay rate [1/s]")
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise FTCError(f"sigma={sigma!r} must be positive")
+    if not (0 <= design_margin < 10):
+        raise FTCError(f"design_margin={design_margin!r} must be in [0, 10)")
+    Gm = np.atleast_2d(np.asarray(Gamma, dtype=float)) * np.ones((p, p)) ** 0
+    if Gm.shape != (p, p) or lmi.min_eig_sym(Gm) <= 0 or lmi.asymmetry(Gm) > 0:
+        raise FTCError("Gamma must be a symmetric positive definite p x p matrix (or scalar)")
+    H = default_h_int(C) if H_int is None else _as_matrix(H_int, (np.size(H_int) // m, m), "H_int")
+    if H.shape[0] > p:
+        raise FTCError(f"H_int has {H.shape[0]} integral channels, more than the {p} input(s)")
+    K_D = None if KD is None else _as_matrix(KD, (p, m), "K_D")
+    for i in range(h if K_D is not None else 0):
+        if abs(np.linalg.det(np.eye(p) + K_D @ C @ B[i])) < 1e-9:
+            raise FTCError("Assumption 4 fails for this K_D: I + K_D C B_i is singular")
+    T1, T2 = observer_split(C)
+    fac = 1.0 + design_margin
+    trk = design_tracking(ts_model, H, K_D, decay_tracking * fac, kappa, partial)
+    obs = design_observer(ts_model, T1, decay_observer * fac, kappa)
+
+    Lcal = obs["Lcal"]
+    Ltop, Lbot = Lcal[:n], Lcal[n:]
+    Phi = np.linalg.solve(Gm, Lbot) / sigma
+    G = np.stack([T1 @ B[k] for k in range(h)])
+    E = np.stack([G[k] @ Gm @ Phi - Ltop for k in range(h)])
+    N = np.stack([T1 @ A[k] + E[k] @ C for k in range(h)])
+    L = np.stack([N[k] @ T2 - E[k] for k in range(h)])
+    wall = time.perf_counter() - t0
+
+    KP, KI, KDs = trk["KP"], trk["KI"], trk["KD"]
+    gains_abs = {
+        "KP": float(np.abs(KP).max()),
+        "KI": float(np.abs(KI).max()),
+        "KD": float(np.abs(KDs).max()),
+        "L": float(np.abs(L).max()),
+        "N": float(np.abs(N).max()),
+        "Phi": float(np.abs(Phi).max()),
+    }
+    if isinstance(params, Params):
+        params = params.to_dict()
+    settings: dict[str, Any] = {
+        "outputs": "full" if m == n else "partial" if m == n - 1 else "custom",
+        "model": model,
+        "method": "lmi",
+        "decay_tracking": decay_tracking,
+        "decay_observer": decay_observer,
+        "design_margin": design_margin,
+        "kappa": kappa,
+        "sigma": sigma,
+        "Gamma": Gm.tolist(),
+        "H_int": H.tolist(),
+        "KD": None if K_D is None else K_D.tolist(),
+        "partial": partial if m < n else None,
+        "Kf": "identity (matched fault)",
+        "observer": "corrected",
+        "derivative": "model",
+    }
+    if params is not None:
+        settings["params"] = dict(params)
+    provenance = {
+        "method": "lmi",
+        "solver": "CLARABEL",
+        "status": {"tracking": trk["info"].status, "observer": obs["info"].status},
+        "solve_time_s": {
+            "tracking": trk["info"].to_json(),
+            "observer": obs["info"].to_json(),
+            "total_wall_s": round(wall, 6),
+        },
+        "lmi_max_eig": {"tracking": trk["lmi_max_eig"], "observer": obs["lmi_max_eig"]},
+        "design_decay": {"tracking": decay_tracking * fac, "observer": decay_observer * fac},
+        "max_abs_gain": gains_abs,
+        "versions": lmi.library_versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    return Gains(
+        C=C.copy(),
+        T1=T1,
+        T2=T2,
+        N=N,
+        L=L,
+        G=G,
+        Phi=np.stack([Phi] * h),
+        Gamma=Gm,
+        sigma=float(sigma),
+        KP=KP,
+        KI=KI,
+        KD=KDs,
+        Kf=np.stack([np.eye(p)] * h),
+        H_int=H,
+        name=name,
+        settings=settings,
+        provenance=provenance,
+    )
