@@ -401,15 +401,22 @@ def _model_stats(
 
 
 def sector_summary(in_sector: np.ndarray, dt: float) -> dict[str, Any]:
-    """Time out of the sector, its fraction, the first exit time and the number of exits."""
-    ins = np.asarray(in_sector).astype(bool)
-    out = ~ins
-    exits = np.flatnonzero(ins[:-1] & out[1:]) + 1
+    """Time out of the sector, its fraction, the first exit time and the number of exits.
+
+    ``in_sector`` is 1/0 (or bool) per row; NaN rows (a run stopped after divergence)
+    count neither in nor out.
+    """
+    ins = np.asarray(in_sector, dtype=float)
+    valid = np.isfinite(ins)
+    out = valid & (ins == 0)
+    inside = valid & (ins != 0)
+    exits = np.flatnonzero(inside[:-1] & out[1:]) + 1
     if out.size and out[0]:
         exits = np.concatenate([[0], exits])
+    n_valid = int(valid.sum())
     return {
         "time_out_s": float(out.sum() * dt),
-        "fraction_out": float(out.mean()) if out.size else 0.0,
+        "fraction_out": float(out.sum() / n_valid) if n_valid else 0.0,
         "first_exit_t": float(exits[0] * dt) if exits.size else None,
         "n_exits": int(exits.size),
     }
@@ -474,9 +481,10 @@ def mismatch_stats(
         d = d[None]
     g, inc = _disturbance_terms(R, d, float(dt), lead)
     if "in_sector" in traj:
-        in_sector = np.asarray(traj["in_sector"]).reshape(lead).astype(bool)
+        sector_col = np.asarray(traj["in_sector"], dtype=float).reshape(lead)
     else:
-        in_sector = build_ts_model(params).in_sector(x)
+        sector_col = np.where(np.isfinite(x[..., 2]), build_ts_model(params).in_sector(x), np.nan)
+    in_sector = np.nan_to_num(sector_col, nan=0.0) != 0
 
     series: dict[str, np.ndarray] = {}
     div, res, msum = _model_stats(params, x, u, g, inc, float(dt), in_sector)
@@ -496,7 +504,7 @@ def mismatch_stats(
             "n_steps": int(lead[1]),
             "model": msum[b],
             "design": dsum[b],
-            "sector": sector_summary(in_sector[b], float(dt)),
+            "sector": sector_summary(sector_col[b], float(dt)),
         }
         for b in range(lead[0])
     ]

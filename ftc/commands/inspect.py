@@ -1,15 +1,37 @@
-"""`ftc inspect` (not implemented yet)."""
+"""``ftc inspect FILE.rrd``: what a Rerun recording holds, read back without a viewer.
+
+Prints the recording's identity, its time range, every series with count / min / max /
+mean, the static entities (robot geometry, run information) and the text events. The file
+is decoded with rerun's own reader (:mod:`ftc.rrd_inspect`). ``--json`` prints the same as
+one JSON object. A missing, truncated or non-rrd file is a one-line error (exit status 2);
+a file without footer (an interrupted write) is one too unless ``--allow-incomplete``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 
-from ftc import FTCError
+from ftc.rrd_inspect import format_summary, read_recording, summarise
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*")
+    """Register the options of ``ftc inspect``."""
+    parser.add_argument("file", metavar="FILE.rrd", help="Rerun recording to summarise")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--allow-incomplete",
+        action="store_true",
+        help="read a recording without footer (an interrupted write) as far as it was flushed",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    raise FTCError("'inspect' is not implemented yet")
+    """Summarise the recording; 0 on success (errors are raised as FTCError)."""
+    rec = read_recording(args.file, allow_incomplete=args.allow_incomplete)
+    summary = summarise(rec)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+    return 0
