@@ -5,6 +5,13 @@ a leading vertex axis. The integral action is ``x_I' = H_int e_yr`` (``n_I`` cha
 ``n_I <= p``) and enters (8) as ``K_I x_I``; the paper's form ``K_I int e_yr`` with a
 vertex-independent K_I is the special case ``H_int = K_I``, ``K_I = 1``.
 
+Besides the matrices a file carries ``name``, ``settings`` (what the gains were made for and
+with: ``outputs``, ``model`` = ``"table1"`` or ``"printed"``, ``params`` of the design plant,
+the design method and its settings) and ``provenance`` (``method``, ``solver``, ``status``,
+``solve_time_s``, ``versions`` of the numerical libraries, ``created``, ``max_abs_gain`` and
+the ``certificate`` summary); :data:`PROVENANCE_KEYS` lists the keys a design writes. Both are
+free-form JSON objects: loading checks that they are objects, not their contents.
+
 The paper's printed gains (section 4.2) ship as :func:`paper_gains`. Departures from the
 paper: K_I2 is not printed, K_I1 is used for both vertices; since then K_I1 = K_I2 the four
 integrators of x_t = int e_t collapse exactly into one, x_I = K_I1 int e_yr.
@@ -42,6 +49,19 @@ MATRIX_SHAPES: dict[str, tuple[str, ...]] = {
     "H_int": ("nI", "m"),
 }
 SCALAR_FIELDS = ("sigma",)
+
+#: Provenance keys written by :func:`ftc.synthesis.design.design_gains` and
+#: :func:`ftc.synthesis.theorem1.design_theorem1` (documented in ``docs/gains.md``).
+PROVENANCE_KEYS = (
+    "method",
+    "solver",
+    "status",
+    "solve_time_s",
+    "versions",
+    "created",
+    "max_abs_gain",
+    "certificate",
+)
 
 
 @dataclass(frozen=True)
@@ -137,6 +157,9 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
         except (TypeError, ValueError):
             raise FTCError(f"{source}: key {key!r} is not a numeric array") from None
         kwargs[key] = arr
+    for key in ("settings", "provenance"):
+        if key in data and not isinstance(data[key], dict):
+            raise FTCError(f"{source}: key {key!r} must be a JSON object")
     sigma = data["sigma"]
     if isinstance(sigma, bool) or not isinstance(sigma, int | float):
         raise FTCError(f"{source}: key 'sigma' is not a number")
@@ -150,6 +173,11 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
         )
     except FTCError as exc:
         raise FTCError(f"{source}: {exc}") from None
+
+
+def max_abs_gains(g: Gains) -> dict[str, float]:
+    """Largest absolute entry of every matrix field (a quick look at gain sizes)."""
+    return {key: float(np.abs(np.asarray(getattr(g, key))).max()) for key in MATRIX_SHAPES}
 
 
 def load_gains(path: str | Path) -> Gains:

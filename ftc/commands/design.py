@@ -1,15 +1,162 @@
-"""`ftc design` (not implemented yet)."""
+"""``ftc design``: certified observer and PID-FTTC gains by LMIs.
+
+``--method lmi`` (default) is the separated design of :mod:`ftc.synthesis.design`;
+``--method paper`` is Theorem 1 reconstructed (:mod:`ftc.synthesis.theorem1`). Either
+result goes through the same certificate as ``ftc certify``; the certificate's summary is
+stored in the gains file's provenance. Exit status 0 when the design is certified with the
+requested decay rates, 1 when it was computed but is not certified (the file is still
+written, so that it can be inspected), 2 on a user error or an infeasible LMI.
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
+
+import numpy as np
 
 from ftc import FTCError
+from ftc.gains import save_gains
+from ftc.params import load_params
+
+
+def _vector(text: str, name: str) -> np.ndarray:
+    try:
+        vals = [float(v) for v in text.replace(";", ",").split(",") if v.strip()]
+    except ValueError:
+        raise FTCError(f"{name} {text!r}: expected comma-separated numbers") from None
+    if not vals or not np.all(np.isfinite(vals)):
+        raise FTCError(f"{name} {text!r}: expected finite comma-separated numbers")
+    return np.array(vals)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*")
+    """Register the options of ``ftc design``."""
+    from ftc.synthesis.design import DEFAULTS
+
+    parser.add_argument(
+        "--outputs",
+        choices=("full", "partial"),
+        default="full",
+        help="full: C = I4 (default); partial: C = [I3 0], omega_l not measured",
+    )
+    parser.add_argument("--out", metavar="GAINS", help="write the gains file (JSON) here")
+    parser.add_argument("--params", metavar="FILE", help="TOML file of the design plant")
+    parser.add_argument(
+        "--method",
+        choices=("lmi", "paper"),
+        default="lmi",
+        help="lmi: separated certified design (default); paper: Theorem 1 reconstructed",
+    )
+    parser.add_argument(
+        "--decay-tracking",
+        type=float,
+        default=DEFAULTS["decay_tracking"],
+        metavar="RATE",
+        help="required decay rate of the tracking loop [1/s] (default %(default)s)",
+    )
+    parser.add_argument(
+        "--decay-observer",
+        type=float,
+        default=DEFAULTS["decay_observer"],
+        metavar="RATE",
+        help="required decay rate of the observer/fault-estimation loop [1/s] "
+        "(default %(default)s)",
+    )
+    parser.add_argument(
+        "--sigma", type=float, default=DEFAULTS["sigma"], help="sigma of (7) (default 2)"
+    )
+    parser.add_argument(
+        "--gamma", type=float, default=DEFAULTS["Gamma"], help="learning rate Gamma (default 1)"
+    )
+    parser.add_argument(
+        "--kd",
+        metavar="K1,..,Km",
+        help="fixed derivative gain K_D (full outputs only; default 0)",
+    )
+    parser.add_argument(
+        "--h-int",
+        metavar="H1,..,Hm",
+        help="integral channel H_int (default: the link angle, 0,0,1,0)",
+    )
+    parser.add_argument(
+        "--partial-method",
+        choices=("derivative", "structural"),
+        default="derivative",
+        help="partial outputs: derivative = omega_l through the D term on theta_l "
+        "(default); structural = block-diagonal Lyapunov variable (infeasible here, "
+        "reported with the reason)",
+    )
+    parser.add_argument(
+        "--kappa",
+        type=float,
+        default=DEFAULTS["kappa"],
+        help="bound on the Lyapunov variables' condition number (default %(default)g)",
+    )
+    parser.add_argument(
+        "--max-gain",
+        type=float,
+        default=DEFAULTS["max_gain"],
+        help="refuse designs with a larger gain entry (default %(default)g)",
+    )
+    parser.add_argument(
+        "--margin",
+        type=float,
+        default=DEFAULTS["design_margin"],
+        help="design for (1 + margin) times the required rates (default %(default)s)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    raise FTCError("'design' is not implemented yet")
+    from ftc.synthesis.certificate import certify
+    from ftc.synthesis.design import design_gains
+    from ftc.ts import build_ts_model
+
+    params = load_params(args.params)
+    ts = build_ts_model(params, args.outputs)
+    m = ts.C.shape[0]
+    t0 = time.perf_counter()
+    if args.method == "paper":
+        from ftc.synthesis.theorem1 import design_theorem1
+
+        if args.kd or args.h_int:
+            raise FTCError("--kd and --h-int do not apply to --method paper")
+        gains = design_theorem1(ts, sigma=args.sigma, Gamma=args.gamma, params=params)
+        min_decay, min_obs = 0.0, 0.0
+    else:
+        kd = None if args.kd is None else _vector(args.kd, "--kd").reshape(1, -1)
+        h_int = None if args.h_int is None else _vector(args.h_int, "--h-int").reshape(-1, m)
+        if kd is not None and kd.shape[1] != m:
+            raise FTCError(f"--kd has {kd.shape[1]} entries, C has {m} outputs")
+        gains = design_gains(
+            ts,
+            decay_tracking=args.decay_tracking,
+            decay_observer=args.decay_observer,
+            design_margin=args.margin,
+            sigma=args.sigma,
+            Gamma=args.gamma,
+            kappa=args.kappa,
+            max_gain=args.max_gain,
+            H_int=h_int,
+            KD=kd,
+            partial=args.partial_method,
+            params=params,
+        )
+        min_decay, min_obs = args.decay_tracking, args.decay_observer
+    t_design = time.perf_counter() - t0
+    cert = certify(ts, gains, min_decay=min_decay)
+    ok = cert.certified and (cert.estimation_decay or 0.0) >= min_obs
+    gains.provenance["certificate"] = cert.summary()
+    print(f"design ({args.method}, outputs={args.outputs}) in {t_design:.3f} s")
+    for key, val in gains.provenance.get("max_abs_gain", {}).items():
+        print(f"  max |{key}| = {val:.4g}")
+    print(cert.table())
+    if cert.certified and not ok:
+        print(
+            f"verdict: not certified: estimation decay {cert.estimation_decay:.4f} 1/s "
+            f"< required {min_obs:g} 1/s"
+        )
+    if args.out:
+        save_gains(gains, args.out)
+        print(f"gains written to {args.out}")
+    return 0 if ok else 1

@@ -28,19 +28,21 @@ exactly the vertex sum reproduces the blended loop
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cvxpy as cp
 import numpy as np
 
+from ftc import FTCError
 from ftc.gains import Gains
+from ftc.params import Params, params_from_mapping
 from ftc.synthesis import lmi
 from ftc.synthesis.error_system import (
     ErrorSystem,
     build_error_system,
     representation_residual,
 )
-from ftc.ts import TSModel
+from ftc.ts import TSModel, build_ts_model, printed_ts_model
 
 #: Default bound on the Lyapunov matrix's condition number.
 KAPPA = 1e6
@@ -144,7 +146,8 @@ class Certificate:
             f"condition number of P         : {self.condition_number:.3g}",
             f"kappa={self.kappa:g} margin={self.margin:.2e} solves={self.solves} "
             f"time={self.solve_time:.3f} s",
-            ("CERTIFIED: " if self.certified else "NOT CERTIFIED: ") + self.reason,
+            ("verdict: certified: " if self.certified else "verdict: not certified: ")
+            + self.reason,
         ]
         return "\n".join(lines)
 
@@ -337,3 +340,34 @@ def certify(
         solve_time=time.perf_counter() - t0,
         system=es,
     )
+
+
+def model_for_gains(gains: Gains, params: Params | None = None) -> TSModel:
+    """The T-S model a gains file is certified on.
+
+    ``params`` given: that plant. Otherwise the gains' own settings: ``model = "printed"``
+    (the paper's gains) gives :func:`ftc.ts.printed_ts_model`, a ``params`` table the
+    plant the design was made for, else Table 1. C is always the gains' C.
+    """
+    outputs = gains.outputs
+    if params is None and gains.settings.get("model") == "printed":
+        ts = printed_ts_model(outputs if outputs != "custom" else "full")
+    else:
+        if params is None and isinstance(gains.settings.get("params"), dict):
+            try:
+                params = params_from_mapping(gains.settings["params"])
+            except FTCError as exc:
+                raise FTCError(f"gains settings 'params': {exc}") from None
+        ts = build_ts_model(params, outputs if outputs != "custom" else "full")
+    if outputs == "custom":
+        ts = replace(ts, C=gains.C.copy())
+    return ts
+
+
+def export_payload(cert: Certificate) -> dict[str, object]:
+    """``--export`` JSON: the vertex matrices (0-based ``index``), P and the verdict."""
+    out = cert.system.export()
+    out["certificate"] = cert.summary()
+    out["decay_rate"] = cert.decay_rate
+    out["P"] = None if cert.P is None else cert.P.tolist()
+    return out

@@ -76,6 +76,7 @@ DEFAULTS: dict[str, Any] = {
     "sigma": 2.0,
     "Gamma": 1.0,
     "kappa": 1e4,
+    "max_gain": 1e3,
 }
 
 
@@ -364,6 +365,7 @@ def design_gains(
     sigma: float = DEFAULTS["sigma"],
     Gamma: float | np.ndarray = DEFAULTS["Gamma"],
     kappa: float = DEFAULTS["kappa"],
+    max_gain: float = DEFAULTS["max_gain"],
     H_int: np.ndarray | None = None,
     KD: np.ndarray | None = None,
     partial: str = "derivative",
@@ -384,7 +386,10 @@ def design_gains(
     sigma, Gamma
         Adaptation law scalars of (7); they scale Phi and leave the error dynamics alone.
     kappa
-        Bound on the condition number of the Lyapunov variables.
+        Bound on the condition number of the Lyapunov variables (``I <= X <= kappa I``).
+    max_gain
+        Largest acceptable entry of any gain matrix; a design that needs more is refused
+        (it would only work in exact arithmetic).
     H_int
         Integral channel(s), ``(nI, m)`` with ``nI <= p``; default the link angle.
     KD
@@ -418,7 +423,8 @@ def design_gains(
         raise FTCError(f"sigma={sigma!r} must be positive")
     if not (0 <= design_margin < 10):
         raise FTCError(f"design_margin={design_margin!r} must be in [0, 10)")
-    Gm = np.atleast_2d(np.asarray(Gamma, dtype=float)) * np.ones((p, p)) ** 0
+    Gm = np.asarray(Gamma, dtype=float)
+    Gm = Gm * np.eye(p) if Gm.ndim == 0 else Gm
     if Gm.shape != (p, p) or lmi.min_eig_sym(Gm) <= 0 or lmi.asymmetry(Gm) > 0:
         raise FTCError("Gamma must be a symmetric positive definite p x p matrix (or scalar)")
     H = default_h_int(C) if H_int is None else _as_matrix(H_int, (np.size(H_int) // m, m), "H_int")
@@ -451,6 +457,12 @@ def design_gains(
         "N": float(np.abs(N).max()),
         "Phi": float(np.abs(Phi).max()),
     }
+    worst_gain = max(gains_abs, key=gains_abs.get)
+    if gains_abs[worst_gain] > max_gain:
+        raise FTCError(
+            f"the design needs |{worst_gain}| up to {gains_abs[worst_gain]:.3g} > max_gain "
+            f"{max_gain:g}; lower the decay rates or raise max_gain"
+        )
     if isinstance(params, Params):
         params = params.to_dict()
     settings: dict[str, Any] = {
@@ -461,6 +473,7 @@ def design_gains(
         "decay_observer": decay_observer,
         "design_margin": design_margin,
         "kappa": kappa,
+        "max_gain": max_gain,
         "sigma": sigma,
         "Gamma": Gm.tolist(),
         "H_int": H.tolist(),
