@@ -33,6 +33,7 @@ from ftc.trajectory import COLUMNS
 #: A run is stopped and marked diverged when a state leaves these bounds (or is NaN).
 ANGLE_BOUND = 100.0  # rad
 RATE_BOUND = 1.0e3  # rad/s
+COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturated actuator
 
 _XI = X_FROM_FULLPHYSICS
 _QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
@@ -117,6 +118,8 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
     acc = MetricAccumulator(B, C, inp.window_start, dt)
     rows = np.full((B, T, len(COLUMNS)), np.nan) if record else None
 
+    # diverging runs produce inf/NaN for one step before they are frozen; that is expected
+    err_state = np.seterr(over="ignore", invalid="ignore")
     for k in range(T):
         t = t_grid[k]
         x = state[:, _XI]
@@ -161,7 +164,7 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
             sv = inp.actuator.stuck_value[:, k]
             held = np.where(onset, np.where(np.isnan(sv), u_f, sv), held)
             was_stuck = stuck_now
-        u_act = inp.actuator.apply(k, u_f, held)
+        u_act = inp.actuator.apply(k, np.where(alive, u_f, 0.0), held)
 
         if record:
             rows[:, k] = np.concatenate(
@@ -181,7 +184,8 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         xI = xI + dt * matvec(mats.H, eyr)
         ey_prev, gphi_prev, eyr_prev = ey, bl.GPhi, eyr
 
-        bad = ~(np.abs(new_state[:, _XI]) <= bound).all(axis=1) & alive  # NaN fails too
+        ok = (np.abs(new_state[:, _XI]) <= bound).all(axis=1) & (np.abs(u_f) <= COMMAND_BOUND)
+        bad = ~ok & alive  # NaN fails the comparisons too
         if bad.any():
             diverged_at[bad] = t + dt
             alive &= ~bad
@@ -191,6 +195,7 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
                 arr[bad] = 0.0
         state = new_state.copy()
 
+    np.seterr(**err_state)
     traj = None
     if record:
         for b in np.flatnonzero(~np.isnan(diverged_at)):
