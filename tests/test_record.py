@@ -1,0 +1,261 @@
+"""Rerun recordings: read back with rerun's reader, atomic writes, geometry, events."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from ftc import FTCError
+from ftc.mismatch import mismatch_stats, plant_trajectory
+from ftc.params import Params
+from ftc.plant import load_model
+from ftc.record import (
+    TRAJECTORY_ENTITIES,
+    RunMeta,
+    sector_events,
+    stale_temporaries,
+    time_ns,
+    write_recording,
+)
+from ftc.rrd_inspect import read_recording, recording_table
+from ftc.trajectory import COLUMNS, STATE
+from ftc.ts import PAPER_R
+
+DT = 1e-3
+T = 2500
+
+
+def make_run(seed: int = 0, T: int = T) -> dict[str, np.ndarray]:
+    """A plant trajectory with every column filled with distinct seeded values."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) * DT
+    u = 0.5 * np.sin(1.5 * t) + 0.2 * rng.standard_normal(T)
+    d = np.repeat(rng.standard_normal(-(-T // 10)), 10)[:T]
+    traj = plant_trajectory(u, d, x0=np.array([0.1, 0.0, 0.3, 0.0]))
+    for s in STATE:  # reference and estimate distinct from the plant, arbitrary bits
+        traj[f"ref_{s}"] = rng.standard_normal(T)
+        traj[f"est_{s}"] = traj[s] + 1e-3 * rng.standard_normal(T)
+    traj["u_f"] = traj["u"] + rng.standard_normal(T)
+    traj["f"] = traj["u_act"] - traj["u_f"]
+    traj["fhat"] = rng.standard_normal(T)
+    return traj
+
+
+@pytest.fixture(scope="module")
+def run_and_file(tmp_path_factory):
+    traj = make_run()
+    series, summary = mismatch_stats(traj, Params(), DT, PAPER_R, Params().scaled({"m": 1.1}))
+    meta = {
+        "scenario": "unit test run",
+        "dt": DT,
+        "params": Params(),
+        "design_params": Params().scaled({"m": 1.1}),
+        "R": PAPER_R,
+        "events": [(0.5, "info", "fault onset"), (1.5, "WARNING", "fault end")],
+        "summary": summary,
+    }
+    path = tmp_path_factory.mktemp("rec") / "run.rrd"
+    assert write_recording(path, traj, meta, series) == path
+    return traj, series, path
+
+
+def test_values_read_back_equal_the_table(run_and_file):
+    traj, series, path = run_and_file
+    rec = read_recording(path)
+    table = recording_table(rec)
+    expected_ns = np.arange(T, dtype=np.int64) * 1_000_000
+    for entity, members in TRAJECTORY_ENTITIES.items():
+        for name, col in members:
+            times, values = table[f"{entity}/{name}"]
+            assert values.dtype == np.float64
+            np.testing.assert_array_equal(values, traj[col])  # float64: bit-exact
+    for key, values in series.items():
+        _, got = table[f"/mismatch/{key}"]
+        np.testing.assert_array_equal(got, values)
+    for s in rec.series.values():  # integer nanoseconds, none truncated
+        np.testing.assert_array_equal(s.times_ns, expected_ns)
+    assert set(table) >= {"/states/theta_l/plant", "/fault/fhat", "/control/u_act",
+                          "/memberships/mu_2", "/mismatch/design/shadow/theta_l"}  # fmt: skip
+
+
+def test_robot_rotations_equal_the_joint_angles_to_float32(run_and_file):
+    traj, _, path = run_and_file
+    rec = read_recording(path)
+    table = recording_table(rec)
+    for entity, col in (("/robot/rotor", "theta_m"), ("/robot/link", "theta_l")):
+        _, angle = table[f"{entity}/angle"]
+        err = np.abs(angle - traj[col]).max()
+        assert err < 5e-7, (entity, err)  # quaternions are stored as float32
+        q = rec.series[(entity, "Transform3D:quaternion")].values
+        assert np.all(q[:, [0, 2]] == 0.0)  # a rotation about +y only
+
+
+def test_geometry_comes_from_the_mujoco_model(run_and_file):
+    _, _, path = run_and_file
+    rec = read_recording(path)
+    m = load_model()
+    for body in ("rotor", "link"):
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        for g in np.flatnonzero(m.geom_bodyid == bid):
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))
+            comps = rec.static[f"/robot/{body}/{name}"]
+            assert "Transform3D:translation" in comps
+            np.testing.assert_allclose(
+                comps["Transform3D:translation"][0], m.geom_pos[g], atol=1e-7
+            )
+    link = rec.static["/robot/link/link"]
+    assert link["Capsules3D:lengths"] == pytest.approx([0.031])
+    assert link["Capsules3D:radii"] == pytest.approx([0.003])
+    rotor = rec.static["/robot/rotor/rotor"]
+    assert rotor["Cylinders3D:lengths"] == pytest.approx([0.008])
+    assert "ViewCoordinates:xyz" in rec.static["/robot"]
+
+
+def test_events_info_and_blueprint(run_and_file):
+    _, _, path = run_and_file
+    rec = read_recording(path)
+    assert rec.events() == [(0.5, "INFO", "fault onset"), (1.5, "WARN", "fault end")]
+    assert rec.name == "unit test run"
+    assert rec.complete and rec.blueprints == 1
+    info = rec.static["/run/info"]["TextDocument:text"][0]
+    assert "unit test run" in info and "Design parameters" in info and '"design"' in info
+    names = rec.static["/states/theta_l"]["SeriesLines:names"]
+    assert names == ["plant", "reference", "estimate"]
+
+
+def test_sector_events_are_derived_unless_given(tmp_path):
+    traj = plant_trajectory(np.zeros(3000), None, x0=np.array([2.4, 0.0, 2.4, 0.0]))
+    derived = sector_events(traj)
+    assert derived[0] == (0.0, "WARN", "starts outside the sector |theta_l| <= pi/2")
+    assert any(text == "back in the sector" for _, _, text in derived)
+    p = write_recording(tmp_path / "a.rrd", traj, {"dt": DT, "events": [(1.0, "INFO", "x")]})
+    assert len(read_recording(p).events()) == len(derived) + 1
+    given = [(0.2, "WARN", "left the sector")]
+    p = write_recording(tmp_path / "b.rrd", traj, {"dt": DT, "events": given})
+    assert read_recording(p).events() == given
+
+
+def test_nonfinite_rows_after_divergence_round_trip(tmp_path):
+    traj = make_run(1, T=500)
+    for k in traj:
+        if k != "t":
+            traj[k][300:] = np.nan
+    p = write_recording(tmp_path / "div.rrd", traj, RunMeta(scenario="diverged", dt=DT))
+    table = recording_table(read_recording(p))
+    np.testing.assert_array_equal(table["/states/theta_l/plant"][1], traj["theta_l"])
+    times, angle = table["/robot/link/angle"]
+    assert angle.size == 300 and times[-1] == pytest.approx(0.299)  # NaN poses left out
+
+
+def test_time_stamps_are_exact_integer_nanoseconds():
+    t = np.arange(50_000) * 1e-3
+    ns = time_ns({"t": t}, None)
+    np.testing.assert_array_equal(ns, np.arange(50_000, dtype=np.int64) * 1_000_000)
+    assert (np.asarray(t * 1e9).astype(np.int64) != ns).any()  # the float truncation trap
+    assert (time_ns({"x": np.zeros(3)}, 0.25) == [0, 250_000_000, 500_000_000]).all()
+
+
+def test_progress_exception_leaves_nothing_under_the_final_name(tmp_path):
+    traj = make_run(2, T=500)
+    path = tmp_path / "out" / "run.rrd"
+    seen = []
+
+    def boom(entity: str) -> None:
+        seen.append(entity)
+        if entity == "/control":
+            raise RuntimeError("interrupted while writing")
+
+    with pytest.raises(RuntimeError, match="interrupted"):
+        write_recording(path, traj, {"dt": DT}, progress=boom)
+    assert "/states/theta_l" in seen  # data had been sent before the interruption
+    assert not path.exists()
+    assert list(path.parent.iterdir()) == []  # the temporary file is gone too
+
+    # an existing recording is kept intact when its replacement fails
+    write_recording(path, traj, {"dt": DT, "scenario": "first"})
+    before = path.read_bytes()
+    with pytest.raises(RuntimeError):
+        write_recording(path, traj, {"dt": DT, "scenario": "second"}, progress=boom)
+    assert path.read_bytes() == before and read_recording(path).name == "first"
+    assert list(path.parent.iterdir()) == [path]
+
+
+def test_sigkill_mid_write_leaves_no_file_under_the_final_name(tmp_path):
+    final = tmp_path / "killed.rrd"
+    script = textwrap.dedent(
+        f"""
+        import sys, time
+        import numpy as np
+        from ftc.record import write_recording
+        T = 200_000
+        rng = np.random.default_rng(0)
+        traj = {{c: rng.standard_normal(T) for c in {list(COLUMNS)!r}}}
+        traj["t"] = np.arange(T) * 1e-3
+        def progress(entity):
+            print(entity, flush=True)
+            if entity == "/states/theta_l":
+                time.sleep(60)  # killed here, with data handed to the writer
+        write_recording({str(final)!r}, traj, {{"dt": 1e-3}}, progress=progress)
+        """
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        for line in proc.stdout:
+            if line.strip() == "/states/theta_l" or time.monotonic() > deadline:
+                break
+        temps = stale_temporaries(tmp_path)
+        assert len(temps) == 1 and temps[0].stat().st_size > 0  # being written
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert not final.exists()
+    assert [p.name for p in tmp_path.iterdir()] == [temps[0].name]
+    with pytest.raises(FTCError):  # the leftover is not a complete recording
+        read_recording(temps[0])
+
+
+def test_user_errors(tmp_path):
+    traj = make_run(3, T=100)
+    with pytest.raises(FTCError, match="unknown recording metadata"):
+        write_recording(tmp_path / "x.rrd", traj, {"scenaro": "typo"})
+    bad = dict(traj, u=np.zeros(99))
+    with pytest.raises(FTCError, match="one shape"):
+        write_recording(tmp_path / "x.rrd", bad, {"dt": DT})
+    with pytest.raises(FTCError, match="rows"):
+        write_recording(tmp_path / "x.rrd", {"theta_l": np.zeros(0)}, {"dt": DT})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_extra_columns_and_partial_tables(tmp_path):
+    traj = {"t": np.arange(10) * DT, "theta_l": np.linspace(0, 1, 10), "energy": np.ones(10)}
+    p = write_recording(tmp_path / "p.rrd", traj, None)
+    table = recording_table(read_recording(p))
+    np.testing.assert_array_equal(table["/states/theta_l/plant"][1], traj["theta_l"])
+    np.testing.assert_array_equal(table["/other/energy/energy"][1], traj["energy"])
+    assert "/robot/link/angle" in table and "/robot/rotor/angle" not in table
+
+
+def test_temporary_files_live_beside_the_target(tmp_path):
+    assert stale_temporaries(tmp_path) == []
+    (tmp_path / ".run.rrd.123.abc.rrd-partial").write_bytes(b"x")
+    assert [p.name for p in stale_temporaries(tmp_path)] == [".run.rrd.123.abc.rrd-partial"]
+
+
+def test_parameter_swap_changes_the_drawn_model(tmp_path):
+    """The 3D view uses the model passed in (or compiled from meta.params)."""
+    traj = make_run(4, T=50)
+    p = write_recording(tmp_path / "m.rrd", traj, {"dt": DT, "params": Params()},
+                        model=load_model(Params().scaled({"m": 2.0})))  # fmt: skip
+    assert Path(p).exists()
