@@ -155,7 +155,10 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
         try:
             arr = np.array(data[key], dtype=float)
         except (TypeError, ValueError):
-            raise FTCError(f"{source}: key {key!r} is not a numeric array") from None
+            raise FTCError(
+                f"{source}: key {key!r} is not a numeric array (non-numbers, or rows of "
+                "unequal length)"
+            ) from None
         kwargs[key] = arr
     for key in ("settings", "provenance"):
         if key in data and not isinstance(data[key], dict):
