@@ -366,7 +366,7 @@ def _per_state(values: np.ndarray, mask: np.ndarray | None = None) -> dict[str, 
 
 
 def _model_stats(
-    params: Params,
+    params: Params | TSModel,
     x: np.ndarray,
     u: np.ndarray,
     g: np.ndarray,
@@ -387,7 +387,7 @@ def _model_stats(
         nonfinite = ~np.isfinite(shadow[b]).all(axis=-1)
         summaries.append(
             {
-                "params": params.to_dict(),
+                "params": params.to_dict() if isinstance(params, Params) else None,
                 "shadow": {
                     **_per_state(div[b]),
                     "final_norm": _finite_or_none(float(np.linalg.norm(div[b, -1]))),
@@ -427,7 +427,7 @@ def mismatch_stats(
     params: Params,
     dt: float,
     R: np.ndarray,
-    design_params: Params | None = None,
+    design_params: Params | TSModel | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any] | list[dict[str, Any]]]:
     """Model-mismatch series and summary statistics of one run or a batch of runs.
 
@@ -445,8 +445,9 @@ def mismatch_stats(
     R
         Disturbance distribution matrix (4 x q) of the run.
     design_params
-        Parameters the controller was designed on. When given and different from
-        ``params``, the statistics are repeated against their T-S model.
+        Parameters the controller was designed on, or the design T-S model itself (e.g.
+        :func:`ftc.ts.printed_ts_model` for the paper's gains). When given and different
+        from ``params``, the statistics are repeated against that model.
 
     Returns
     -------
@@ -492,7 +493,10 @@ def mismatch_stats(
         series[f"shadow/{s}"] = div[..., i]
         series[f"residual/{s}"] = res[..., i]
     dsum: list[dict[str, Any] | None] = [None] * lead[0]
-    if design_params is not None and design_params != params:
+    distinct = isinstance(design_params, TSModel) or (
+        design_params is not None and design_params != params
+    )
+    if distinct:
         ddiv, dres, dsum_ = _model_stats(design_params, x, u, g, inc, float(dt), in_sector)
         dsum = list(dsum_)
         for i, s in enumerate(STATE):

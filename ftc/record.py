@@ -55,6 +55,7 @@ import mujoco
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.error_utils import catch_and_log_exceptions
 
 from ftc import FTCError, __version__
 from ftc.params import Params
@@ -502,8 +503,11 @@ def write_recording(
     try:
         bp = default_blueprint(layout) if blueprint else None
         rec.save(tmp, default_blueprint=bp)
-        rec.send_recording_name(meta.scenario)
-        _send_all(rec, traj, layout, drive, model, t_ns, events, meta, progress)
+        # strict (this thread only): a rerun usage error raises instead of being logged
+        # as a warning and silently leaving an entity out
+        with catch_and_log_exceptions(strict=True):
+            rec.send_recording_name(meta.scenario)
+            _send_all(rec, traj, layout, drive, model, t_ns, events, meta, progress)
         rec.disconnect()  # flushes and writes the footer
         os.replace(tmp, path)
     except BaseException:

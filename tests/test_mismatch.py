@@ -17,7 +17,7 @@ from ftc.mismatch import (
 )
 from ftc.params import Params
 from ftc.trajectory import COLUMNS, STATE
-from ftc.ts import PAPER_R, build_ts_model
+from ftc.ts import PAPER_R, build_ts_model, printed_ts_model
 
 DT = 1e-3
 
@@ -80,6 +80,15 @@ def test_mismatch_grows_monotonically_with_parameter_deviation(param):
     assert np.all(np.diff(shadow) > 0), shadow
     assert np.all(np.diff(resid) > 0), resid
     assert shadow[1] > 1e-4  # 5 % is far above the integrator's accuracy
+
+
+def test_design_model_may_be_a_ts_model(nominal_run):
+    """The printed (rounded) model of the paper's gains as the design model."""
+    _, summary = mismatch_stats(nominal_run, Params(), DT, PAPER_R, printed_ts_model())
+    des = summary["design"]
+    assert des["params"] is None
+    assert 1e-6 < des["residual"]["max"]["omega_m"] < 1e-2  # 3-digit rounding of A, B
+    assert max(summary["model"]["shadow"]["max"].values()) < 1e-10
 
 
 def test_shadow_matches_plain_numpy_rk4_out_of_sector():
