@@ -146,3 +146,21 @@ def test_observer_split_and_helpers():
     np.testing.assert_allclose(T1 + T2 @ np.eye(4)[:3], np.eye(4), atol=1e-14)
     assert lmi.asymmetry(np.array([[1.0, 2.0], [0.0, 1.0]])) > 0
     assert lmi.margin(np.eye(2) * 300) == pytest.approx(300 * lmi.MARGIN_REL)
+
+
+def test_theorem1_reconstructed_goes_through_the_certificate():
+    from ftc.synthesis.theorem1 import design_theorem1
+
+    ts = build_ts_model()
+    g = design_theorem1(ts)
+    assert g.settings["method"] == "paper" and g.settings["sigma"] == 2.0
+    assert g.provenance["lmi_max_eig"] < 0
+    # like the printed gains: N close to -sigma I, Phi acting on omega_m only
+    np.testing.assert_allclose(np.diag(g.N[0]), -2.0, atol=0.2)
+    assert np.count_nonzero(np.abs(g.Phi[0]) > 1e-6) == 1
+    cert = certify(ts, g)
+    # stable and certified, but Theorem 1 asks for no decay rate: its integral mode is slow
+    assert cert.certified, cert.reason
+    assert 0 < cert.decay_rate < 0.05 and cert.estimation_decay > 1.0
+    with pytest.raises(FTCError, match="square invertible C"):
+        design_theorem1(build_ts_model(outputs="partial"))
