@@ -107,10 +107,7 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
     use_filtered = inp.derivative == "filtered"
     any_special = bool(use_ideal.any() or use_filtered.any())
     R = inp.R
-    Rd_all = inp.d @ R.T  # (B, T, n)
-    qfrc_all = disturbance_qfrc(R, inp.d.reshape(B * T, -1), np.repeat(inp.Jm, T),
-                                np.repeat(inp.Jl, T)).reshape(B, T, 2)  # fmt: skip
-    dpos_all = dt * Rd_all[:, :, [0, 2]]  # position rows of R d, as per-step increments
+    R_pos = dt * R[[0, 2]]  # position rows of R d, realised as per-step increments
     bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
     t_grid = np.arange(T) * dt
     eye_p = np.eye(p)
@@ -147,7 +144,7 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         if any_special:
             a, b_add = inp.actuator.gain[:, k], inp.actuator.add[:, k]
             ideal = xr_dot - matvec(bl.A, x) - bl.Bm[:, :, 0] * (a * u + b_add)[:, None]
-            ideal -= Rd_all[:, k]
+            ideal -= inp.d[:, k] @ R.T
             rhs = np.where(use_ideal[:, None], ideal @ C.T, rhs)
             gain = np.where(use_ideal[:, None, None], CB * a[:, None, None], gain)
             if eyr_prev is not None:
@@ -175,8 +172,9 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
             )  # fmt: skip
         acc.add(t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l)
 
-        new_state = inp.plant.step(state, u_act, qfrc_all[:, k])
-        new_state[:, _QPOS] += dpos_all[:, k]
+        d_k = inp.d[:, k]
+        new_state = inp.plant.step(state, u_act, disturbance_qfrc(R, d_k, inp.Jm, inp.Jl))
+        new_state[:, _QPOS] += d_k @ R_pos.T
 
         c_obs = matvec(bl.Cin, np.concatenate([u[:, None], u_f[:, None], y, fhat], axis=1))
         k1 = np.concatenate([xr_dot, matvec(bl.M[:, n:, n:], z) + c_obs[:, n:]], axis=1)
