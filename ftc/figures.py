@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ftc.report import atomic_write  # noqa: E402
+from ftc.atomic import atomic_write  # noqa: E402
 
 NO_FAULT, NO_FTC, FTC = "a_no_fault", "b_fault_no_ftc", "c_fault_ftc_design"
 PRINTED, CORRECTED = "d_fault_ftc_paper_printed", "e_fault_ftc_paper_corrected"

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.atomic import write_json_atomic
 
 #: Matrix fields, with their shape in terms of (h vertices, n states, m outputs, p inputs,
 #: nI integral channels).
@@ -195,21 +194,6 @@ def load_gains(path: str | Path) -> Gains:
     except json.JSONDecodeError as exc:
         raise FTCError(f"gains file {p} is not valid JSON: {exc}") from None
     return gains_from_json(data, source=str(p))
-
-
-def write_json_atomic(path: str | Path, payload: Any) -> None:
-    """Write JSON to a temporary file beside ``path`` and rename it into place."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=1)
-            fh.write("\n")
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_gains(gains: Gains, path: str | Path) -> None:

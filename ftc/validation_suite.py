@@ -17,8 +17,11 @@ from typing import Any
 
 from ftc import FTCError, __version__
 from ftc.metrics import evaluate_criteria
+from ftc.mismatch import mismatch_stats
+from ftc.params import Params
 from ftc.runner import RunResult, fault_events, resolve_gains, run_scenarios
 from ftc.scenario import VALIDATION_DIR, Scenario, load_scenario
+from ftc.ts import TSModel
 
 DEFAULT_SUITE = VALIDATION_DIR / "paper"
 
@@ -51,6 +54,30 @@ def collect_scenarios(paths: list[str]) -> list[Scenario]:
     for s in scenarios:
         resolve_gains(s)  # designs and gains files checked before any simulation starts
     return scenarios
+
+
+def recording_meta(r: RunResult, summary: dict[str, Any]) -> dict[str, Any]:
+    """Metadata for :func:`ftc.record.write_recording` of one run."""
+    s = r.scenario
+    ref = design_reference(r)
+    return {
+        "scenario": s.name,
+        "dt": s.dt,
+        "params": s.params,
+        "design_params": ref if isinstance(ref, Params) else None,
+        "R": r.design_model.R[0],
+        "events": events_of(r),
+        "derive_sector_events": False,
+        "summary": summary,
+        "info": {
+            "description": s.description,
+            "gains": r.gains.name,
+            "observer": s.controller.observer,
+            "controller": "on" if s.controller.enabled else "off",
+            "derivative": s.controller.derivative,
+            "seed": s.seed,
+        },
+    }
 
 
 def judge(results: list[RunResult]) -> list[dict[str, Any]]:
@@ -123,6 +150,49 @@ def report_header(started: float) -> dict[str, Any]:
     }
 
 
-def run_suite(scenarios: list[Scenario]) -> list[RunResult]:
-    """Simulate every scenario (recording trajectories)."""
-    return run_scenarios(scenarios, record=True)
+def run_suite(scenarios: list[Scenario]) -> tuple[list[RunResult], list[dict], list[dict]]:
+    """Simulate every scenario (recording trajectories) and add model-mismatch statistics.
+
+    Returns the results (their metrics extended with ``mismatch.*``), and per run the
+    mismatch series (for the recording) and summary (for report.json).
+    """
+    results = run_scenarios(scenarios, record=True)
+    series, summaries = [], []
+    for r in results:
+        ser, summ = run_mismatch(r)
+        r.metrics.update(flatten_mismatch(summ))
+        series.append(ser)
+        summaries.append(summ)
+    return results, series, summaries
+
+
+def design_reference(r: RunResult) -> Params | TSModel | None:
+    """The model the controller was built on, when it differs from the plant's."""
+    if r.gains.settings.get("model") == "printed":
+        return r.design_model
+    s = r.scenario
+    return s.design_params if s.design_params != s.params else None
+
+
+def run_mismatch(r: RunResult) -> tuple[dict, dict]:
+    """Model-mismatch series and summary of one run (see :mod:`ftc.mismatch`)."""
+    s = r.scenario
+    return mismatch_stats(
+        r.trajectory, s.params, s.dt, r.design_model.R[0], design_params=design_reference(r)
+    )
+
+
+def flatten_mismatch(summary: dict[str, Any]) -> dict[str, float]:
+    """Metrics ``mismatch.[design.]{shadow,residual}_{rms,max}.<state>`` from a summary."""
+    out: dict[str, float] = {}
+    for prefix, block in (
+        ("mismatch.", summary.get("model")),
+        ("mismatch.design.", summary.get("design")),
+    ):
+        if not block:
+            continue
+        for kind in ("shadow", "residual"):
+            for stat in ("rms", "max"):
+                for state, v in (block.get(kind, {}).get(stat) or {}).items():
+                    out[f"{prefix}{kind}_{stat}.{state}"] = math.nan if v is None else float(v)
+    return out

@@ -12,8 +12,15 @@ import time
 from pathlib import Path
 
 from ftc import ROOT
+from ftc.record import write_recording
 from ftc.report import summary_table, write_junit, write_report, write_trajectory
-from ftc.validation_suite import collect_scenarios, judge, report_header, run_suite
+from ftc.validation_suite import (
+    collect_scenarios,
+    judge,
+    recording_meta,
+    report_header,
+    run_suite,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,12 +41,16 @@ def run(args: argparse.Namespace) -> int:
     scenarios = collect_scenarios(args.scenarios)
     out: Path = args.out
     print(f"ftc validate: {len(scenarios)} scenario(s) -> {out}", flush=True)
-    results = run_suite(scenarios)
+    results, series, summaries = run_suite(scenarios)
     runs = judge(results)
-    for r, entry in zip(results, runs, strict=True):
-        path = out / f"{r.scenario.name}.parquet"
-        write_trajectory(path, r.trajectory)
-        entry["files"] = {"trajectory": path.name}
+    for r, entry, ser, summ in zip(results, runs, series, summaries, strict=True):
+        name = r.scenario.name
+        write_trajectory(out / f"{name}.parquet", r.trajectory)
+        entry["mismatch"] = summ
+        entry["files"] = {"trajectory": f"{name}.parquet"}
+        if not args.no_recordings:
+            write_recording(out / f"{name}.rrd", r.trajectory, recording_meta(r, summ), ser)
+            entry["files"]["recording"] = f"{name}.rrd"
     figures = []
     if not args.no_figures:
         from ftc.figures import paper_figures
