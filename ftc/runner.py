@@ -69,13 +69,23 @@ def design_model(s: Scenario, g: Gains) -> TSModel:
     return build_ts_model(s.design_params, s.outputs)
 
 
-def prepare(scenarios: list[Scenario]) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
-    """Build the batch inputs of scenarios sharing dt, duration and outputs."""
+def prepare(
+    scenarios: list[Scenario], gains: list[Gains] | None = None
+) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
+    """Build the batch inputs of scenarios sharing dt, duration and outputs.
+
+    ``gains`` (one per scenario) skips :func:`resolve_gains`: campaigns resolve every gains
+    set once, in the client, and ship them with the batch, so that a worker process (or a
+    Dask worker on another machine) never designs or reads gains files itself.
+    """
     s0 = scenarios[0]
     for s in scenarios:
         if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
             raise FTCError("a batch must share dt, duration and outputs")
-    gains = [resolve_gains(s) for s in scenarios]
+    if gains is None:
+        gains = [resolve_gains(s) for s in scenarios]
+    elif len(gains) != len(scenarios):
+        raise FTCError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     models = [design_model(s, g) for s, g in zip(scenarios, gains, strict=True)]
     mats = LoopMatrices.stack(models, gains, [s.controller.observer for s in scenarios])
     T = s0.steps
