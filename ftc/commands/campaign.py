@@ -1,15 +1,117 @@
-"""`ftc campaign` (not implemented yet)."""
+"""``ftc campaign FILE [--workers N] [--scheduler ADDRESS] [--resume] [--out DIR]``.
+
+Runs a robustness campaign (``docs/campaigns.md``): every sample of the campaign file with
+every gains set, batched on the local cores (default) or as tasks on a Dask cluster.
+Results are appended to ``DIR/results.jsonl`` as batches finish; ``--resume`` continues an
+interrupted campaign. At the end: ``results.parquet``, ``summary.json`` (pass rates, worst
+cases, sensitivity), ``plots/*.png`` and recordings of the worst cases in ``worst/``.
+
+Exit status: 0 when the campaign completed and every required pass rate was met (or none
+was set), 1 when one was not met, 2 on bad input (reported before any simulation).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
 
-from ftc import FTCError
+from ftc import ROOT, FTCError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*")
+    parser.add_argument("file", metavar="FILE", type=Path, help="campaign TOML file")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local worker processes (default: one per core; 1 runs in this process)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the batches on a Dask distributed scheduler (e.g. tcp://host:8786)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the campaign already in --out (finished runs are not re-run)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output directory (default: recordings/campaigns/<name>)",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="discard a previous campaign in --out first"
+    )
+    parser.add_argument(
+        "--no-recordings", action="store_true", help="do not re-run the worst cases recorded"
+    )
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="check the campaign file and print its plan; simulate nothing",
+    )
+
+
+def _fmt(v: float | None) -> str:
+    return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4g}"
 
 
 def run(args: argparse.Namespace) -> int:
-    raise FTCError("'campaign' is not implemented yet")
+    from ftc.campaign import load_campaign
+
+    if args.workers is not None and args.scheduler:
+        raise FTCError("--workers and --scheduler exclude each other (Dask decides the workers)")
+    if args.workers is not None and args.workers < 1:
+        raise FTCError(f"--workers={args.workers} must be >= 1")
+    if args.resume and args.overwrite:
+        raise FTCError("--resume and --overwrite exclude each other")
+    camp = load_campaign(args.file)
+    out = args.out or ROOT / "recordings" / "campaigns" / camp.name
+    if args.dry_run:
+        print(
+            f"campaign {camp.name}: {camp.n_samples} samples x {len(camp.gains)} gains sets "
+            f"({', '.join(g.label for g in camp.gains)}) = {camp.n_units} runs of "
+            f"{camp.base.duration:g} s in {camp.n_batches} batches of <= {camp.batch_size}; "
+            f"parameters: {', '.join(p.name for p in camp.parameters) or 'none'}"
+        )
+        return 0
+    from ftc.campaign_run import run_campaign
+
+    res = run_campaign(
+        camp,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        recordings=not args.no_recordings,
+        plots=not args.no_plots,
+    )
+    s = res.summary
+    print(f"\n{'gains':<16} {'runs':>6} {'passed':>7} {'rate':>7} {'diverged':>9}  required")
+    for label, pr in s["pass_rate"].items():
+        req = (
+            "-"
+            if pr["required"] is None
+            else f">= {pr['required']:.0%} " + ("met" if pr["met"] else "NOT met")
+        )
+        print(
+            f"{label:<16} {pr['runs']:>6} {pr['passed']:>7} {pr['rate']:>7.1%} "
+            f"{pr['diverged']:>9}  {req}"
+        )
+    metric = s["worst"]["metric"]
+    for label in s["gains"]:
+        worst = s["worst"].get(label, [])
+        if worst:
+            cases = ", ".join(f"s{w['sample']}={_fmt(w['value'])}" for w in worst)
+            print(f"worst {metric} [{label}]: {cases}")
+    print(f"\nsummary {out / 'summary.json'}, table {out / 'results.parquet'}")
+    return 0 if s["passed"] else 1

@@ -1,0 +1,354 @@
+"""Running campaign batches: the batch task, and serial, process-pool and Dask executors.
+
+A :class:`BatchTask` carries everything a worker needs for one batch (the scenarios, the
+resolved gains, the per-unit sample data), so a worker never reads campaign or gains files
+and never designs gains: :func:`run_task` is a pure function of its task. The engine is
+deterministic, so a batch gives bit-identical rows wherever it runs.
+
+Executors yield :class:`BatchResult` objects as batches finish, with a bounded number of
+batches in flight (memory stays flat in the number of scenarios):
+
+* :class:`SerialExecutor` runs in this process (``--workers 1``);
+* :class:`ProcessExecutor` runs on a ``concurrent.futures.ProcessPoolExecutor`` (forkserver
+  processes, one MuJoCo thread and one BLAS thread each). A worker process that dies
+  (killed, out of memory) breaks the pool; the pool is rebuilt and the batches that were in
+  flight run again (at most :data:`MAX_ATTEMPTS` times each);
+* :class:`DaskExecutor` submits each batch as a task to a Dask distributed scheduler.
+  Dask itself reruns the tasks of a lost worker; a task that still fails (``KilledWorker``
+  after the scheduler's allowed failures) is resubmitted under a new key, at most
+  :data:`MAX_ATTEMPTS` times.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any
+
+from ftc import FTCError
+from ftc.gains import Gains
+from ftc.metrics import evaluate_criteria
+from ftc.scenario import Scenario
+
+#: How often one batch may be started before the campaign gives up on it.
+MAX_ATTEMPTS = 3
+
+#: Environment that keeps each worker process on one thread (BLAS, OpenMP).
+SINGLE_THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+
+@dataclass(frozen=True)
+class UnitInfo:
+    """What a result row says about its unit besides the run's outcome."""
+
+    unit: int
+    sample: int
+    gains: str
+    seed: int
+    family: str | None
+    values: dict[str, float]
+    factors: dict[str, float]
+
+
+@dataclass(frozen=True)
+class BatchTask:
+    """One batch: scenarios (sharing dt, duration, outputs), their gains and unit data."""
+
+    batch: int
+    units: tuple[UnitInfo, ...]
+    scenarios: tuple[Scenario, ...]
+    gains: tuple[Gains, ...]
+
+
+@dataclass
+class BatchResult:
+    """The rows of one finished batch, and where and how long it ran."""
+
+    batch: int
+    rows: list[dict[str, Any]]
+    wall_s: float
+    pid: int
+    steps: int
+
+
+def _row(
+    info: UnitInfo,
+    s: Scenario,
+    metrics: dict[str, float],
+    diverged_at: float,
+    batch: int,
+    error: str | None = None,
+) -> dict[str, Any]:
+    crit = evaluate_criteria(s.criteria, metrics, {})
+    diverged = not math.isnan(diverged_at)
+    passed = error is None and not diverged and all(c["passed"] for c in crit)
+    return {
+        "unit": info.unit,
+        "batch": batch,
+        "sample": info.sample,
+        "gains": info.gains,
+        "seed": info.seed,
+        "family": info.family,
+        "factors": info.factors,
+        "plant": s.params.to_dict(),
+        "metrics": metrics,
+        "criteria": [
+            {k: c[k] for k in ("metric", "criterion", "threshold", "value", "passed")} for c in crit
+        ],
+        "passed": passed,
+        "diverged": diverged,
+        "diverged_at": diverged_at,
+        "error": error,
+    }
+
+
+def _simulate(scenarios: list[Scenario], gains: list[Gains]) -> tuple[list[dict], list[float]]:
+    from ftc.runner import prepare
+    from ftc.simulate import run_batch
+
+    inp, _, _ = prepare(scenarios, gains=gains)
+    out = run_batch(inp, record=False)
+    return out.metrics, [float(v) for v in out.diverged_at]
+
+
+def run_task(task: BatchTask) -> BatchResult:
+    """Run one batch and build its result rows (the function every executor calls).
+
+    A diverging run is stopped and marked by the engine; the rest of the batch goes on. If
+    the batch raises anyway (an engine error on one scenario), each scenario is run alone
+    so that only the culprit is recorded as an error row, and the campaign continues.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    scen, gains = list(task.scenarios), list(task.gains)
+    try:
+        metrics, div = _simulate(scen, gains)
+        rows = [
+            _row(i, s, m, d, task.batch)
+            for i, s, m, d in zip(task.units, scen, metrics, div, strict=True)
+        ]
+    except Exception:  # noqa: BLE001 (isolate the failing scenario, below)
+        rows = []
+        for info, s, g in zip(task.units, scen, gains, strict=True):
+            try:
+                (m,), (d,) = _simulate([s], [g])
+                rows.append(_row(info, s, m, d, task.batch))
+            except Exception as exc:  # noqa: BLE001 (recorded as an error row)
+                msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+                tb = traceback.extract_tb(exc.__traceback__)
+                where = f" at {tb[-1].filename}:{tb[-1].lineno}" if tb else ""
+                rows.append(_row(info, s, {}, math.nan, task.batch, error=msg + where))
+    steps = sum(s.steps for s in scen)
+    return BatchResult(task.batch, rows, time.perf_counter() - t0, os.getpid(), steps)
+
+
+# --------------------------------------------------------------------------------------
+# Executors
+# --------------------------------------------------------------------------------------
+
+
+class Executor:
+    """Runs batch tasks and yields their results as they finish (any order)."""
+
+    #: How many workers (slots) the executor runs on.
+    slots: int = 1
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the workers (idempotent)."""
+
+    def describe(self) -> str:
+        return type(self).__name__
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SerialExecutor(Executor):
+    """Every batch in this process, one after the other."""
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        for t in tasks:
+            yield run_task(t)
+
+    def describe(self) -> str:
+        return "1 worker (this process)"
+
+
+def _worker_init() -> None:
+    os.environ.update(SINGLE_THREAD_ENV)
+
+
+class ProcessExecutor(Executor):
+    """Batches on a pool of worker processes (forkserver), ``window`` in flight."""
+
+    def __init__(self, workers: int, window: int | None = None) -> None:
+        self.slots = workers
+        self.window = window or 2 * workers
+        self._pool: ProcessPoolExecutor | None = None
+        self.restarts = 0
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        for k, v in SINGLE_THREAD_ENV.items():  # inherited by the forkserver and workers
+            os.environ.setdefault(k, v)
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(method)
+        if method == "forkserver":
+            ctx.set_forkserver_preload(["ftc.campaign_exec", "ftc.runner", "ftc.simulate"])
+        return ProcessPoolExecutor(self.slots, mp_context=ctx, initializer=_worker_init)
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        pending = iter(tasks)
+        inflight: dict[Future, BatchTask] = {}
+        attempts: dict[int, int] = {}
+        retry: list[BatchTask] = []
+        self._pool = self._pool or self._new_pool()
+
+        def submit(t: BatchTask) -> None:
+            attempts[t.batch] = attempts.get(t.batch, 0) + 1
+            if attempts[t.batch] > MAX_ATTEMPTS:
+                raise FTCError(
+                    f"batch {t.batch} killed its worker process {MAX_ATTEMPTS} times; the "
+                    "finished batches are kept (--resume continues)"
+                )
+            inflight[self._pool.submit(run_task, t)] = t
+
+        def fill() -> None:
+            while len(inflight) < self.window:
+                t = retry.pop() if retry else next(pending, None)
+                if t is None:
+                    return
+                submit(t)
+
+        fill()
+        while inflight:
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in done:
+                t = inflight.pop(fut)
+                try:
+                    res = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    retry.append(t)
+                    continue
+                yield res
+            if broken:  # a worker died: every batch still in flight is lost with the pool
+                retry.extend(inflight.values())
+                inflight.clear()
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+                self.restarts += 1
+            fill()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def describe(self) -> str:
+        return f"{self.slots} worker processes"
+
+
+class DaskExecutor(Executor):
+    """Batches as tasks on a Dask distributed cluster (``distributed.Client(address)``)."""
+
+    def __init__(self, address: str, window: int | None = None, timeout: float = 30.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise FTCError("--scheduler needs the 'distributed' package") from None
+        try:
+            self.client = Client(address, timeout=timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            msg = " ".join(str(exc).split())
+            raise FTCError(f"cannot reach the Dask scheduler at {address}: {msg}") from None
+        self.address = address
+        info = self.client.scheduler_info()
+        threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
+        self.slots = max(1, threads)
+        self._window = window
+        self.resubmitted = 0
+        self.prefix = "ftc-campaign"
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        from distributed import as_completed
+
+        pending = iter(tasks)
+        attempts: dict[int, int] = {}
+        by_key: dict[str, BatchTask] = {}
+        window = self._window or max(4, 2 * self.slots)
+        ac = as_completed()
+
+        def submit(t: BatchTask) -> None:
+            attempts[t.batch] = attempts.get(t.batch, 0) + 1
+            if attempts[t.batch] > MAX_ATTEMPTS:
+                raise FTCError(
+                    f"batch {t.batch} failed on the Dask cluster {MAX_ATTEMPTS} times; the "
+                    "finished batches are kept (--resume continues)"
+                )
+            key = f"{self.prefix}-b{t.batch}-a{attempts[t.batch]}"
+            fut = self.client.submit(run_task, t, key=key, pure=False)
+            by_key[key] = t
+            ac.add(fut)
+
+        def fill() -> None:
+            while len(by_key) < window:
+                t = next(pending, None)
+                if t is None:
+                    return
+                submit(t)
+
+        fill()
+        for fut in ac:
+            t = by_key.pop(fut.key)
+            try:
+                res = fut.result()
+            except Exception as exc:  # noqa: BLE001 (KilledWorker, lost data, ...: resubmit)
+                if isinstance(exc, FTCError | KeyboardInterrupt):
+                    raise
+                self.resubmitted += 1
+                fut.release()
+                submit(t)
+                continue
+            fut.release()
+            yield res
+            fill()
+
+    def close(self) -> None:
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.close()
+            self.client = None
+
+    def describe(self) -> str:
+        return f"Dask scheduler {self.address} ({self.slots} worker threads)"
+
+
+def make_executor(workers: int | None, scheduler: str | None) -> Executor:
+    """The executor for ``--workers`` / ``--scheduler``."""
+    if scheduler:
+        return DaskExecutor(scheduler)
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise FTCError(f"--workers={n} must be >= 1")
+    return SerialExecutor() if n == 1 else ProcessExecutor(n)
+
+
+ProgressFn = Callable[[BatchResult], None]

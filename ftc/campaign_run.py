@@ -1,0 +1,248 @@
+"""Running a campaign end to end: resolve gains, plan, execute, store, summarise.
+
+:func:`run_campaign` is what ``ftc campaign`` calls. The client (this process) resolves
+every gains set once (the certified design is designed here, on the nominal design
+model), checks Assumption 4 for each, fingerprints the campaign, opens the result store
+(resuming if asked), then hands the batches that are not complete yet to an executor and
+appends each finished batch's rows as it arrives. Tasks are built lazily, so neither the
+client nor the workers hold more than a window of batches.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from ftc import FTCError, __version__
+from ftc.campaign import Campaign
+from ftc.campaign_exec import BatchResult, BatchTask, Executor, UnitInfo, make_executor
+from ftc.campaign_store import ResultStore, write_table
+from ftc.gains import Gains
+
+
+def resolve_gain_sets(camp: Campaign) -> list[Gains]:
+    """The gains of every gains set, resolved once, Assumption 4 checked for each."""
+    from ftc.closedloop import LoopMatrices
+    from ftc.runner import design_model, resolve_gains
+
+    out = []
+    for g, gs in enumerate(camp.gains):
+        s = camp.scenario_of(camp.sample(0), g)
+        try:
+            gains = resolve_gains(s)
+            LoopMatrices.stack(
+                [design_model(s, gains)], [gains], [s.controller.observer]
+            ).check_assumption4()
+        except FTCError as exc:
+            raise FTCError(f"gains set {gs.label!r}: {exc}") from None
+        out.append(gains)
+    return out
+
+
+def gains_digest(g: Gains) -> str:
+    return hashlib.sha256(json.dumps(g.to_json(), sort_keys=True).encode()).hexdigest()
+
+
+def make_task(camp: Campaign, j: int, gains: list[Gains]) -> BatchTask:
+    """Batch ``j``: its scenarios (built from the seed), gains and unit data."""
+    units, scen, gl = [], [], []
+    cache: dict[int, Any] = {}
+    for u in camp.batch_units(j):
+        s, g = camp.unit(u)
+        smp = cache.get(s) or cache.setdefault(s, camp.sample(s))
+        units.append(
+            UnitInfo(u, s, camp.gains[g].label, smp.seed, smp.family, smp.values, smp.factors)
+        )
+        scen.append(camp.scenario_of(smp, g))
+        gl.append(gains[g])
+    return BatchTask(j, tuple(units), tuple(scen), tuple(gl))
+
+
+@dataclass
+class Progress:
+    """Progress on a terminal (one redrawn bar) or as plain lines (at most every
+    ``every`` seconds, and the last)."""
+
+    total: int
+    done: int = 0
+    stream: IO[str] = field(default_factory=lambda: sys.stdout)
+    tty: bool | None = None
+    every: float = 2.0
+    diverged: int = 0
+    failed: int = 0
+    _t0: float = field(default_factory=time.perf_counter)
+    _start_done: int = 0
+    _last: float = -1e9
+
+    def __post_init__(self) -> None:
+        if self.tty is None:
+            self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._start_done = self.done
+
+    def update(self, res: BatchResult, new: int) -> None:
+        self.done += new
+        self.diverged += sum(1 for r in res.rows if r["diverged"])
+        self.failed += sum(1 for r in res.rows if not r["passed"])
+        now = time.perf_counter()
+        final = self.done >= self.total
+        if not self.tty and not final and now - self._last < self.every:
+            return
+        self._last = now
+        el = now - self._t0
+        rate = (self.done - self._start_done) / el if el > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        pct = 100.0 * self.done / max(self.total, 1)
+        tail = (
+            f"{self.done}/{self.total} runs ({pct:.0f} %), {self.failed} failed, "
+            f"{self.diverged} diverged, {el:.0f} s, ETA {eta:.0f} s"
+        )
+        if self.tty:
+            width = 30
+            fill = int(width * self.done / max(self.total, 1))
+            bar = "#" * fill + "." * (width - fill)
+            self.stream.write(f"\r[{bar}] {tail}\x1b[K" + ("\n" if final else ""))
+        else:
+            self.stream.write(f"campaign: {tail}\n")
+        self.stream.flush()
+
+
+@dataclass
+class CampaignOutcome:
+    """What a finished campaign produced."""
+
+    out: Path
+    summary: dict[str, Any]
+    ran_batches: int
+    skipped_units: int
+    wall_s: float
+
+
+def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
+    import mujoco
+    import numpy
+
+    return {
+        "tool": f"ftc {__version__}",
+        "fingerprint": fp,
+        "name": camp.name,
+        "source": camp.source,
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "samples": camp.n_samples,
+        "gains": [
+            {"label": gs.label, "name": g.name, "digest": gains_digest(g)}
+            for gs, g in zip(camp.gains, gains, strict=True)
+        ],
+        "units": camp.n_units,
+        "batch_size": camp.batch_size,
+        "batches": camp.n_batches,
+        "unit_order": "unit = sample * len(gains) + gains index; batch j = units "
+        "[j * batch_size, (j + 1) * batch_size)",
+        "versions": {
+            "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
+            "numpy": numpy.__version__,
+        },
+        "spec": camp.spec_json(),
+    }
+
+
+def run_campaign(
+    camp: Campaign,
+    out: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    executor: Executor | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    recordings: bool = True,
+    plots: bool = True,
+    stream: IO[str] | None = None,
+    tty: bool | None = None,
+    on_batch: Callable[[BatchResult], None] | None = None,
+) -> CampaignOutcome:
+    """Run (or resume) a campaign into ``out`` and write its summary.
+
+    Parameters
+    ----------
+    camp
+        The campaign (:func:`ftc.campaign.load_campaign`).
+    out
+        Output directory (see :mod:`ftc.campaign_store` for its files).
+    workers, scheduler
+        Local worker processes (default: one per core; 1 runs in this process) or the
+        address of a Dask scheduler. Ignored when ``executor`` is given.
+    resume, overwrite
+        Continue the campaign already in ``out`` / discard a previous one there.
+    recordings, plots
+        Re-run the worst cases with a recording / draw the sensitivity plots.
+    stream, tty
+        Where progress goes (stdout by default) and whether it is a terminal (detected).
+    on_batch
+        Called with every finished batch after its rows are stored (tests use it to kill
+        workers mid-campaign).
+    """
+    from ftc.campaign_summary import build_summary, plot_sensitivity, record_cases, write_summary
+
+    t0 = time.perf_counter()
+    stream = stream or sys.stdout
+    gains = resolve_gain_sets(camp)
+    fp = camp.fingerprint([gains_digest(g) for g in gains])
+    out = Path(out)
+    ran = 0
+    with ResultStore(out, fp, manifest_of(camp, fp, gains), resume, overwrite) as store:
+        already = len(store.done & set(range(camp.n_units)))
+        todo = [
+            j
+            for j in range(camp.n_batches)
+            if any(u not in store.done for u in camp.batch_units(j))
+        ]
+        if store.n_torn:
+            print(f"campaign: dropped a torn last line of {out / 'results.jsonl'}", file=stream)
+        if already:
+            print(
+                f"campaign: resuming, {already} of {camp.n_units} runs already stored", file=stream
+            )
+        if todo:
+            ex = executor or make_executor(workers, scheduler)
+            print(
+                f"campaign {camp.name}: {camp.n_units - already} runs in {len(todo)} batches "
+                f"of <= {camp.batch_size} on {ex.describe()} -> {out}",
+                file=stream,
+                flush=True,
+            )
+            progress = Progress(camp.n_units, already, stream=stream, tty=tty)
+
+            def tasks() -> Iterator[BatchTask]:
+                for j in todo:
+                    yield make_task(camp, j, gains)
+
+            with ex:
+                for res in ex.run(tasks()):
+                    new = store.append(res.rows)
+                    ran += 1
+                    progress.update(res, new)
+                    if on_batch is not None:
+                        on_batch(res)
+        missing = camp.n_units - len(store.done & set(range(camp.n_units)))
+        if missing:
+            raise FTCError(f"{missing} runs are missing after the campaign (--resume retries)")
+        write_table(out)
+    summary, cols = build_summary(camp, out)
+    summary["fingerprint"] = fp
+    summary["files"] = {"results": "results.jsonl", "table": "results.parquet"}
+    if plots:
+        summary["plots"] = [f"plots/{f}" for f in plot_sensitivity(camp, cols, out / "plots")]
+    summary["recorded"] = record_cases(camp, summary, out) if recordings else []
+    summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
+    summary["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    write_summary(out / "summary.json", summary)
+    return CampaignOutcome(out, summary, ran, already, time.perf_counter() - t0)
