@@ -5,12 +5,14 @@ One call runs a batch of scenarios together. Each control step (= one physics st
 1. measure ``y = C x (+ noise)``; memberships from the measured link angle (clipped
    outside the sector, and the time out of sector counted);
 2. observer output ``xhat = z + T2 y``, ``e_y = y - C xhat``; fault estimate by the exact
-   discrete sum of (7): ``fhat += Gamma Phi ((e_y[k] - e_y[k-1]) + sigma dt e_y[k-1])``;
+   sum of (7) over the step, ``fhat[k] = fhat[k-1] + Gamma Phi (e_y[k] - e_y[k-1]) +
+   sigma Gamma Phi int e_y`` (no numerical derivative);
 3. control law (8) with the D term's algebraic loop solved exactly (see
    :func:`control_law`), or ``u_f = u`` with the controller off;
 4. the actuator model (faults, saturation), the disturbance split of
    :mod:`ftc.disturbance`, one MuJoCo step for the whole batch (``mujoco.rollout``);
-5. RK4 updates of the reference model (5) and observer state (7) with inputs held, and
+5. one RK4 step of the reference model (5) and of the observer (7) with y, u and u_f
+   held, the fault estimate coupled inside the step (``q = fhat - Gamma Phi e_y``), and
    the integral state ``x_I += dt H_int e_yr``.
 
 Metrics accumulate online (:mod:`ftc.metrics`), so memory does not grow with the run
@@ -23,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ftc.closedloop import LoopMatrices, matvec, rk4_affine_from_k1, solve_p
+from ftc.closedloop import LoopMatrices, matvec, rk4_affine, solve_p
 from ftc.disturbance import disturbance_qfrc
 from ftc.faults import ActuatorArrays
 from ftc.metrics import MetricAccumulator
@@ -93,11 +95,14 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
     x0 = np.broadcast_to(inp.x0, (B, n)).astype(float)
     state = fullphysics_from_x(x0)
     # stacked software state [x_r; z]; the observer starts at the true state
-    w = np.concatenate([x0, x0 - matvec(mats.T2, x0 @ C.T)], axis=1)
-    fhat = np.zeros((B, p))
+    # software state [x_r; z; q]: reference model, observer, and q = fhat - Gamma Phi e_y
+    w = np.concatenate([x0, x0 - matvec(mats.T2, x0 @ C.T), np.zeros((B, p))], axis=1)
+    ICT2 = np.eye(m) - C @ mats.T2  # e_y = (I - C T2) y - C z
+    GPhiC = np.empty((B, p, n))
+    Mfull = np.zeros((B, 2 * n + p, 2 * n + p))
     xI = np.zeros((B, mats.H.shape[1]))
     w_filt = np.zeros((B, m))
-    eyr_prev = ey_prev = gphi_prev = None
+    eyr_prev = gphi_prev = None
     held = np.zeros(B)
     was_stuck = np.zeros(B, dtype=bool)
     alive = np.ones(B, dtype=bool)
@@ -127,11 +132,11 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         mu[:, 1] = 1.0 - mu[:, 0]
         bl = mats.blend(mu)
 
-        xr, z = w[:, :n], w[:, n:]
+        xr, z = w[:, :n], w[:, n : 2 * n]
         xhat = z + matvec(mats.T2, y)
         ey = y - xhat @ C.T
-        if ey_prev is not None:  # exact discrete sum of the adaptation law in (7)
-            fhat = fhat + matvec(gphi_prev, (ey - ey_prev) + (mats.sigma[:, None] * dt) * ey_prev)
+        # fault estimate, the exact sum of (7) over the last step (see docs/closed_loop.md)
+        fhat = w[:, 2 * n :] + (matvec(gphi_prev, ey) if gphi_prev is not None else 0.0)
         eyr = xr @ C.T - y
         u = inp.u[:, k]
 
@@ -176,11 +181,21 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         new_state = inp.plant.step(state, u_act, disturbance_qfrc(R, d_k, inp.Jm, inp.Jl))
         new_state[:, _QPOS] += d_k @ R_pos.T
 
-        c_obs = matvec(bl.Cin, np.concatenate([u[:, None], u_f[:, None], y, fhat], axis=1))
-        k1 = np.concatenate([xr_dot, matvec(bl.M[:, n:, n:], z) + c_obs[:, n:]], axis=1)
-        w = rk4_affine_from_k1(bl.M, c_obs, w, k1, dt)
+        # [x_r; z; q] over the step with y, u, u_f held and fhat = q + Gamma Phi e_y(z):
+        # z' = N z + G u_f + L y + F fhat, q' = sigma Gamma Phi e_y(z)
+        F = bl.Cin[:, n:, -p:]
+        np.matmul(bl.GPhi, C, out=GPhiC)
+        ey_y = matvec(bl.GPhi, matvec(ICT2, y))  # Gamma Phi (I - C T2) y
+        Mfull[:, : 2 * n, : 2 * n] = bl.M
+        Mfull[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
+        Mfull[:, n : 2 * n, 2 * n :] = F
+        Mfull[:, 2 * n :, n : 2 * n] = -mats.sigma[:, None, None] * GPhiC
+        c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_f[:, None], y, ey_y], axis=1))
+        w[:, 2 * n :] = fhat - matvec(bl.GPhi, ey)  # q at the start of the step
+        c = np.concatenate([c_in, mats.sigma[:, None] * ey_y], axis=1)
+        w = rk4_affine(Mfull, c, w, dt)
         xI = xI + dt * matvec(mats.H, eyr)
-        ey_prev, gphi_prev, eyr_prev = ey, bl.GPhi, eyr
+        gphi_prev, eyr_prev = bl.GPhi, eyr
 
         ok = (np.abs(new_state[:, _XI]) <= bound).all(axis=1) & (np.abs(u_f) <= COMMAND_BOUND)
         bad = ~ok & alive  # NaN fails the comparisons too
@@ -189,7 +204,7 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
             alive &= ~bad
             # freeze diverged runs at rest so MuJoCo never sees non-finite numbers
             new_state[bad] = 0.0
-            for arr in (w, fhat, xI, w_filt, ey_prev):
+            for arr in (w, fhat, xI, w_filt):
                 arr[bad] = 0.0
         state = new_state.copy()
 
