@@ -48,7 +48,10 @@ def resolve_gain_sets(camp: Campaign) -> list[Gains]:
 
 
 def gains_digest(g: Gains) -> str:
-    return hashlib.sha256(json.dumps(g.to_json(), sort_keys=True).encode()).hexdigest()
+    """SHA-256 of the gains' matrices and settings (not the provenance: its time stamps and
+    solver timings differ between two designs of the same gains)."""
+    data = {k: v for k, v in g.to_json().items() if k != "provenance"}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
 def make_task(camp: Campaign, j: int, gains: list[Gains]) -> BatchTask:
