@@ -60,6 +60,24 @@ def test_design_is_deterministic(full):
         np.testing.assert_array_equal(getattr(g, key), getattr(g2, key))
 
 
+def test_matched_observer_structure(full, partial):
+    ts, g = full
+    # N_k = -sigma I up to the vertices' difference, Phi on the omega_m channel only
+    np.testing.assert_allclose(g.N[0], -2.0 * np.eye(4) + 0.25 * (ts.A[0] - ts.A[1]), atol=1e-6)
+    assert np.abs(g.Phi[0, 0, [0, 2, 3]]).max() < 1e-6
+    assert (g.Gamma @ g.Phi[0] @ g.C @ g.G[0])[0, 0] == pytest.approx(100.0, rel=1e-4)
+    ts_p, gp = partial
+    assert (gp.Gamma @ gp.Phi[0] @ gp.C @ gp.G[0])[0, 0] >= 100.0 * (1 - 1e-6)
+
+
+def test_eta_observer_design_certified():
+    ts = build_ts_model()
+    g = design_gains(ts, observer_design="eta")
+    assert g.settings["observer_design"] == "eta"
+    cert = certify(ts, g, min_decay=0.5)
+    assert cert.certified and cert.estimation_decay >= 1.0
+
+
 def test_observer_similarity_transform(full):
     """eta = e_f + Gamma Phi C e_s turns the estimation block into A_o,k - Lcal Ccal."""
     ts, g = full
@@ -113,9 +131,11 @@ def test_user_kd_certified():
 def test_impossible_decay_fails_cleanly(capsys):
     with pytest.raises(FTCError, match="tracking LMI .* infeasible; lower --decay-tracking"):
         design_gains(build_ts_model(), decay_tracking=50.0)
-    # C = I4 makes any observer rate feasible, but not with bounded gains
-    with pytest.raises(FTCError, match="the design needs .* > max_gain"):
+    with pytest.raises(FTCError, match="observer LMI 2 .* infeasible; lower --fault-bandwidth"):
         design_gains(build_ts_model(), decay_observer=50.0)
+    # the eta design reaches any observer rate with C = I4, but not with bounded gains
+    with pytest.raises(FTCError, match="the design needs .* > max_gain"):
+        design_gains(build_ts_model(), decay_observer=50.0, observer_design="eta")
     assert main(["design", "--decay-tracking", "50"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("ftc design: error: tracking LMI")

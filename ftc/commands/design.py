@@ -88,6 +88,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "reported with the reason)",
     )
     parser.add_argument(
+        "--observer-design",
+        choices=("matched", "eta"),
+        default="matched",
+        help="matched: N close to -sigma I and a fast, low-noise fault channel (default); "
+        "eta: minimum-gain observer in the eta coordinates",
+    )
+    parser.add_argument(
+        "--fault-bandwidth",
+        type=float,
+        default=DEFAULTS["fault_bandwidth"],
+        metavar="RATE",
+        help="rate of the fault-estimation channel, matched design [1/s] (default %(default)g)",
+    )
+    parser.add_argument(
         "--kappa",
         type=float,
         default=DEFAULTS["kappa"],
@@ -140,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
             H_int=h_int,
             KD=kd,
             partial=args.partial_method,
+            observer_design=args.observer_design,
+            fault_bandwidth=args.fault_bandwidth,
             params=params,
         )
         min_decay, min_obs = args.decay_tracking, args.decay_observer

@@ -77,6 +77,7 @@ DEFAULTS: dict[str, Any] = {
     "Gamma": 1.0,
     "kappa": 1e4,
     "max_gain": 1e3,
+    "fault_bandwidth": 100.0,
 }
 
 
@@ -316,13 +317,16 @@ def design_tracking(
     return res
 
 
-def design_observer(
+def design_observer_eta(
     ts: TSModel,
     T1: np.ndarray,
     decay: float,
     kappa: float,
 ) -> dict[str, Any]:
-    """Observer LMI in the ``eta`` coordinates: returns ``Lcal`` ((n+p) x m), ``P_o``, info."""
+    """Minimum-gain observer LMI in the ``eta`` coordinates (``observer_design="eta"``).
+
+    Returns ``Lcal`` ((n+p) x m), ``P_o``, solve info; see the module docstring.
+    """
     A, B, C = ts.A, ts.B, ts.C
     h, n, p = B.shape
     m = C.shape[0]
@@ -357,6 +361,114 @@ def design_observer(
     return {"Lcal": Lcal, "P": Pv, "info": info, "lmi_max_eig": worst, "rho": rho.value}
 
 
+def noise_weights(ts: TSModel) -> np.ndarray:
+    """Row-wise disturbance weights ``diag(max(|R_r|, 0.1 max|R|))`` (n x n).
+
+    Each row of ``R d`` is treated as an independent disturbance, so that a design cannot
+    rely on an exact cancellation between rows of ``R`` (the plant realises ``R d`` on
+    position rows as per-step increments, not as in the T-S model).
+    """
+    r = np.abs(ts.R).max(axis=(0, 2))
+    if not np.any(r > 0):
+        return np.eye(ts.A.shape[1])
+    return np.diag(np.maximum(r, 0.1 * r.max()))
+
+
+def design_observer_matched(
+    ts: TSModel,
+    T1: np.ndarray,
+    sigma: float,
+    Gamma: np.ndarray,
+    decay: float,
+    kappa: float,
+    fault_bandwidth: float,
+) -> dict[str, Any]:
+    """Sigma-matched observer (``observer_design="matched"``, the default), two LMIs.
+
+    1. ``E`` with ``N_k = T1 A_k + E C`` as close as the decay rate allows to ``-sigma I``
+       (then ``e_y' + sigma e_y = C G e_f + C T1 R d``: the adaptation law (7) sees the
+       fault-estimation error directly, which is the point of its ``sigma`` term and what
+       the printed ``N_i = -1.996 I`` do): ``He(P_s T1 A_k + W C) + 2 alpha P_s <= -eps I``,
+       ``I <= P_s <= kappa I``, minimise ``|W - P_s E*|_F`` with ``E*`` the least-squares
+       solution of ``T1 A_k + E C = -sigma I``; ``E = P_s^-1 W``.
+    2. ``Phi`` with the paper's Lyapunov structure ``P = diag(Q_s, Gamma^-1)`` on
+       ``(e_s, e_f)``, in which the estimation block is linear in ``Phi``:
+       ``He(P A_est,k) + 2 alpha P <= -eps I``, the fault channel's rate
+       ``He(Gamma Phi C G_k) >= 2 fault_bandwidth I``, minimise the direct disturbance gain
+       ``|Gamma Phi C T1 R_w|_F`` (:func:`noise_weights`).
+    """
+    A, B, C = ts.A, ts.B, ts.C
+    h, n, p = B.shape
+    m = C.shape[0]
+    G = [T1 @ B[k] for k in range(h)]
+    # 1. E
+    rhs = np.hstack([-(T1 @ A[k] + sigma * np.eye(n)) for k in range(h)])
+    E_star = np.linalg.lstsq(np.hstack([C] * h).T, rhs.T, rcond=None)[0].T
+    eps = lmi.margin(*(T1 @ a for a in A), C)
+    Ps = cp.Variable((n, n), symmetric=True)
+    W = cp.Variable((n, m))
+    cons = [Ps >> np.eye(n), Ps << kappa * np.eye(n)]
+    for k in range(h):
+        M = Ps @ T1 @ A[k] + W @ C
+        cons.append(lmi.sym(M + M.T + 2 * decay * Ps) << -eps * np.eye(n))
+    prob = cp.Problem(cp.Minimize(cp.norm(W - Ps @ E_star, "fro") + REG * cp.trace(Ps) / n), cons)
+    what1 = f"observer LMI 1 (state estimate, decay {decay:.3g} 1/s, {h} vertices)"
+    info1 = lmi.solve(prob, what1, "lower --decay-observer or raise kappa")
+    Psv = (Ps.value + Ps.value.T) / 2
+    E = np.linalg.solve(Psv, W.value)
+    N = [T1 @ A[k] + E @ C for k in range(h)]
+    worst1 = max(lmi.max_eig_sym(Psv @ N[k] + N[k].T @ Psv + 2 * decay * Psv) for k in range(h))
+    if worst1 >= 0:
+        raise FTCError(f"{what1} fails the numpy re-check (max eig {worst1:.2e})")
+    # 2. Phi
+    Gi = np.linalg.inv(Gamma)
+    Rw = noise_weights(ts)
+    Qs = cp.Variable((n, n), symmetric=True)
+    Phi = cp.Variable((p, m))
+    P = cp.bmat([[Qs, np.zeros((n, p))], [np.zeros((p, n)), Gi]])
+    cons = [Qs >> 1e-3 * np.eye(n), Qs << kappa * np.eye(n)]
+    eps2 = lmi.margin(*N, *G, np.eye(p) * fault_bandwidth)
+    for k in range(h):
+        PA = cp.bmat(
+            [
+                [Qs @ N[k], Qs @ G[k]],
+                [-Phi @ C @ (N[k] + sigma * np.eye(n)), -Phi @ C @ G[k]],
+            ]
+        )
+        cons.append(lmi.sym(PA + PA.T + 2 * decay * P) << -eps2 * np.eye(n + p))
+        GPG = Gamma @ Phi @ C @ G[k]
+        cons.append(lmi.sym(GPG + GPG.T) >> 2 * fault_bandwidth * np.eye(p))
+    noise = cp.norm(Gamma @ Phi @ C @ T1 @ Rw, "fro")
+    prob = cp.Problem(cp.Minimize(noise + REG * cp.norm(Phi, "fro") / fault_bandwidth), cons)
+    what2 = (
+        f"observer LMI 2 (fault estimate, decay {decay:.3g} 1/s, fault bandwidth "
+        f"{fault_bandwidth:g} 1/s)"
+    )
+    info2 = lmi.solve(prob, what2, "lower --fault-bandwidth or --decay-observer")
+    Phiv = Phi.value
+    Qv = (Qs.value + Qs.value.T) / 2
+    Pv = np.block([[Qv, np.zeros((n, p))], [np.zeros((p, n)), Gi]])
+    worst2 = -np.inf
+    for k in range(h):
+        Aest = np.block(
+            [
+                [N[k], G[k]],
+                [-Gamma @ Phiv @ C @ (N[k] + sigma * np.eye(n)), -Gamma @ Phiv @ C @ G[k]],
+            ]
+        )
+        worst2 = max(worst2, lmi.max_eig_sym(Pv @ Aest + Aest.T @ Pv + 2 * decay * Pv))
+    if worst2 >= 0 or lmi.min_eig_sym(Qv) <= 0:
+        raise FTCError(f"{what2} fails the numpy re-check (max eig {worst2:.2e})")
+    return {
+        "E": E,
+        "Phi": Phiv,
+        "info": info2,
+        "info1": info1,
+        "lmi_max_eig": max(worst1, worst2),
+        "noise_gain": float(noise.value),
+    }
+
+
 def design_gains(
     ts_model: TSModel,
     decay_tracking: float = DEFAULTS["decay_tracking"],
@@ -369,6 +481,8 @@ def design_gains(
     H_int: np.ndarray | None = None,
     KD: np.ndarray | None = None,
     partial: str = "derivative",
+    observer_design: str = "matched",
+    fault_bandwidth: float = DEFAULTS["fault_bandwidth"],
     params: Params | dict[str, float] | None = None,
     model: str = "table1",
     name: str = "design",
@@ -397,6 +511,10 @@ def design_gains(
         with ``partial="derivative"``, where the design sets it.
     partial
         Partial-output formulation, see :func:`design_tracking`.
+    observer_design, fault_bandwidth
+        ``"matched"`` (default, :func:`design_observer_matched`, with the fault channel's
+        rate ``fault_bandwidth`` [1/s]) or ``"eta"`` (:func:`design_observer_eta`, the
+        minimum-gain observer in the ``eta`` coordinates).
     params, model
         Recorded in the settings (so that ``ftc certify`` rebuilds the same model).
 
@@ -437,13 +555,23 @@ def design_gains(
     T1, T2 = observer_split(C)
     fac = 1.0 + design_margin
     trk = design_tracking(ts_model, H, K_D, decay_tracking * fac, kappa, partial)
-    obs = design_observer(ts_model, T1, decay_observer * fac, kappa)
-
-    Lcal = obs["Lcal"]
-    Ltop, Lbot = Lcal[:n], Lcal[n:]
-    Phi = np.linalg.solve(Gm, Lbot) / sigma
     G = np.stack([T1 @ B[k] for k in range(h)])
-    E = np.stack([G[k] @ Gm @ Phi - Ltop for k in range(h)])
+    if observer_design == "matched":
+        if not (np.isfinite(fault_bandwidth) and fault_bandwidth > 0):
+            raise FTCError(f"fault_bandwidth={fault_bandwidth!r} must be positive [1/s]")
+        obs = design_observer_matched(
+            ts_model, T1, sigma, Gm, decay_observer * fac, kappa, fault_bandwidth
+        )
+        Phi = obs["Phi"]
+        E = np.stack([obs["E"]] * h)
+    elif observer_design == "eta":
+        obs = design_observer_eta(ts_model, T1, decay_observer * fac, kappa)
+        Lcal = obs["Lcal"]
+        Ltop, Lbot = Lcal[:n], Lcal[n:]
+        Phi = np.linalg.solve(Gm, Lbot) / sigma
+        E = np.stack([G[k] @ Gm @ Phi - Ltop for k in range(h)])
+    else:
+        raise FTCError(f"observer_design={observer_design!r}: expected 'matched' or 'eta'")
     N = np.stack([T1 @ A[k] + E[k] @ C for k in range(h)])
     L = np.stack([N[k] @ T2 - E[k] for k in range(h)])
     wall = time.perf_counter() - t0
@@ -476,6 +604,8 @@ def design_gains(
         "max_gain": max_gain,
         "sigma": sigma,
         "Gamma": Gm.tolist(),
+        "observer_design": observer_design,
+        "fault_bandwidth": fault_bandwidth if observer_design == "matched" else None,
         "H_int": H.tolist(),
         "KD": None if K_D is None else K_D.tolist(),
         "partial": partial if m < n else None,
@@ -488,10 +618,15 @@ def design_gains(
     provenance = {
         "method": "lmi",
         "solver": "CLARABEL",
-        "status": {"tracking": trk["info"].status, "observer": obs["info"].status},
+        "status": {
+            "tracking": trk["info"].status,
+            "observer": obs["info"].status,
+            **({"observer_state": obs["info1"].status} if "info1" in obs else {}),
+        },
         "solve_time_s": {
             "tracking": trk["info"].to_json(),
             "observer": obs["info"].to_json(),
+            **({"observer_state": obs["info1"].to_json()} if "info1" in obs else {}),
             "total_wall_s": round(wall, 6),
         },
         "lmi_max_eig": {"tracking": trk["lmi_max_eig"], "observer": obs["lmi_max_eig"]},
