@@ -27,18 +27,21 @@ block-diagonal between the measured coordinates and the unmeasured ones and the
 corresponding columns of ``Y_j`` are zero, so ``Kcal_j`` has a zero ``omega_l`` column
 (a structural constraint: convex, conservative).
 
-Observer LMI. With ``eta = e_f + Gamma Phi C e_s`` (vertex-independent ``Phi``) the
-estimation block is a standard observer error::
+Observer (``observer_design="matched"``, default; :func:`design_observer_matched`): first
+``E`` so that ``N_k = T1 A_k + E C`` is as close to ``-sigma I`` as the decay rate allows
+(then ``e_y' + sigma e_y`` measures ``C G e_f`` directly, the point of (7)'s ``sigma``),
+then ``Phi`` by an LMI with the paper's Lyapunov structure ``diag(Q_s, Gamma^-1)`` in which
+the estimation block is linear in ``Phi``: decay rate, a fault-channel rate
+``He(Gamma Phi C G) >= 2 fault_bandwidth`` and the least direct disturbance gain.
+``observer_design="eta"`` (:func:`design_observer_eta`): with ``eta = e_f + Gamma Phi C
+e_s`` (vertex-independent ``Phi``) the estimation block is a standard observer error::
 
     [e_s; eta]' = (Acal_o,k - Lcal Ccal) [e_s; eta],   Ccal = [C, 0],
     Acal_o,k = [[T1 A_k, G_k], [0, 0]],   Lcal = [G_k Gamma Phi - E_k; sigma Gamma Phi],
 
-and ``P_o Acal_o,k + Acal_o,k^T P_o - W Ccal - Ccal^T W^T + 2 alpha_o P_o <= -eps I`` with
-``W = P_o Lcal`` (one common ``Lcal``), ``I <= P_o <= kappa I``, ``[[rho_o I, W^T], [W,
-P_o]] >= 0``. Recovery: ``Phi = Gamma^-1 Lbot / sigma``, ``E_k = G_k Gamma Phi - Ltop``,
-``N_k = T1 A_k + E_k C`` (30), ``L_k = N_k T2 - E_k`` (28), ``G_k = T1 B_k`` (31), with
-``T1, T2`` from (24). ``sigma`` and ``Gamma`` do not change the error dynamics (they only
-scale ``Phi``).
+and the minimum-gain ``Lcal`` with the decay rate is one LMI; ``Phi = Gamma^-1 Lbot /
+sigma``, ``E_k = G_k Gamma Phi - Ltop``. Both: ``N_k = T1 A_k + E_k C`` (30),
+``L_k = N_k T2 - E_k`` (28), ``G_k = T1 B_k`` (31), with ``T1, T2`` from (24).
 
 Departures from the paper: this is not Theorem 1 (for that see
 :mod:`ftc.synthesis.theorem1`); the observer gain and ``Phi`` are vertex-independent (this
