@@ -490,7 +490,7 @@ def design_gains(
     model: str = "table1",
     name: str = "design",
 ) -> Gains:
-    """Design certified observer and PID-FTTC gains by two LMIs (see the module docstring).
+    """Design certified observer and PID-FTTC gains by LMIs (see the module docstring).
 
     Parameters
     ----------
