@@ -19,8 +19,8 @@ from ftc.faults import fault_arrays
 from ftc.gains import Gains, load_gains, paper_gains
 from ftc.plant import BatchPlant, PlantSettings, load_model
 from ftc.scenario import Scenario
-from ftc.signals import disturbance_signal, noise_signal, streams
-from ftc.simulate import BatchInputs, run_batch
+from ftc.signals import DisturbanceStream, NoiseStream, streams
+from ftc.simulate import BatchInputs, SignalChunk, SignalSource, run_batch
 from ftc.ts import TSModel, build_ts_model, output_matrix, printed_ts_model
 
 
@@ -49,7 +49,9 @@ def resolve_gains(s: Scenario) -> Gains:
         if key not in _DESIGN_CACHE:
             from ftc.synthesis.design import design_gains
 
-            _DESIGN_CACHE[key] = design_gains(build_ts_model(s.design_params, s.outputs))
+            _DESIGN_CACHE[key] = design_gains(
+                build_ts_model(s.design_params, s.outputs), params=s.design_params
+            )
         g = _DESIGN_CACHE[key]
     else:
         g = load_gains(spec)
@@ -67,6 +69,37 @@ def design_model(s: Scenario, g: Gains) -> TSModel:
     if g.settings.get("model") == "printed":
         return printed_ts_model(s.outputs)
     return build_ts_model(s.design_params, s.outputs)
+
+
+class ScenarioSignals(SignalSource):
+    """The scenarios' u(t), d(t), measurement noise and actuator model, window by window.
+
+    Each window equals the same steps of the whole-run signals bit for bit (the random
+    signals are drawn in order from each scenario's generators, :func:`ftc.signals.streams`),
+    so memory stays at B x window whatever the run's length.
+    """
+
+    def __init__(self, scenarios: list[Scenario], T: int, dt: float, q: int, m: int) -> None:
+        self.steps, self.dt, self.m = T, dt, m
+        self.inputs = [s.input for s in scenarios]
+        self.faults = [list(s.faults) for s in scenarios]
+        self.limits = np.array([s.voltage_limit for s in scenarios])
+        self.dist, self.noise = [], []
+        for s in scenarios:
+            d_rng, n_rng = streams(s.seed)
+            self.dist.append(DisturbanceStream(s.disturbance, dt, T, d_rng, q))
+            self.noise.append(NoiseStream(np.asarray(s.noise_std), n_rng))
+        self.any_noise = not all(n.zero for n in self.noise)
+
+    def chunk(self, k0: int, k1: int) -> SignalChunk:
+        t = np.arange(k0, k1) * self.dt
+        u = np.stack([i.evaluate(t) for i in self.inputs])
+        d = np.stack([ds.window(k0, k1) for ds in self.dist])
+        noise = None
+        if self.any_noise:
+            wins = [ns.window(k0, k1) for ns in self.noise]
+            noise = np.stack([np.zeros((k1 - k0, self.m)) if w is None else w for w in wins])
+        return SignalChunk(u, d, noise, fault_arrays(self.faults, t, self.limits))
 
 
 def prepare(
@@ -89,19 +122,7 @@ def prepare(
     models = [design_model(s, g) for s, g in zip(scenarios, gains, strict=True)]
     mats = LoopMatrices.stack(models, gains, [s.controller.observer for s in scenarios])
     T = s0.steps
-    t = np.arange(T) * s0.dt
     q = models[0].R.shape[-1]
-    u = np.stack([s.input.evaluate(t) for s in scenarios])
-    d = np.empty((len(scenarios), T, q))
-    noise = []
-    for b, s in enumerate(scenarios):
-        d_rng, n_rng = streams(s.seed)
-        d[b] = disturbance_signal(s.disturbance, t, d_rng, q)
-        noise.append(noise_signal(np.asarray(s.noise_std), T, n_rng))
-    noise_arr = None
-    if any(nz is not None for nz in noise):
-        m = mats.C.shape[0]
-        noise_arr = np.stack([np.zeros((T, m)) if nz is None else nz for nz in noise])
     plant_models = [load_model(s.params, PlantSettings(s.integrator, s.dt)) for s in scenarios]
     inp = BatchInputs(
         plant=BatchPlant(plant_models),
@@ -109,12 +130,11 @@ def prepare(
         R=models[0].R[0],
         Jm=np.array([s.params.Jm for s in scenarios]),
         Jl=np.array([s.params.Jl for s in scenarios]),
-        u=u,
-        d=d,
-        noise=noise_arr,
-        actuator=fault_arrays(
-            [list(s.faults) for s in scenarios], t, np.array([s.voltage_limit for s in scenarios])
-        ),
+        u=None,
+        d=None,
+        noise=None,
+        actuator=None,
+        signals=ScenarioSignals(scenarios, T, s0.dt, q, mats.C.shape[0]),
         controller_on=np.array([s.controller.enabled for s in scenarios]),
         derivative=np.array([s.controller.derivative for s in scenarios]),
         tau=np.array([s.controller.derivative_tau for s in scenarios]),
