@@ -72,3 +72,69 @@ def noise_signal(std: np.ndarray, T: int, rng: np.random.Generator) -> np.ndarra
     if not np.any(std):
         return None
     return rng.standard_normal((T, std.shape[0])) * std
+
+
+class DisturbanceStream:
+    """d(t) in consecutive windows of steps, equal to :func:`disturbance_signal` on the
+    whole grid (the same draws from the same generator, in the same order).
+
+    Parameters
+    ----------
+    spec
+        The disturbance.
+    dt
+        Step [s]; with ``steps == 1`` the hold is one step, as in :func:`disturbance_signal`.
+    steps
+        Number of steps of the run.
+    rng
+        The disturbance generator of the scenario (:func:`streams`).
+    q
+        Number of disturbance channels.
+    """
+
+    def __init__(
+        self, spec: DisturbanceSpec, dt: float, steps: int, rng: np.random.Generator, q: int = 1
+    ) -> None:
+        self.q = q
+        self.zero = spec.type == "none" or spec.std == 0.0
+        step = dt if steps > 1 else spec.period
+        self.hold = max(1, int(round(spec.period / step)))
+        self.std = spec.std
+        self.rng = rng
+        self._blocks = np.empty((0, q))  # drawn blocks not yet fully used
+        self._first = 0  # index of the first block in _blocks
+        self._next = 0  # next step to produce
+
+    def window(self, k0: int, k1: int) -> np.ndarray:
+        """d for steps ``k0 .. k1 - 1`` (T_window, q); windows must follow each other."""
+        if k0 != self._next:
+            raise ValueError(f"disturbance windows must be consecutive (at {self._next}, not {k0})")
+        self._next = k1
+        if self.zero:
+            return np.zeros((k1 - k0, self.q))
+        b0, b1 = k0 // self.hold, -(-k1 // self.hold)
+        have = self._first + self._blocks.shape[0]
+        if b1 > have:
+            new = self.std * self.rng.standard_normal((b1 - have, self.q))
+            self._blocks = np.concatenate([self._blocks, new])
+        blocks = self._blocks[b0 - self._first : b1 - self._first]
+        out = np.repeat(blocks, self.hold, axis=0)[k0 - b0 * self.hold : k1 - b0 * self.hold]
+        keep = (k1 - 1) // self.hold  # the block holding the last step may continue
+        self._blocks = self._blocks[keep - self._first :]
+        self._first = keep
+        return out
+
+
+class NoiseStream:
+    """Measurement noise in consecutive windows, equal to :func:`noise_signal` on the whole
+    run (rows drawn in order from the same generator); ``None`` windows when all-zero."""
+
+    def __init__(self, std: np.ndarray, rng: np.random.Generator) -> None:
+        self.std = np.asarray(std, dtype=float)
+        self.rng = rng
+        self.zero = not np.any(self.std)
+
+    def window(self, k0: int, k1: int) -> np.ndarray | None:
+        if self.zero:
+            return None
+        return self.rng.standard_normal((k1 - k0, self.std.shape[0])) * self.std

@@ -42,24 +42,76 @@ _QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
 
 
 @dataclass
+class SignalChunk:
+    """The exogenous signals of a batch over steps ``k0 .. k1 - 1`` (K = k1 - k0)."""
+
+    u: np.ndarray  # (B, K) nominal input
+    d: np.ndarray  # (B, K, q) disturbance
+    noise: np.ndarray | None  # (B, K, m) or None
+    actuator: ActuatorArrays  # (B, K) arrays
+
+
+class SignalSource:
+    """Exogenous signals produced window by window (consecutive windows, in order), so a
+    long run never holds (B, T) arrays. ``steps`` is the run's length T."""
+
+    steps: int
+
+    def chunk(self, k0: int, k1: int) -> SignalChunk:
+        raise NotImplementedError
+
+
+class ArraySignals(SignalSource):
+    """A :class:`SignalSource` over precomputed (B, T, ...) arrays."""
+
+    def __init__(
+        self, u: np.ndarray, d: np.ndarray, noise: np.ndarray | None, actuator: ActuatorArrays
+    ) -> None:
+        self.u, self.d, self.noise, self.actuator = u, d, noise, actuator
+        self.steps = u.shape[1]
+
+    def chunk(self, k0: int, k1: int) -> SignalChunk:
+        a = self.actuator
+        act = ActuatorArrays(a.gain[:, k0:k1], a.add[:, k0:k1], a.stuck[:, k0:k1],
+                             a.stuck_value[:, k0:k1], a.limit)  # fmt: skip
+        noise = None if self.noise is None else self.noise[:, k0:k1]
+        return SignalChunk(self.u[:, k0:k1], self.d[:, k0:k1], noise, act)
+
+
+@dataclass
 class BatchInputs:
-    """Everything the engine needs for a batch of B scenarios, as plain arrays."""
+    """Everything the engine needs for a batch of B scenarios, as plain arrays.
+
+    The exogenous signals come either as whole-run arrays (``u``, ``d``, ``noise``,
+    ``actuator``) or, for long runs, from ``signals`` window by window (then the arrays
+    may be None); :func:`ftc.runner.prepare` gives a ``signals`` source.
+    """
 
     plant: BatchPlant
     mats: LoopMatrices
     R: np.ndarray  # (n, q) disturbance distribution, shared
     Jm: np.ndarray  # (B,) plant rotor inertias (for the disturbance torques)
     Jl: np.ndarray  # (B,)
-    u: np.ndarray  # (B, T) nominal input
-    d: np.ndarray  # (B, T, q) disturbance
+    u: np.ndarray | None  # (B, T) nominal input
+    d: np.ndarray | None  # (B, T, q) disturbance
     noise: np.ndarray | None  # (B, T, m) or None
-    actuator: ActuatorArrays
+    actuator: ActuatorArrays | None
     controller_on: np.ndarray  # (B,) bool
     derivative: np.ndarray  # (B,) of "model" | "ideal" | "filtered"
     tau: np.ndarray  # (B,) derivative filter time constant
     dt: float
     window_start: np.ndarray  # (B,)
     x0: np.ndarray = field(default_factory=lambda: np.zeros((1, 4)))
+    signals: SignalSource | None = None
+
+    def source(self) -> SignalSource:
+        if self.signals is not None:
+            return self.signals
+        return ArraySignals(self.u, self.d, self.noise, self.actuator)
+
+
+#: Steps per signal window: bounds the memory of the signals at B x CHUNK, whatever T.
+CHUNK = 1000
 
 
 @dataclass
@@ -86,7 +138,8 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
       (time constant ``tau``), ``gain = 0``.
     """
     mats, dt = inp.mats, inp.dt
-    B, T = inp.u.shape
+    src = inp.source()
+    B, T = inp.Jm.shape[0], src.steps
     C = mats.C
     m, n = C.shape
     p = mats.B_all.shape[-1]
@@ -113,8 +166,8 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
     any_special = bool(use_ideal.any() or use_filtered.any())
     R = inp.R
     R_pos = dt * R[[0, 2]]  # position rows of R d, realised as per-step increments
+    J = np.stack([inp.Jm, inp.Jl], axis=-1)[:, None, :]  # (B, 1, 2)
     bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
-    t_grid = np.arange(T) * dt
     eye_p = np.eye(p)
     mu = np.empty((B, 2))
     acc = MetricAccumulator(B, C, inp.window_start, dt)
@@ -122,10 +175,19 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
 
     # diverging runs produce inf/NaN for one step before they are frozen; that is expected
     err_state = np.seterr(over="ignore", invalid="ignore")
+    k0 = k1 = 0
     for k in range(T):
-        t = t_grid[k]
+        if k == k1:  # the next window of the exogenous signals
+            k0, k1 = k, min(k + CHUNK, T)
+            ch = src.chunk(k0, k1)
+            t_grid = np.arange(k0, k1) * dt
+            # the disturbance's torques and position increments, every step of the window
+            qfrc_w = disturbance_qfrc(R, ch.d, J[..., 0], J[..., 1])
+            inc_w = ch.d @ R_pos.T
+        j = k - k0
+        t = t_grid[j]
         x = state[:, _XI]
-        y = x @ C.T if inp.noise is None else x @ C.T + inp.noise[:, k]
+        y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
         theta_l = y[:, 2]
         xi = np.sinc(theta_l / np.pi)
         mu[:, 0] = (np.clip(xi, mats.lo, mats.hi) - mats.lo) / (mats.hi - mats.lo)
@@ -138,7 +200,7 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         # fault estimate, the exact sum of (7) over the last step (see docs/closed_loop.md)
         fhat = w[:, 2 * n :] + (matvec(gphi_prev, ey) if gphi_prev is not None else 0.0)
         eyr = xr @ C.T - y
-        u = inp.u[:, k]
+        u = ch.u[:, j]
 
         # x_r' is the first RK4 stage of the reference block
         c_ref = bl.Bm[:, :, 0] * u[:, None]
@@ -147,9 +209,9 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         rhs = (xr_dot - matvec(bl.A, xhat) - matvec(bl.Bm, fhat + u[:, None])) @ C.T
         gain = CB
         if any_special:
-            a, b_add = inp.actuator.gain[:, k], inp.actuator.add[:, k]
+            a, b_add = ch.actuator.gain[:, j], ch.actuator.add[:, j]
             ideal = xr_dot - matvec(bl.A, x) - bl.Bm[:, :, 0] * (a * u + b_add)[:, None]
-            ideal -= inp.d[:, k] @ R.T
+            ideal -= ch.d[:, j] @ R.T
             rhs = np.where(use_ideal[:, None], ideal @ C.T, rhs)
             gain = np.where(use_ideal[:, None, None], CB * a[:, None, None], gain)
             if eyr_prev is not None:
@@ -160,26 +222,25 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
         v = solve_p(eye_p + KD @ gain, matvec(bl.K, np.concatenate([eyr, xI, fhat, rhs], axis=1)))
         u_f = u + on * v[:, 0]
 
-        stuck_now = inp.actuator.stuck[:, k]
+        stuck_now = ch.actuator.stuck[:, j]
         if stuck_now.any() or was_stuck.any():
             onset = stuck_now & ~was_stuck
-            sv = inp.actuator.stuck_value[:, k]
+            sv = ch.actuator.stuck_value[:, j]
             held = np.where(onset, np.where(np.isnan(sv), u_f, sv), held)
             was_stuck = stuck_now
-        u_act = inp.actuator.apply(k, np.where(alive, u_f, 0.0), held)
+        u_act = ch.actuator.apply(j, np.where(alive, u_f, 0.0), held)
 
         if record:
             rows[:, k] = np.concatenate(
                 [np.full((B, 1), t), x, xr, xhat,
-                 np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], inp.d[:, k, 0], xi], axis=1),
+                 np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
                  mu, (np.abs(theta_l) <= np.pi / 2)[:, None]],
                 axis=1,
             )  # fmt: skip
         acc.add(t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l)
 
-        d_k = inp.d[:, k]
-        new_state = inp.plant.step(state, u_act, disturbance_qfrc(R, d_k, inp.Jm, inp.Jl))
-        new_state[:, _QPOS] += d_k @ R_pos.T
+        new_state = inp.plant.step(state, u_act, qfrc_w[:, j])
+        new_state[:, _QPOS] += inc_w[:, j]
 
         # [x_r; z; q] over the step with y, u, u_f held and fhat = q + Gamma Phi e_y(z):
         # z' = N z + G u_f + L y + F fhat, q' = sigma Gamma Phi e_y(z)

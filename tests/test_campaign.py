@@ -394,3 +394,56 @@ def test_metric_columns_nan_for_missing() -> None:
     s = sensitivity(x, y)
     assert s["a"]["slope"] == pytest.approx(2.0) and s["a"]["pearson"] == pytest.approx(1.0)
     assert s["b"]["pearson"] is None and s["a"]["n"] == 4
+
+
+# --------------------------------------------------------------------------------------
+# The engine's signal windows (what keeps long, large batches flat in memory)
+# --------------------------------------------------------------------------------------
+
+
+def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
+    """runner.prepare streams u, d, noise and the actuator model in windows of
+    ftc.simulate.CHUNK steps; the run equals one on whole-run arrays exactly."""
+    from dataclasses import replace
+
+    from ftc.faults import fault_arrays
+    from ftc.runner import prepare
+    from ftc.scenario import parse_scenario
+    from ftc.signals import disturbance_signal, noise_signal, streams
+    from ftc.simulate import CHUNK, run_batch
+
+    base = {"duration": 2.5, "metrics": {"window_start": 0.5}}
+    scen = [
+        parse_scenario({**base, "name": "a", "noise": {"std": [1e-3, 0, 2e-3, 0]},
+                        "disturbance": {"period": 0.007}, "actuator": {"voltage_limit": 0.15},
+                        "fault": [{"type": "step", "start": 0.5, "value": 0.02}]}),
+        parse_scenario({**base, "name": "b", "seed": 4, "controller": {"derivative": "ideal"},
+                        "fault": [{"type": "loss", "start": 0.3, "rho": 0.5},
+                                  {"type": "stuck", "start": 0.9, "end": 1.2}]}),
+        parse_scenario({**base, "name": "c", "seed": 5, "controller": {"gains": "paper"},
+                        "fault": [{"type": "stuck", "start": 0.5, "value": 5.0}]}),
+    ]  # fmt: skip
+    inp, _, _ = prepare(scen)
+    T = scen[0].steps
+    assert T > 2 * CHUNK and inp.signals is not None and inp.u is None
+    t = np.arange(T) * 1e-3
+    d, nz = [], []
+    for s in scen:
+        d_rng, n_rng = streams(s.seed)
+        d.append(disturbance_signal(s.disturbance, t, d_rng, 1))
+        n = noise_signal(np.asarray(s.noise_std), T, n_rng)
+        nz.append(np.zeros((T, 4)) if n is None else n)
+    whole = replace(
+        inp, signals=None, u=np.stack([s.input.evaluate(t) for s in scen]), d=np.stack(d),
+        noise=np.stack(nz), actuator=fault_arrays([list(s.faults) for s in scen], t,
+                                                  np.array([s.voltage_limit for s in scen])),
+    )  # fmt: skip
+    a = run_batch(inp, record=True)
+    inp2, _, _ = prepare(scen)
+    b = run_batch(replace(whole, plant=inp2.plant), record=True)
+    assert np.isnan(a.diverged_at[:2]).all() and a.diverged_at[2] > 0.5
+    for ma, mb in zip(a.metrics, b.metrics, strict=True):
+        assert ma.keys() == mb.keys()
+        assert all(ma[k] == mb[k] or (math.isnan(ma[k]) and math.isnan(mb[k])) for k in ma)
+    for k in a.trajectory:
+        np.testing.assert_array_equal(a.trajectory[k], b.trajectory[k])
