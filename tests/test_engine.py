@@ -14,6 +14,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ftc import FTCError
+from ftc.faults import FaultSpec, fault_arrays
 from ftc.gains import paper_gains, save_gains
 from ftc.params import Params
 from ftc.runner import run_scenarios
@@ -114,26 +115,22 @@ def test_disturbance_realisation_matches_equation_6():
 
 
 def test_paper_fault_signal():
-    r = traj_of(
-        scenario(
-            controller={"enabled": False},
-            fault=[{"type": "paper"}],
-            duration=50.0,
-            disturbance={"type": "none"},
-        )
-    )
-    tr = r.trajectory
-    t, f = tr["t"], tr["f"]
+    """The fault of section 4.2, evaluated on the engine's time grid, against its formula."""
+    t = np.arange(50000) * 1e-3
+    act = fault_arrays([[FaultSpec("paper")]], t, np.array([np.inf]))
+    f = act.add[0]
     for tq, expect in (
         (5.0, 0.0),
+        (10.0, 1e-2 * (-0.05 * 10 + 1.5)),
         (15.0, 1e-2 * (-0.05 * 15 + 1.5)),
         (25.0, 0.0),
         (35.0, 1e-2 * (2 + math.sin(3.5))),
         (47.0, 0.0),
     ):
         k = int(round(tq / 1e-3))
-        assert t[k] == pytest.approx(tq)
         assert f[k] == pytest.approx(expect, abs=1e-15)
+    assert np.all(act.gain == 1.0) and not act.stuck.any()
+    assert np.max(f) == pytest.approx(1e-2 * (2 + math.sin(3.0)))  # the peak, 2.1e-2
 
 
 def test_same_seed_same_result_bit_for_bit():
