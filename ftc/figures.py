@@ -39,7 +39,7 @@ def paper_figures(trajs: dict[str, dict[str, np.ndarray]], out: Path) -> list[Pa
     if FTC in trajs:
         c = trajs[FTC]
         fig, ax = plt.subplots(figsize=(8, 3.8))
-        ax.plot(c["t"], c["f"], "k", lw=2, label="f(t)")
+        ax.plot(c["t"], c["f"], "k", lw=1.3, label="f(t)", zorder=5)
         ax.plot(c["t"], c["fhat"], "C0", label=r"$\hat f$ (certified design)")
         for name, style in ((PRINTED, "C3--"), (CORRECTED, "C2:")):
             if name in trajs:
