@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import resource
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -79,6 +80,7 @@ class BatchResult:
     wall_s: float
     pid: int
     steps: int
+    rss_mb: float = 0.0  # peak resident memory of the process that ran it, so far
 
 
 def _row(
@@ -150,7 +152,8 @@ def run_task(task: BatchTask) -> BatchResult:
                 where = f" at {tb[-1].filename}:{tb[-1].lineno}" if tb else ""
                 rows.append(_row(info, s, {}, math.nan, task.batch, error=msg + where))
     steps = sum(s.steps for s in scen)
-    return BatchResult(task.batch, rows, time.perf_counter() - t0, os.getpid(), steps)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    return BatchResult(task.batch, rows, time.perf_counter() - t0, os.getpid(), steps, rss)
 
 
 # --------------------------------------------------------------------------------------

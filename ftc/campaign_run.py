@@ -126,6 +126,12 @@ class CampaignOutcome:
     ran_batches: int
     skipped_units: int
     wall_s: float
+    #: Wall time [s] of each phase: gains (resolve/design), simulate (the batches),
+    #: summary (table, summary, plots), record (worst cases re-run and recorded).
+    phases: dict[str, float] = field(default_factory=dict)
+    #: Scenario-steps simulated in this call, and the largest worker's peak memory [MiB].
+    steps: int = 0
+    worker_rss_mb: float = 0.0
 
 
 def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
@@ -196,8 +202,11 @@ def run_campaign(
     from ftc.campaign_summary import build_summary, plot_sensitivity, record_cases, write_summary
 
     t0 = time.perf_counter()
+    phases: dict[str, float] = {}
+    steps, rss = 0, 0.0
     stream = stream or sys.stdout
     gains = resolve_gain_sets(camp)
+    phases["gains"] = time.perf_counter() - t0
     fp = camp.fingerprint([gains_digest(g) for g in gains])
     out = Path(out)
     ran = 0
@@ -214,6 +223,7 @@ def run_campaign(
             print(
                 f"campaign: resuming, {already} of {camp.n_units} runs already stored", file=stream
             )
+        t_sim = time.perf_counter()
         if todo:
             ex = executor or make_executor(workers, scheduler)
             print(
@@ -232,9 +242,13 @@ def run_campaign(
                 for res in ex.run(tasks()):
                     new = store.append(res.rows)
                     ran += 1
+                    steps += res.steps
+                    rss = max(rss, res.rss_mb)
                     progress.update(res, new)
                     if on_batch is not None:
                         on_batch(res)
+        phases["simulate"] = time.perf_counter() - t_sim
+        t_sum = time.perf_counter()
         missing = camp.n_units - len(store.done & set(range(camp.n_units)))
         if missing:
             raise FTCError(f"{missing} runs are missing after the campaign (--resume retries)")
@@ -244,8 +258,12 @@ def run_campaign(
     summary["files"] = {"results": "results.jsonl", "table": "results.parquet"}
     if plots:
         summary["plots"] = [f"plots/{f}" for f in plot_sensitivity(camp, cols, out / "plots")]
+    phases["summary"] = time.perf_counter() - t_sum
+    t_rec = time.perf_counter()
     summary["recorded"] = record_cases(camp, summary, out) if recordings else []
+    phases["record"] = time.perf_counter() - t_rec
     summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
+    summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
     summary["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     write_summary(out / "summary.json", summary)
-    return CampaignOutcome(out, summary, ran, already, time.perf_counter() - t0)
+    return CampaignOutcome(out, summary, ran, already, time.perf_counter() - t0, phases, steps, rss)

@@ -10,13 +10,16 @@ One call runs a batch of scenarios together. Each control step (= one physics st
 3. control law (8) with the D term's algebraic loop solved exactly (see
    :func:`control_law`), or ``u_f = u`` with the controller off;
 4. the actuator model (faults, saturation), the disturbance split of
-   :mod:`ftc.disturbance`, one MuJoCo step for the whole batch (``mujoco.rollout``);
+   :mod:`ftc.disturbance`, one MuJoCo step for the whole batch (:class:`PlantStepper`:
+   ``mujoco.batch`` on one model with per-scenario parameter fields);
 5. one RK4 step of the reference model (5) and of the observer (7) with y, u and u_f
    held, the fault estimate coupled inside the step (``q = fhat - Gamma Phi e_y``), and
    the integral state ``x_I += dt H_int e_yr``.
 
-Metrics accumulate online (:mod:`ftc.metrics`), so memory does not grow with the run
-unless the full trajectory is requested.
+Metrics accumulate online (:mod:`ftc.metrics`) and the exogenous signals (input,
+disturbance, noise, actuator model) arrive in windows of :data:`CHUNK` steps
+(:class:`SignalSource`), so memory does not grow with the run unless the full trajectory
+is requested.
 """
 
 from __future__ import annotations

@@ -113,5 +113,8 @@ def run(args: argparse.Namespace) -> int:
         if worst:
             cases = ", ".join(f"s{w['sample']}={_fmt(w['value'])}" for w in worst)
             print(f"worst {metric} [{label}]: {cases}")
-    print(f"\nsummary {out / 'summary.json'}, table {out / 'results.parquet'}")
+    sim = res.phases.get("simulate", 0.0)
+    rate = f", {res.steps / sim:.3g} scenario-steps/s" if res.steps and sim > 0 else ""
+    print(f"\nwall time {res.wall_s:.1f} s (simulation {sim:.1f} s{rate})")
+    print(f"summary {out / 'summary.json'}, table {out / 'results.parquet'}")
     return 0 if s["passed"] else 1

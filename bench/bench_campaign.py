@@ -1,0 +1,196 @@
+"""Benchmark: robustness campaigns (issue 6), three ratios measured in one run on this machine.
+
+(a) Throughput. A campaign with every feature of the closed loop on (reference model,
+    observer, PID-FTTC with the D term, the paper's fault, Gaussian disturbance,
+    measurement noise, a voltage limit, online metrics; recording off): 256 runs (the
+    shipped robustness campaign's 128 samples x 2 gains sets, +-20 % on every parameter)
+    of ``--duration-a`` seconds at 1 ms on ``--workers`` processes. Its throughput in
+    scenario-steps per second (simulation phase, wall clock: pool start-up, task transfer
+    and result writing included) is compared with MuJoCo's own ``rollout`` of the same
+    compiled plants with precomputed controls (the nominal input plus the fault as ctrl,
+    the disturbance torques as qfrc_applied), ``nstep`` = the whole run, the same RK4
+    integrator and the same cores (``Rollout(nthread=workers)``). Target: ratio >= 0.5.
+(b) The shipped campaign ``validation/campaigns/robustness.toml`` (256 runs of 60 s at
+    1 ms) end to end through the ``ftc campaign`` command (a subprocess: start-up, the
+    gains design, the simulation, table, summary, plots and the worst cases re-run with
+    recordings). Target: under 5 minutes. ``--b-samples N`` runs N samples instead and
+    extrapolates the simulation phase linearly (said so in the output).
+(c) Memory: peak resident memory of the client and of the largest worker process for a
+    campaign of N runs and one of 4N runs (10 s each, batches of 32), each in a fresh
+    process. Flat means the 4N numbers equal the N numbers up to noise.
+
+Run: ``/work/venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20]
+[--b-samples 128] [--skip-b] [--memory-n 64]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from ftc import ROOT
+from ftc.campaign import Campaign, parse_campaign
+from ftc.campaign_run import run_campaign
+from ftc.faults import fault_arrays
+from ftc.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
+from ftc.signals import DisturbanceStream, streams
+from ftc.ts import PAPER_R
+
+ROBUSTNESS = ROOT / "validation" / "campaigns" / "robustness.toml"
+FTC = Path(sys.executable).with_name("ftc")
+
+
+def campaign(duration: float, samples: int, batch: int, features: bool) -> Campaign:
+    """The shipped robustness campaign, shortened, optionally with noise and saturation."""
+    data = tomllib.loads(ROBUSTNESS.read_text())
+    data.update(samples=samples, batch_size=batch, name=f"bench_{samples}x{duration:g}s")
+    override = {"duration": duration, "metrics": {"window_start": min(10.0, duration / 3)}}
+    if features:
+        override |= {"noise": {"std": 1e-4}, "actuator": {"voltage_limit": 5.0}}
+    data["override"] = override
+    return parse_campaign(data, str(ROBUSTNESS))
+
+
+def rollout_baseline(camp: Campaign, nthread: int) -> tuple[float, int]:
+    """Wall time of MuJoCo's rollout of the campaign's plants over the whole run with
+    precomputed controls, and the number of scenario-steps."""
+    scen = [camp.scenario(u) for u in range(camp.n_units)]
+    T, dt = scen[0].steps, scen[0].dt
+    t = np.arange(T) * dt
+    models = [load_model(s.params, PlantSettings(s.integrator, s.dt)) for s in scen]
+    ctrl = np.zeros((len(scen), T, 3))
+    act = fault_arrays([list(s.faults) for s in scen], t, np.full(len(scen), np.inf))
+    R = PAPER_R[:, 0]
+    for b, s in enumerate(scen):
+        d = DisturbanceStream(s.disturbance, dt, T, streams(s.seed)[0]).window(0, T)[:, 0]
+        ctrl[b, :, 0] = s.input.evaluate(t) + act.add[b]
+        ctrl[b, :, 1] = R[1] * d * s.params.Jm
+        ctrl[b, :, 2] = R[3] * d * s.params.Jl
+    x0 = fullphysics_from_x(np.zeros((len(scen), 4)))
+    datas = [mujoco.MjData(models[0]) for _ in range(nthread)]
+    out = np.empty((len(scen), T, x0.shape[1]))
+    with mj_rollout.Rollout(nthread=nthread) as r:
+        t0 = time.perf_counter()
+        r.rollout(models, datas, x0, ctrl, control_spec=CONTROL_SPEC, nstep=T, state=out)
+        wall = time.perf_counter() - t0
+    assert np.isfinite(out).all()
+    return wall, len(scen) * T
+
+
+def part_a(args: argparse.Namespace, tmp: Path) -> None:
+    camp = campaign(args.duration_a, 128, args.batch_a, features=True)
+    print(f"(a) closed loop: {camp.n_units} runs x {args.duration_a:g} s, all features on, "
+          f"batches of {camp.batch_size}, {args.workers} worker processes")  # fmt: skip
+    res = run_campaign(camp, tmp / "a", workers=args.workers, recordings=False, plots=False,
+                       stream=open(os.devnull, "w"))  # fmt: skip
+    sim = res.phases["simulate"]
+    cl = res.steps / sim
+    print(f"    simulation phase {sim:.1f} s: {cl:,.0f} scenario-steps/s "
+          f"({sim / res.steps * 1e6 * args.workers:.2f} us per scenario-step per core)")
+    wall, steps = rollout_baseline(camp, args.workers)
+    base = steps / wall
+    print(f"    MuJoCo rollout, same plants, precomputed controls, nstep = {steps // camp.n_units}, "
+          f"Rollout(nthread={args.workers}): {wall:.1f} s: {base:,.0f} scenario-steps/s")  # fmt: skip
+    ratio = cl / base
+    print(f"    ratio closed loop / rollout = {ratio:.2f} (target >= 0.5: "
+          f"{'met' if ratio >= 0.5 else 'NOT met'})")
+
+
+def part_b(args: argparse.Namespace, tmp: Path) -> None:
+    if args.b_samples == 128:
+        path, note = ROBUSTNESS, ""
+    else:
+        path = tmp / "robustness_part.toml"
+        text = ROBUSTNESS.read_text().replace("samples = 128", f"samples = {args.b_samples}")
+        text = text.replace('base = "../paper/', f'base = "{ROOT}/validation/paper/')
+        path.write_text(text)
+        note = f" (measured {args.b_samples} samples; the simulation phase extrapolated)"
+    out = tmp / "b"
+    cmd = [str(FTC), "campaign", str(path), "--out", str(out), "--workers", str(args.workers)]
+    print(f"(b) {' '.join(cmd[1:3])}: 256 runs x 60 s at 1 ms, end to end{note}")
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if p.returncode not in (0, 1):
+        print(p.stdout, p.stderr)
+        raise SystemExit("(b) failed")
+    s = json.loads((out / "summary.json").read_text())
+    ph = s["phases_s"]
+    if args.b_samples != 128:
+        scale = 128 / args.b_samples
+        wall = wall + ph["simulate"] * (scale - 1)
+        ph = {**ph, "simulate": ph["simulate"] * scale}
+    print(f"    wall time {wall:.1f} s = {wall / 60:.2f} min (target < 5 min: "
+          f"{'met' if wall < 300 else 'NOT met'}); phases: "
+          + ", ".join(f"{k} {v:.1f} s" for k, v in ph.items()))
+    for label, pr in s["pass_rate"].items():
+        print(f"    {label}: {pr['passed']}/{pr['runs']} passed, {pr['diverged']} diverged")
+
+
+MEMORY_SNIPPET = """
+import json, resource, sys, os
+sys.path.insert(0, {bench!r})
+from bench_campaign import campaign
+from ftc.campaign_run import run_campaign
+camp = campaign(10.0, {samples}, 32, features=True)
+res = run_campaign(camp, {out!r}, workers={workers}, recordings=False, plots=False,
+                   stream=open(os.devnull, "w"))
+print(json.dumps({{"units": camp.n_units, "client_mb":
+    resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "worker_mb": res.worker_rss_mb,
+    "simulate_s": res.phases["simulate"]}}))
+"""
+
+
+def part_c(args: argparse.Namespace, tmp: Path) -> None:
+    n = args.memory_n
+    print(f"(c) peak memory, {n} vs {4 * n} runs of 10 s (batches of 32), each in a fresh process")
+    got = []
+    for samples in (n // 2, 2 * n):
+        code = MEMORY_SNIPPET.format(bench=str(Path(__file__).parent), samples=samples,
+                                     out=str(tmp / f"c{samples}"), workers=args.workers)  # fmt: skip
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        if p.returncode:
+            print(p.stderr)
+            raise SystemExit("(c) failed")
+        r = json.loads(p.stdout.strip().splitlines()[-1])
+        got.append(r)
+        print(f"    {r['units']:5d} runs: client {r['client_mb']:.0f} MiB, largest worker "
+              f"{r['worker_mb']:.0f} MiB ({r['simulate_s']:.1f} s)")
+    a, b = got
+    print(f"    {4 * n} / {n} runs: client x{b['client_mb'] / a['client_mb']:.2f}, "
+          f"worker x{b['worker_mb'] / a['worker_mb']:.2f} (flat: about x1.00)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--duration-a", type=float, default=20.0)
+    ap.add_argument("--batch-a", type=int, default=128)
+    ap.add_argument("--b-samples", type=int, default=128)
+    ap.add_argument("--skip-b", action="store_true")
+    ap.add_argument("--memory-n", type=int, default=64)
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start; "
+          f"mujoco {mujoco.__version__}, numpy {np.__version__}")  # fmt: skip
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        part_a(args, tmp)
+        if not args.skip_b:
+            part_b(args, tmp)
+        part_c(args, tmp)
+    print(f"load average {os.getloadavg()[0]:.2f} at the end (other processes share the cores)")
+
+
+if __name__ == "__main__":
+    main()
