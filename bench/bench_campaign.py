@@ -13,14 +13,13 @@
 (b) The shipped campaign ``validation/campaigns/robustness.toml`` (256 runs of 60 s at
     1 ms) end to end through the ``ftc campaign`` command (a subprocess: start-up, the
     gains design, the simulation, table, summary, plots and the worst cases re-run with
-    recordings). Target: under 5 minutes. ``--b-samples N`` runs N samples instead and
-    extrapolates the simulation phase linearly (said so in the output).
+    recordings). Target: under 5 minutes.
 (c) Memory: peak resident memory of the client and of the largest worker process for a
     campaign of N runs and one of 4N runs (10 s each, batches of 32), each in a fresh
     process. Flat means the 4N numbers equal the N numbers up to noise.
 
 Run: ``/work/venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20]
-[--b-samples 128] [--skip-b] [--memory-n 64]``.
+[--skip-b] [--memory-n 64]``.
 """
 
 from __future__ import annotations
@@ -90,35 +89,42 @@ def rollout_baseline(camp: Campaign, nthread: int) -> tuple[float, int]:
 
 def part_a(args: argparse.Namespace, tmp: Path) -> None:
     camp = campaign(args.duration_a, 128, args.batch_a, features=True)
-    print(f"(a) closed loop: {camp.n_units} runs x {args.duration_a:g} s, all features on, "
-          f"batches of {camp.batch_size}, {args.workers} worker processes")  # fmt: skip
-    res = run_campaign(camp, tmp / "a", workers=args.workers, recordings=False, plots=False,
-                       stream=open(os.devnull, "w"))  # fmt: skip
+    print(
+        f"(a) closed loop: {camp.n_units} runs x {args.duration_a:g} s, all features on, "
+        f"batches of {camp.batch_size}, {args.workers} worker processes"
+    )
+    res = run_campaign(
+        camp,
+        tmp / "a",
+        workers=args.workers,
+        recordings=False,
+        plots=False,
+        stream=open(os.devnull, "w"),
+    )
     sim = res.phases["simulate"]
     cl = res.steps / sim
-    print(f"    simulation phase {sim:.1f} s: {cl:,.0f} scenario-steps/s "
-          f"({sim / res.steps * 1e6 * args.workers:.2f} us per scenario-step per core)")
+    print(
+        f"    simulation phase {sim:.1f} s: {cl:,.0f} scenario-steps/s "
+        f"({sim / res.steps * 1e6 * args.workers:.2f} us per scenario-step per core)"
+    )
     wall, steps = rollout_baseline(camp, args.workers)
     base = steps / wall
-    print(f"    MuJoCo rollout, same plants, precomputed controls, nstep = {steps // camp.n_units}, "
-          f"Rollout(nthread={args.workers}): {wall:.1f} s: {base:,.0f} scenario-steps/s")  # fmt: skip
+    nstep = steps // camp.n_units
+    print(
+        f"    MuJoCo rollout, same plants, precomputed controls, nstep = {nstep}, "
+        f"Rollout(nthread={args.workers}): {wall:.1f} s: {base:,.0f} scenario-steps/s"
+    )
     ratio = cl / base
-    print(f"    ratio closed loop / rollout = {ratio:.2f} (target >= 0.5: "
-          f"{'met' if ratio >= 0.5 else 'NOT met'})")
+    print(
+        f"    ratio closed loop / rollout = {ratio:.2f} (target >= 0.5: "
+        f"{'met' if ratio >= 0.5 else 'NOT met'})"
+    )
 
 
 def part_b(args: argparse.Namespace, tmp: Path) -> None:
-    if args.b_samples == 128:
-        path, note = ROBUSTNESS, ""
-    else:
-        path = tmp / "robustness_part.toml"
-        text = ROBUSTNESS.read_text().replace("samples = 128", f"samples = {args.b_samples}")
-        text = text.replace('base = "../paper/', f'base = "{ROOT}/validation/paper/')
-        path.write_text(text)
-        note = f" (measured {args.b_samples} samples; the simulation phase extrapolated)"
     out = tmp / "b"
-    cmd = [str(FTC), "campaign", str(path), "--out", str(out), "--workers", str(args.workers)]
-    print(f"(b) {' '.join(cmd[1:3])}: 256 runs x 60 s at 1 ms, end to end{note}")
+    cmd = [str(FTC), "campaign", str(ROBUSTNESS), "--out", str(out), "--workers", str(args.workers)]
+    print(f"(b) ftc campaign {ROBUSTNESS.relative_to(ROOT)} (256 runs x 60 s at 1 ms), end to end")
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -126,14 +132,11 @@ def part_b(args: argparse.Namespace, tmp: Path) -> None:
         print(p.stdout, p.stderr)
         raise SystemExit("(b) failed")
     s = json.loads((out / "summary.json").read_text())
-    ph = s["phases_s"]
-    if args.b_samples != 128:
-        scale = 128 / args.b_samples
-        wall = wall + ph["simulate"] * (scale - 1)
-        ph = {**ph, "simulate": ph["simulate"] * scale}
-    print(f"    wall time {wall:.1f} s = {wall / 60:.2f} min (target < 5 min: "
-          f"{'met' if wall < 300 else 'NOT met'}); phases: "
-          + ", ".join(f"{k} {v:.1f} s" for k, v in ph.items()))
+    phases = ", ".join(f"{k} {v:.1f} s" for k, v in s["phases_s"].items())
+    print(
+        f"    wall time {wall:.1f} s = {wall / 60:.2f} min (target < 5 min: "
+        f"{'met' if wall < 300 else 'NOT met'}); phases: {phases}"
+    )
     for label, pr in s["pass_rate"].items():
         print(f"    {label}: {pr['passed']}/{pr['runs']} passed, {pr['diverged']} diverged")
 
@@ -157,19 +160,27 @@ def part_c(args: argparse.Namespace, tmp: Path) -> None:
     print(f"(c) peak memory, {n} vs {4 * n} runs of 10 s (batches of 32), each in a fresh process")
     got = []
     for samples in (n // 2, 2 * n):
-        code = MEMORY_SNIPPET.format(bench=str(Path(__file__).parent), samples=samples,
-                                     out=str(tmp / f"c{samples}"), workers=args.workers)  # fmt: skip
+        code = MEMORY_SNIPPET.format(
+            bench=str(Path(__file__).parent),
+            samples=samples,
+            out=str(tmp / f"c{samples}"),
+            workers=args.workers,
+        )
         p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         if p.returncode:
             print(p.stderr)
             raise SystemExit("(c) failed")
         r = json.loads(p.stdout.strip().splitlines()[-1])
         got.append(r)
-        print(f"    {r['units']:5d} runs: client {r['client_mb']:.0f} MiB, largest worker "
-              f"{r['worker_mb']:.0f} MiB ({r['simulate_s']:.1f} s)")
+        print(
+            f"    {r['units']:5d} runs: client {r['client_mb']:.0f} MiB, largest worker "
+            f"{r['worker_mb']:.0f} MiB ({r['simulate_s']:.1f} s)"
+        )
     a, b = got
-    print(f"    {4 * n} / {n} runs: client x{b['client_mb'] / a['client_mb']:.2f}, "
-          f"worker x{b['worker_mb'] / a['worker_mb']:.2f} (flat: about x1.00)")
+    print(
+        f"    {4 * n} / {n} runs: client x{b['client_mb'] / a['client_mb']:.2f}, "
+        f"worker x{b['worker_mb'] / a['worker_mb']:.2f} (flat: about x1.00)"
+    )
 
 
 def main() -> None:
@@ -177,12 +188,13 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--duration-a", type=float, default=20.0)
     ap.add_argument("--batch-a", type=int, default=128)
-    ap.add_argument("--b-samples", type=int, default=128)
     ap.add_argument("--skip-b", action="store_true")
     ap.add_argument("--memory-n", type=int, default=64)
     args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start; "
-          f"mujoco {mujoco.__version__}, numpy {np.__version__}")  # fmt: skip
+    print(
+        f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start; "
+        f"mujoco {mujoco.__version__}, numpy {np.__version__}"
+    )
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         part_a(args, tmp)

@@ -469,3 +469,40 @@ def test_plant_stepper_on_one_model_equals_rollout_over_many() -> None:
         a, b = plant.step(a, u, q), stepper.step(b, u, q)
         np.testing.assert_array_equal(a, b)
     assert np.abs(a[:, 1:]).max() > 1e-3  # it moved
+
+
+def test_a_run_gives_the_same_bits_alone_or_in_another_batch(reference) -> None:
+    from ftc.campaign_exec import run_task
+    from ftc.campaign_run import make_task, resolve_gain_sets
+
+    out, rows = reference
+    camp = load_campaign(out.parent / "tiny.toml")
+    gains = resolve_gain_sets(camp)
+    task = make_task(camp, 1, gains)  # units 2, 3 of batch 1, alone and mixed with batch 4
+    other = make_task(camp, 4, gains)
+    for t in ([task], [replace_units(task, [0]), replace_units(task, [1])],
+              [merge(other, task)]):  # fmt: skip
+        for res in (run_task(x) for x in t):
+            for r in res.rows:
+                assert json.loads(dumps(r)) == rows[r["unit"]] | {"batch": r["batch"]}
+
+
+def replace_units(task, keep: list[int]):
+    from dataclasses import replace
+
+    return replace(task, units=tuple(task.units[i] for i in keep),
+                   scenarios=tuple(task.scenarios[i] for i in keep),
+                   gains=tuple(task.gains[i] for i in keep))  # fmt: skip
+
+
+def merge(a, b):
+    from dataclasses import replace
+
+    return replace(a, units=a.units + b.units, scenarios=a.scenarios + b.scenarios,
+                   gains=a.gains + b.gains)  # fmt: skip
+
+
+def dumps(row: dict[str, Any]) -> str:
+    from ftc.campaign_store import dumps_row
+
+    return dumps_row(row)
