@@ -20,6 +20,7 @@ g``) and fixed *batches* of ``batch_size`` consecutive units; see
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -204,7 +205,7 @@ class Campaign:
 
     # -- the plan --------------------------------------------------------------------
 
-    @property
+    @functools.cached_property
     def grid(self) -> list[tuple[float, ...]]:
         """Grid points: the Cartesian product of the grid parameters' values."""
         axes = [p.dist.values for p in self.parameters if p.dist.kind == "grid"]

@@ -173,14 +173,22 @@ class Executor:
     def close(self) -> None:
         """Release the workers (idempotent)."""
 
+    def abort(self) -> None:
+        """Stop at once (an exception or Ctrl-C in the client): batches in flight are lost,
+        the stored ones are kept."""
+        self.close()
+
     def describe(self) -> str:
         return type(self).__name__
 
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 class SerialExecutor(Executor):
@@ -264,6 +272,18 @@ class ProcessExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+    def abort(self) -> None:
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list(getattr(pool, "_processes", {}).values())  # no public handle on them
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:  # our own worker processes, by handle
+            if proc.is_alive():
+                proc.terminate()
+        for proc in procs:
+            proc.join(timeout=5)
 
     def describe(self) -> str:
         return f"{self.slots} worker processes"

@@ -238,15 +238,25 @@ def run_campaign(
                 for j in todo:
                     yield make_task(camp, j, gains)
 
-            with ex:
-                for res in ex.run(tasks()):
-                    new = store.append(res.rows)
-                    ran += 1
-                    steps += res.steps
-                    rss = max(rss, res.rss_mb)
-                    progress.update(res, new)
-                    if on_batch is not None:
-                        on_batch(res)
+            try:
+                with ex:
+                    for res in ex.run(tasks()):
+                        new = store.append(res.rows)
+                        ran += 1
+                        steps += res.steps
+                        rss = max(rss, res.rss_mb)
+                        progress.update(res, new)
+                        if on_batch is not None:
+                            on_batch(res)
+            except (KeyboardInterrupt, FTCError):
+                n = len(store.done & set(range(camp.n_units)))
+                print(
+                    f"\ncampaign: stopped with {n} of {camp.n_units} runs stored in {out}; "
+                    "--resume continues",
+                    file=stream,
+                    flush=True,
+                )
+                raise
         phases["simulate"] = time.perf_counter() - t_sim
         t_sum = time.perf_counter()
         missing = camp.n_units - len(store.done & set(range(camp.n_units)))
