@@ -111,10 +111,12 @@ def _choice(where: str, v: Any, options: tuple[str, ...]) -> str:
 
 
 def _params(where: str, raw: Any, scale: Any) -> Params:
+    names = set(Params.__dataclass_fields__)
+    table = _table(where, raw, names)
     try:
-        p = params_from_mapping(_table(where, raw, set(Params.__dataclass_fields__)))
+        p = params_from_mapping(table)
         if scale is not None:
-            p = p.scaled(_table(f"{where}_scale", scale, set(Params.__dataclass_fields__)))
+            p = p.scaled(_table(f"{where}_scale", scale, names))
         return p
     except FTCError as exc:
         raise FTCError(f"{where}: {exc}") from None
@@ -160,7 +162,10 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
         if not p.is_absolute() and source not in ("scenario", ""):
             p = Path(source).parent / p
         if not p.is_file():
-            raise FTCError(f"controller.gains: gains file not found: {ctrl.gains}")
+            raise FTCError(
+                f"controller.gains={ctrl.gains!r}: not 'design' or 'paper', "
+                "and no gains file of that name"
+            )
         ctrl = replace(ctrl, gains=str(p))
     kw["controller"] = ctrl
 

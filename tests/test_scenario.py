@@ -16,13 +16,11 @@ from ftc.cli import main
 from ftc.gains import paper_gains, save_gains
 from ftc.scenario import load_scenario, parse_scenario
 
-SHIPPED = sorted((ROOT / "validation").rglob("*.toml"))
+SHIPPED = sorted(p for p in (ROOT / "validation").rglob("*.toml") if p.parent.name != "campaigns")
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_shipped_scenarios_load(path):
-    if path.parent.name == "campaigns":
-        pytest.skip("campaign file")
     s = load_scenario(path)
     assert s.duration > 0 and s.steps == round(s.duration / s.dt)
 
@@ -112,6 +110,13 @@ def test_validate_cli_missing_file_and_gains_for_other_c(tmp_path):
     )  # noqa
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "controller.gains" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    ok = _write(tmp_path, "ok.toml", 'name = "ok"\nduration = 1.0\n[metrics]\nwindow_start = 0.5\n')
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftc.cli", "validate", str(ok), "--out", "/proc/forbidden"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "--out" in proc.stderr and "Traceback" not in proc.stderr
     proc = subprocess.run(
         [sys.executable, "-m", "ftc.cli", "validate", "nope.toml"], capture_output=True, text=True
     )  # noqa

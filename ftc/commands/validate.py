@@ -11,7 +11,7 @@ import argparse
 import time
 from pathlib import Path
 
-from ftc import ROOT
+from ftc import ROOT, FTCError
 from ftc.record import write_recording
 from ftc.report import summary_table, write_junit, write_report, write_trajectory
 from ftc.validation_suite import (
@@ -36,10 +36,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-recordings", action="store_true", help="skip the .rrd files")
 
 
+def check_writable(out: Path) -> None:
+    """Fail before any simulation when the output directory cannot be written."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".ftc-write-probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise FTCError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+
+
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     scenarios = collect_scenarios(args.scenarios)
     out: Path = args.out
+    check_writable(out)
     print(f"ftc validate: {len(scenarios)} scenario(s) -> {out}", flush=True)
     results, series, summaries = run_suite(scenarios)
     runs = judge(results)
