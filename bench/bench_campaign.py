@@ -19,7 +19,7 @@
     process. Flat means the 4N numbers equal the N numbers up to noise.
 
 Run: ``/work/venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20]
-[--skip-b] [--memory-n 64]``.
+[--skip-b] [--memory-n 128]``.
 """
 
 from __future__ import annotations
@@ -142,15 +142,16 @@ def part_b(args: argparse.Namespace, tmp: Path) -> None:
 
 
 MEMORY_SNIPPET = """
-import json, resource, sys, os
+import json, sys, os
 sys.path.insert(0, {bench!r})
 from bench_campaign import campaign
+from ftc.campaign_exec import peak_rss_mb
 from ftc.campaign_run import run_campaign
 camp = campaign(10.0, {samples}, 32, features=True)
 res = run_campaign(camp, {out!r}, workers={workers}, recordings=False, plots=False,
                    stream=open(os.devnull, "w"))
-print(json.dumps({{"units": camp.n_units, "client_mb":
-    resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "worker_mb": res.worker_rss_mb,
+print(json.dumps({{"units": camp.n_units, "client_mb": peak_rss_mb(),
+    "worker_mb": res.worker_rss_mb,
     "simulate_s": res.phases["simulate"]}}))
 """
 
@@ -189,7 +190,7 @@ def main() -> None:
     ap.add_argument("--duration-a", type=float, default=20.0)
     ap.add_argument("--batch-a", type=int, default=128)
     ap.add_argument("--skip-b", action="store_true")
-    ap.add_argument("--memory-n", type=int, default=64)
+    ap.add_argument("--memory-n", type=int, default=128)
     args = ap.parse_args()
     print(
         f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start; "

@@ -152,8 +152,21 @@ def run_task(task: BatchTask) -> BatchResult:
                 where = f" at {tb[-1].filename}:{tb[-1].lineno}" if tb else ""
                 rows.append(_row(info, s, {}, math.nan, task.batch, error=msg + where))
     steps = sum(s.steps for s in scen)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-    return BatchResult(task.batch, rows, time.perf_counter() - t0, os.getpid(), steps, rss)
+    wall = time.perf_counter() - t0
+    return BatchResult(task.batch, rows, wall, os.getpid(), steps, peak_rss_mb())
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process [MiB]: ``VmHWM`` (reset by exec, unlike
+    ``ru_maxrss``, which a process started by fork + exec inherits from its parent)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
 # --------------------------------------------------------------------------------------

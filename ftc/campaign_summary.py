@@ -13,7 +13,12 @@ Sensitivity of a metric to a parameter, per gains set, over the runs that comple
   10 % change of the parameter;
 * ``src``: standardised regression coefficient from one multiple linear regression of the
   metric on all perturbed parameters (the parameters are drawn independently, so SRC^2 is
-  roughly the share of the metric's variance the parameter explains).
+  roughly the share of the metric's variance the parameter explains, linearly);
+* ``spearman_dev``: Spearman correlation with the distance from the nominal value
+  (``|factor - 1|``, or ``|value - base value|``), positive when the metric worsens on both
+  sides of nominal, which a correlation with the parameter itself does not show;
+* ``eta2``: the correlation ratio Var(E[metric | parameter]) / Var(metric) over quantile
+  bins (bias-adjusted), a first-order sensitivity index that sees any shape of dependence.
 """
 
 from __future__ import annotations
@@ -116,9 +121,42 @@ def _rank(v: np.ndarray) -> np.ndarray:
     return rankdata(v)
 
 
-def sensitivity(x: dict[str, np.ndarray], y: np.ndarray) -> dict[str, dict[str, Any]]:
-    """Correlations, slopes and standardised regression coefficients of y on each x."""
+def correlation_ratio(x: np.ndarray, y: np.ndarray) -> float | None:
+    """First-order sensitivity index of y to x, estimated by binning: the correlation ratio
+    eta^2 = Var(E[y | x]) / Var(y) over quantile bins of x (unique values for a grid),
+    adjusted for the bias of binning noise, ``1 - (1 - eta^2) (n - 1) / (n - bins)``, clipped
+    at 0. Unlike a correlation it sees a V-shaped dependence (worse on both sides of the
+    nominal value)."""
+    n = x.size
+    uniq = np.unique(x)
+    if uniq.size <= 10:
+        labels = np.searchsorted(uniq, x)
+        nb = uniq.size
+    else:
+        nb = int(max(2, min(10, n // 10)))
+        edges = np.quantile(x, np.linspace(0, 1, nb + 1)[1:-1])
+        labels = np.searchsorted(edges, x, side="right")
+    if nb < 2 or n <= nb:
+        return None
+    total = float(((y - y.mean()) ** 2).sum())
+    if total <= 0:
+        return None
+    between = sum(
+        (labels == b).sum() * (y[labels == b].mean() - y.mean()) ** 2
+        for b in range(nb)
+        if (labels == b).any()
+    )
+    eta2 = between / total
+    return float(max(0.0, 1.0 - (1.0 - eta2) * (n - 1) / (n - nb)))
+
+
+def sensitivity(
+    x: dict[str, np.ndarray], y: np.ndarray, nominal: dict[str, float] | None = None
+) -> dict[str, dict[str, Any]]:
+    """Correlations, slopes, standardised regression coefficients and correlation ratios
+    of y on each x; ``spearman_dev``: Spearman correlation of y with ``|x - nominal|``."""
     names = list(x)
+    nominal = nominal or {}
     ok = np.isfinite(y)
     for n in names:
         ok &= np.isfinite(x[n])
@@ -129,23 +167,24 @@ def sensitivity(x: dict[str, np.ndarray], y: np.ndarray) -> dict[str, dict[str, 
     varying = [n for n in names if n_ok >= 3 and np.ptp(x[n][ok]) > 0]
     if varying and n_ok > len(varying) + 1 and yy.std() > 0:
         X = np.column_stack([(x[n][ok] - x[n][ok].mean()) / x[n][ok].std() for n in varying])
-        coef, *_ = np.linalg.lstsq(
-            np.column_stack([np.ones(n_ok), X]), (yy - yy.mean()) / yy.std(), rcond=None
-        )
+        A = np.column_stack([np.ones(n_ok), X])
+        coef, *_ = np.linalg.lstsq(A, (yy - yy.mean()) / yy.std(), rcond=None)
         src = {n: float(c) for n, c in zip(varying, coef[1:], strict=True)}
     for n in names:
         entry: dict[str, Any] = {
-            "n": n_ok,
-            "pearson": None,
-            "spearman": None,
-            "slope": None,
-            "src": src.get(n),
-        }
+            "n": n_ok, "pearson": None, "spearman": None, "slope": None, "src": src.get(n),
+            "spearman_dev": None, "eta2": None,
+        }  # fmt: skip
         if n in varying and yy.std() > 0:
             xx = x[n][ok]
             entry["pearson"] = float(np.corrcoef(xx, yy)[0, 1])
             entry["spearman"] = float(np.corrcoef(_rank(xx), _rank(yy))[0, 1])
             entry["slope"] = float(np.polyfit(xx, yy, 1)[0])
+            if n in nominal:
+                dev = np.abs(xx - nominal[n])
+                if np.ptp(dev) > 0:
+                    entry["spearman_dev"] = float(np.corrcoef(_rank(dev), _rank(yy))[0, 1])
+            entry["eta2"] = correlation_ratio(xx, yy)
         out[n] = entry
     return out
 
@@ -191,7 +230,11 @@ def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, 
         }
         stats[g.label] = {m: _stats(c[f"m.{m}"]) for m in camp.summary_metrics}
         x = {p.name: c[f"x.{p.name}"] for p in camp.parameters}
-        sens[g.label] = {m: sensitivity(x, c[f"m.{m}"]) for m in camp.summary_metrics} if x else {}
+        nominal = {p.name: 1.0 if p.relative else getattr(camp.base.params, p.name)
+                   for p in camp.parameters}  # fmt: skip
+        sens[g.label] = (
+            {m: sensitivity(x, c[f"m.{m}"], nominal) for m in camp.summary_metrics} if x else {}
+        )
         worst[g.label] = [
             {
                 "unit": int(c["unit"][i]),

@@ -386,7 +386,7 @@ def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
     assert "\r" not in plain.getvalue()
 
 
-def test_metric_columns_nan_for_missing() -> None:
+def test_sensitivity_measures() -> None:
     from ftc.campaign_summary import sensitivity
 
     x = {"a": np.array([1.0, 2.0, 3.0, 4.0, math.nan]), "b": np.ones(5)}
@@ -394,6 +394,15 @@ def test_metric_columns_nan_for_missing() -> None:
     s = sensitivity(x, y)
     assert s["a"]["slope"] == pytest.approx(2.0) and s["a"]["pearson"] == pytest.approx(1.0)
     assert s["b"]["pearson"] is None and s["a"]["n"] == 4
+    # a V-shaped dependence: invisible to the correlation, seen by eta2 and spearman_dev
+    rng = np.random.default_rng(0)
+    f = rng.uniform(0.8, 1.2, 400)
+    noise = rng.uniform(0.8, 1.2, 400)
+    v = sensitivity({"k": f, "other": noise}, np.abs(f - 1.0) + 0.01 * rng.normal(size=400),
+                    {"k": 1.0, "other": 1.0})  # fmt: skip
+    assert abs(v["k"]["pearson"]) < 0.15 and v["k"]["eta2"] > 0.9
+    assert v["k"]["spearman_dev"] > 0.95
+    assert v["other"]["eta2"] < 0.05 and abs(v["other"]["spearman_dev"]) < 0.15
 
 
 # --------------------------------------------------------------------------------------
