@@ -305,11 +305,12 @@ class ProcessExecutor(Executor):
 class DaskExecutor(Executor):
     """Batches as tasks on a Dask distributed cluster (``distributed.Client(address)``)."""
 
-    def __init__(self, address: str, window: int | None = None, timeout: float = 30.0) -> None:
+    def __init__(self, address: str, window: int | None = None, timeout: float = 10.0) -> None:
         try:
             from distributed import Client
         except ImportError:
             raise FTCError("--scheduler needs the 'distributed' package") from None
+        _check_reachable(address, timeout)
         try:
             self.client = Client(address, timeout=timeout)
         except (OSError, TimeoutError, ValueError) as exc:
@@ -375,6 +376,22 @@ class DaskExecutor(Executor):
 
     def describe(self) -> str:
         return f"Dask scheduler {self.address} ({self.slots} worker threads)"
+
+
+def _check_reachable(address: str, timeout: float) -> None:
+    """Fail fast (a refused connection) on a ``tcp://host:port`` that nothing listens on;
+    Dask's client would retry until its timeout."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme != "tcp" or not parts.hostname or not parts.port:
+        return
+    try:
+        socket.create_connection((parts.hostname, parts.port), timeout=min(timeout, 5.0)).close()
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise FTCError(f"cannot reach the Dask scheduler at {address}: {reason}") from None
 
 
 def make_executor(workers: int | None, scheduler: str | None) -> Executor:

@@ -210,7 +210,14 @@ def run_campaign(
     fp = camp.fingerprint([gains_digest(g) for g in gains])
     out = Path(out)
     ran = 0
-    with ResultStore(out, fp, manifest_of(camp, fp, gains), resume, overwrite) as store:
+    # the executor first: an unreachable scheduler fails before --out is touched
+    ex = executor or make_executor(workers, scheduler)
+    try:
+        store = ResultStore(out, fp, manifest_of(camp, fp, gains), resume, overwrite)
+    except BaseException:
+        ex.close()
+        raise
+    with store:
         already = len(store.done & set(range(camp.n_units)))
         todo = [
             j
@@ -224,8 +231,9 @@ def run_campaign(
                 f"campaign: resuming, {already} of {camp.n_units} runs already stored", file=stream
             )
         t_sim = time.perf_counter()
-        if todo:
-            ex = executor or make_executor(workers, scheduler)
+        if not todo:
+            ex.close()
+        else:
             print(
                 f"campaign {camp.name}: {camp.n_units - already} runs in {len(todo)} batches "
                 f"of <= {camp.batch_size} on {ex.describe()} -> {out}",

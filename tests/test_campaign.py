@@ -243,6 +243,12 @@ def test_cli_bad_input_exits_2_with_one_line(
     assert main(["campaign", str(good), "--workers", "2", "--scheduler", "tcp://x:1"]) == 2
     assert "exclude each other" in capsys.readouterr().err
     assert main(["campaign", str(good), "--workers", "0"]) == 2
+    capsys.readouterr()
+    out = tmp_path / "never"
+    assert main(["campaign", str(good), "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err and err.count("\n") == 1
+    assert not out.exists()  # nothing written
     # the console script: no traceback, exit status 2
     p = subprocess.run([str(FTC), "campaign", str(path)], capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr
