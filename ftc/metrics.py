@@ -11,6 +11,9 @@ Metric names (all over the evaluation window ``t >= window_start`` unless noted)
 * ``effort_rms`` / ``effort_max``: RMS / max |u_act| over the whole run;
   ``ftc_effort_rms``: RMS(u_f - u), the controller's correction;
 * ``time_out_of_sector``: seconds with |theta_l| > pi/2 (the T-S model not exact);
+* ``track_growth.<y>``: RMS tracking error over the last fifth of the window divided by
+  that over the first fifth; ``track_growth_rate.<y>`` = ln(growth) / (time between the
+  two fifths' centres) [1/s], an estimate of a slow unstable mode's rate (drift);
 * ``diverged`` (0/1) and ``diverged_at`` [s] (NaN when the run completed).
 """
 
@@ -34,7 +37,14 @@ class MetricAccumulator:
     and two running maxima.
     """
 
-    def __init__(self, B: int, C: np.ndarray, window_start: np.ndarray, dt: float) -> None:
+    def __init__(
+        self,
+        B: int,
+        C: np.ndarray,
+        window_start: np.ndarray,
+        dt: float,
+        t_end: float | None = None,
+    ) -> None:
         self.C = C
         self.names = [STATE[int(np.argmax(row))] for row in C]
         self.ws = np.asarray(window_start, dtype=float)
@@ -48,6 +58,14 @@ class MetricAccumulator:
         self.run_max = np.zeros((B, 3))
         self.total = np.zeros(B)
         self.out_steps = np.zeros(B)
+        # growth windows: the first and the last fifth of [window_start, t_end)
+        span = ((self.ws + 1.0 if t_end is None else t_end) - self.ws) / 5.0
+        t_end = self.ws + 5.0 * span
+        self.first_end = self.ws + span
+        self.last_start = t_end - span
+        self.growth_span = t_end - span / 2 - (self.ws + span / 2)
+        self.first_sq = np.zeros((B, m))
+        self.last_sq = np.zeros((B, m))
 
     def add(self, t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l) -> None:
         """Accumulate one step (arrays with a leading batch axis)."""
@@ -64,6 +82,9 @@ class MetricAccumulator:
         self.run_sq += r * r
         np.maximum(self.run_max, np.abs(r), out=self.run_max)
         self.out_steps += live * (np.abs(theta_l) > np.pi / 2)
+        track_sq = e[:, : self.m] ** 2
+        self.first_sq += (t < self.first_end)[:, None] * track_sq
+        self.last_sq += (t >= self.last_start)[:, None] * track_sq
 
     def results(self, diverged_at: np.ndarray) -> list[dict[str, float]]:
         """Plain per-run metric dictionaries; NaN metrics for diverged runs."""
@@ -76,6 +97,12 @@ class MetricAccumulator:
             for j, name in enumerate(self.names):
                 r[f"track_rms.{name}"] = float(win_rms[j])
                 r[f"track_max.{name}"] = float(self.win_max[b, j])
+                first, last = self.first_sq[b, j], self.last_sq[b, j]
+                growth = math.sqrt(last / first) if first > 0 else math.nan
+                r[f"track_growth.{name}"] = growth
+                r[f"track_growth_rate.{name}"] = (
+                    math.log(growth) / self.growth_span[b] if growth > 0 else math.nan
+                )
             r["fault_est_rms"] = float(win_rms[m])
             r["fault_max"] = float(self.run_max[b, 2])
             r["fault_est_rms_rel"] = (

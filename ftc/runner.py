@@ -148,12 +148,12 @@ def run_scenarios(scenarios: list[Scenario], record: bool = True) -> list[RunRes
     """Run scenarios, batching those that can share a batch; results in input order."""
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
-        groups.setdefault((s.dt, s.steps, s.outputs), []).append(i)
+        groups.setdefault((s.dt, s.steps, s.outputs, s.record_every), []).append(i)
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():
         batch = [scenarios[i] for i in idx]
         inp, gains, models = prepare(batch)
-        out = run_batch(inp, record=record)
+        out = run_batch(inp, record=record, record_every=batch[0].record_every)
         for b, i in enumerate(idx):
             traj = None
             if out.trajectory is not None:

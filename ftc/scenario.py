@@ -69,6 +69,7 @@ class Scenario:
     noise_std: tuple[float, ...] = ()
     voltage_limit: float = math.inf
     window_start: float = 10.0
+    record_every: int = 1
     criteria: tuple[Criterion, ...] = ()
     source: str = ""
 
@@ -80,7 +81,7 @@ class Scenario:
 TOP_KEYS = {
     "name", "description", "duration", "dt", "seed", "integrator", "outputs", "plant",
     "plant_scale", "design_params", "controller", "input", "fault", "disturbance", "noise",
-    "actuator", "metrics", "criteria",
+    "actuator", "metrics", "criteria", "record_every",
 }  # fmt: skip
 
 
@@ -136,6 +137,9 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
     if kw["dt"] > kw["duration"]:
         raise FTCError(f"dt={kw['dt']} is longer than duration={kw['duration']}")
     kw["seed"] = int(_number("seed", data.get("seed", 0), integer=True))
+    kw["record_every"] = int(_number("record_every", data.get("record_every", 1), integer=True))
+    if kw["record_every"] < 1:
+        raise FTCError(f"record_every={kw['record_every']} must be >= 1")
     kw["integrator"] = _choice(
         "integrator", data.get("integrator", "RK4"), ("RK4", "Euler", "implicit", "implicitfast")
     )

@@ -216,8 +216,11 @@ class BatchOutput:
     trajectory: dict[str, np.ndarray] | None  # columns (B, T) when recorded
 
 
-def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
+def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> BatchOutput:
     """Run the closed loop for every scenario of the batch; see the module docstring.
+
+    With ``record`` the trajectory is kept, every ``record_every``-th step (metrics are
+    always accumulated at every step).
 
     The derivative estimate used by the D term is affine in ``v = u_f - u``:
     ``e_yr' = rhs - gain v``. Its algebraic loop is then solved exactly,
@@ -266,8 +269,9 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
     bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
     eye_p = np.eye(p)
     mu = np.empty((B, 2))
-    acc = MetricAccumulator(B, C, inp.window_start, dt)
-    rows = np.full((B, T, len(COLUMNS)), np.nan) if record else None
+    acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt)
+    every = max(1, int(record_every))
+    rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
 
     # diverging runs produce inf/NaN for one step before they are frozen; that is expected
     err_state = np.seterr(over="ignore", invalid="ignore")
@@ -326,8 +330,8 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
             was_stuck = stuck_now
         u_act = ch.actuator.apply(j, np.where(alive, u_f, 0.0), held)
 
-        if record:
-            rows[:, k] = np.concatenate(
+        if record and k % every == 0:
+            rows[:, k // every] = np.concatenate(
                 [np.full((B, 1), t), x, xr, xhat,
                  np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
                  mu, (np.abs(theta_l) <= np.pi / 2)[:, None]],
@@ -369,6 +373,6 @@ def run_batch(inp: BatchInputs, record: bool = False) -> BatchOutput:
     traj = None
     if record:
         for b in np.flatnonzero(~np.isnan(diverged_at)):
-            rows[b, int(round(diverged_at[b] / dt)) :, 1:] = np.nan
+            rows[b, -(-int(round(diverged_at[b] / dt)) // every) :, 1:] = np.nan
         traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
     return BatchOutput(acc.results(diverged_at), diverged_at, traj)

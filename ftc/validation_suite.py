@@ -62,7 +62,7 @@ def recording_meta(r: RunResult, summary: dict[str, Any]) -> dict[str, Any]:
     ref = design_reference(r)
     return {
         "scenario": s.name,
-        "dt": s.dt,
+        "dt": s.dt * s.record_every,
         "params": s.params,
         "design_params": ref if isinstance(ref, Params) else None,
         "R": r.design_model.R[0],
@@ -177,6 +177,8 @@ def design_reference(r: RunResult) -> Params | TSModel | None:
 def run_mismatch(r: RunResult) -> tuple[dict, dict]:
     """Model-mismatch series and summary of one run (see :mod:`ftc.mismatch`)."""
     s = r.scenario
+    if s.record_every > 1:  # the shadow model needs every step's input
+        return {}, {"skipped": f"trajectory decimated (record_every = {s.record_every})"}
     return mismatch_stats(
         r.trajectory, s.params, s.dt, r.design_model.R[0], design_params=design_reference(r)
     )

@@ -283,3 +283,34 @@ def test_out_of_sector_time_counted():
     assert expect > 0.1
     assert tr_m.metrics["time_out_of_sector"] == pytest.approx(expect)
     assert np.all(tr["mu_1"] >= 0) and np.all(tr["mu_1"] <= 1)
+
+
+def test_decimated_recording_is_the_full_one_subsampled():
+    full = traj_of(scenario(fault=[{"type": "paper"}], duration=3.0))
+    dec = traj_of(scenario(fault=[{"type": "paper"}], duration=3.0, record_every=10))
+    for k in full.trajectory:
+        assert np.array_equal(dec.trajectory[k], full.trajectory[k][::10], equal_nan=True), k
+    # metrics are always accumulated at every step
+    assert dec.metrics.keys() == full.metrics.keys()
+    assert all(np.array_equal(dec.metrics[k], full.metrics[k], equal_nan=True) for k in dec.metrics)
+
+
+def test_growth_metric_measures_a_known_exponential():
+    """A linearly growing fault gives a tracking error growing like t without FTC; the
+    growth metric is the ratio of the RMS over the last and first fifths of the window."""
+    r = traj_of(
+        scenario(
+            controller={"enabled": False},
+            disturbance={"type": "none"},
+            input={"type": "zero"},
+            duration=10.0,
+            metrics={"window_start": 0.0},
+            fault=[{"type": "step", "value": 0.01}],
+        )
+    )
+    tr = r.trajectory
+    e = tr["ref_theta_l"] - tr["theta_l"]
+    first, last = e[:2000], e[-2000:]
+    expect = np.sqrt(np.mean(last**2) / np.mean(first**2))
+    assert r.metrics["track_growth.theta_l"] == pytest.approx(expect, rel=1e-9)
+    assert r.metrics["track_growth_rate.theta_l"] == pytest.approx(math.log(expect) / 8.0)
