@@ -213,14 +213,17 @@ class Campaign:
 
     @property
     def n_samples(self) -> int:
+        """Number of samples: grid points x draws per grid point."""
         return len(self.grid) * self.replicates
 
     @property
     def n_units(self) -> int:
+        """Number of runs: samples x gains sets."""
         return self.n_samples * len(self.gains)
 
     @property
     def n_batches(self) -> int:
+        """Number of batches of at most ``batch_size`` runs."""
         return -(-self.n_units // self.batch_size)
 
     def unit(self, u: int) -> tuple[int, int]:
@@ -290,6 +293,7 @@ class Campaign:
         return self.scenario_of(self.sample(s), g)
 
     def scenario_of(self, smp: Sample, g: int) -> Scenario:
+        """The scenario of a drawn sample with gains set ``g``."""
         gs = self.gains[g]
         ctrl = self.base.controller
         changes = {k: getattr(gs, k) for k in ("gains", "observer", "derivative", "enabled")}

@@ -181,6 +181,7 @@ class Executor:
     slots: int = 1
 
     def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        """Run ``tasks`` (consumed lazily) and yield each result as its batch finishes."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -192,6 +193,7 @@ class Executor:
         self.close()
 
     def describe(self) -> str:
+        """Where the batches run, for the first progress line."""
         return type(self).__name__
 
     def __enter__(self) -> Executor:

@@ -91,6 +91,7 @@ class Progress:
         self._start_done = self.done
 
     def update(self, res: BatchResult, new: int) -> None:
+        """Account for a finished batch (``new`` runs stored) and report if due."""
         self.done += new
         self.diverged += sum(1 for r in res.rows if r["diverged"])
         self.failed += sum(1 for r in res.rows if not r["passed"])
@@ -135,6 +136,7 @@ class CampaignOutcome:
 
 
 def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
+    """The ``campaign.json`` manifest (see :mod:`ftc.campaign_store`)."""
     import mujoco
     import numpy
 

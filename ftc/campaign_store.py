@@ -139,6 +139,7 @@ class ResultStore:
         return len(lines)
 
     def close(self) -> None:
+        """Close the results file and release the directory lock (idempotent)."""
         fh = getattr(self, "_fh", None)
         if fh is not None and not fh.closed:
             fh.close()
@@ -204,6 +205,7 @@ def iter_rows(out: Path) -> Iterator[dict[str, Any]]:
 
 
 def read_manifest(out: Path) -> dict[str, Any]:
+    """The manifest of the campaign in ``out``."""
     path = Path(out) / MANIFEST
     try:
         return json.loads(path.read_text())

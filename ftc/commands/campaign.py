@@ -20,6 +20,7 @@ from ftc import ROOT, FTCError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``ftc campaign``."""
     parser.add_argument("file", metavar="FILE", type=Path, help="campaign TOML file")
     parser.add_argument(
         "--workers",
@@ -65,6 +66,7 @@ def _fmt(v: float | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Check the campaign file, run or resume it, print the pass rates; the exit status."""
     from ftc.campaign import load_campaign
 
     if args.workers is not None and args.scheduler:
