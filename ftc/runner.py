@@ -80,18 +80,25 @@ class ScenarioSignals(SignalSource):
     """
 
     def __init__(self, scenarios: list[Scenario], T: int, dt: float, q: int, m: int) -> None:
-        self.steps, self.dt, self.m = T, dt, m
+        self.steps, self.dt, self.m, self.q = T, dt, m, q
+        self.scenarios = scenarios
         self.inputs = [s.input for s in scenarios]
         self.faults = [list(s.faults) for s in scenarios]
         self.limits = np.array([s.voltage_limit for s in scenarios])
-        self.dist, self.noise = [], []
-        for s in scenarios:
-            d_rng, n_rng = streams(s.seed)
-            self.dist.append(DisturbanceStream(s.disturbance, dt, T, d_rng, q))
-            self.noise.append(NoiseStream(np.asarray(s.noise_std), n_rng))
+        self._start()
         self.any_noise = not all(n.zero for n in self.noise)
 
+    def _start(self) -> None:
+        """Fresh generators: the signals from step 0 (a run may be repeated)."""
+        self.dist, self.noise = [], []
+        for s in self.scenarios:
+            d_rng, n_rng = streams(s.seed)
+            self.dist.append(DisturbanceStream(s.disturbance, self.dt, self.steps, d_rng, self.q))
+            self.noise.append(NoiseStream(np.asarray(s.noise_std), n_rng))
+
     def chunk(self, k0: int, k1: int) -> SignalChunk:
+        if k0 == 0 and self.dist and self.dist[0].position != 0:
+            self._start()
         t = np.arange(k0, k1) * self.dt
         u = np.stack([i.evaluate(t) for i in self.inputs])
         d = np.stack([ds.window(k0, k1) for ds in self.dist])

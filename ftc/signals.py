@@ -105,6 +105,11 @@ class DisturbanceStream:
         self._first = 0  # index of the first block in _blocks
         self._next = 0  # next step to produce
 
+    @property
+    def position(self) -> int:
+        """The next step this stream produces."""
+        return self._next
+
     def window(self, k0: int, k1: int) -> np.ndarray:
         """d for steps ``k0 .. k1 - 1`` (T_window, q); windows must follow each other."""
         if k0 != self._next:

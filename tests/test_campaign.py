@@ -462,6 +462,9 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
         assert all(ma[k] == mb[k] or (math.isnan(ma[k]) and math.isnan(mb[k])) for k in ma)
     for k in a.trajectory:
         np.testing.assert_array_equal(a.trajectory[k], b.trajectory[k])
+    again = run_batch(inp, record=False)  # the windows start again from step 0
+    for ma, mc in zip(a.metrics, again.metrics, strict=True):
+        assert all(ma[k] == mc[k] or (math.isnan(ma[k]) and math.isnan(mc[k])) for k in ma)
 
 
 def test_plant_stepper_on_one_model_equals_rollout_over_many() -> None:
