@@ -246,42 +246,47 @@ class ProcessExecutor(Executor):
         retry: list[BatchTask] = []
         self._pool = self._pool or self._new_pool()
 
-        def submit(t: BatchTask) -> None:
-            attempts[t.batch] = attempts.get(t.batch, 0) + 1
-            if attempts[t.batch] > MAX_ATTEMPTS:
-                raise FTCError(
-                    f"batch {t.batch} killed its worker process {MAX_ATTEMPTS} times; the "
-                    "finished batches are kept (--resume continues)"
-                )
-            inflight[self._pool.submit(run_task, t)] = t
-
-        def fill() -> None:
+        def fill() -> bool:
+            """Submit up to the window; False when the pool turned out to be broken."""
             while len(inflight) < self.window:
                 t = retry.pop() if retry else next(pending, None)
                 if t is None:
-                    return
-                submit(t)
-
-        fill()
-        while inflight:
-            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
-            broken = False
-            for fut in done:
-                t = inflight.pop(fut)
+                    return True
+                attempts[t.batch] = attempts.get(t.batch, 0) + 1
+                if attempts[t.batch] > MAX_ATTEMPTS:
+                    raise FTCError(
+                        f"batch {t.batch}: its worker process died {MAX_ATTEMPTS} times (killed, "
+                        "out of memory, or failed to start); the finished batches are kept "
+                        "(--resume continues)"
+                    )
                 try:
-                    res = fut.result()
-                except BrokenProcessPool:
-                    broken = True
+                    inflight[self._pool.submit(run_task, t)] = t
+                except BrokenProcessPool:  # a worker died before this submission
                     retry.append(t)
-                    continue
-                yield res
+                    return False
+            return True
+
+        ok = fill()
+        while inflight or not ok:
+            broken = not ok
+            if inflight:
+                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    t = inflight.pop(fut)
+                    try:
+                        res = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        retry.append(t)
+                        continue
+                    yield res
             if broken:  # a worker died: every batch still in flight is lost with the pool
                 retry.extend(inflight.values())
                 inflight.clear()
                 self._pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = self._new_pool()
                 self.restarts += 1
-            fill()
+            ok = fill()
 
     def close(self) -> None:
         if self._pool is not None:
