@@ -10,6 +10,8 @@
     compiled plants with precomputed controls (the nominal input plus the fault as ctrl,
     the disturbance torques as qfrc_applied), ``nstep`` = the whole run, the same RK4
     integrator and the same cores (``Rollout(nthread=workers)``). Target: ratio >= 0.5.
+    Both are measured ``--repeat-a`` times, alternating, and the best of each compared
+    (other processes on a shared machine only ever slow a measurement down).
 (b) The shipped campaign ``validation/campaigns/robustness.toml`` (256 runs of 60 s at
     1 ms) end to end through the ``ftc campaign`` command (a subprocess: start-up, the
     gains design, the simulation, table, summary, plots and the worst cases re-run with
@@ -18,7 +20,7 @@
     campaign of N runs and one of 4N runs (10 s each, batches of 32), each in a fresh
     process. Flat means the 4N numbers equal the N numbers up to noise.
 
-Run: ``/work/venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20]
+Run: ``/work/venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20] [--repeat-a 2]
 [--skip-b] [--memory-n 128]``.
 """
 
@@ -91,33 +93,28 @@ def part_a(args: argparse.Namespace, tmp: Path) -> None:
     camp = campaign(args.duration_a, 128, args.batch_a, features=True)
     print(
         f"(a) closed loop: {camp.n_units} runs x {args.duration_a:g} s, all features on, "
-        f"batches of {camp.batch_size}, {args.workers} worker processes"
+        f"batches of {camp.batch_size}, {args.workers} worker processes; MuJoCo rollout of "
+        f"the same plants, precomputed controls, nstep = whole run, "
+        f"Rollout(nthread={args.workers}); {args.repeat_a} rounds, alternating"
     )
-    res = run_campaign(
-        camp,
-        tmp / "a",
-        workers=args.workers,
-        recordings=False,
-        plots=False,
-        stream=open(os.devnull, "w"),
-    )
-    sim = res.phases["simulate"]
-    cl = res.steps / sim
+    cls, bases = [], []
+    for r in range(args.repeat_a):
+        res = run_campaign(camp, tmp / f"a{r}", workers=args.workers, recordings=False,
+                           plots=False, stream=open(os.devnull, "w"))  # fmt: skip
+        cls.append(res.steps / res.phases["simulate"])
+        wall, steps = rollout_baseline(camp, args.workers)
+        bases.append(steps / wall)
+        print(
+            f"    round {r + 1}: closed loop {cls[-1]:,.0f} scenario-steps/s "
+            f"({args.workers / cls[-1] * 1e6:.2f} us per scenario-step per core; simulation "
+            f"phase {res.phases['simulate']:.1f} s incl. pool start-up), rollout "
+            f"{bases[-1]:,.0f} scenario-steps/s ({wall:.1f} s): ratio {cls[-1] / bases[-1]:.2f}"
+        )
+    ratio = max(cls) / max(bases)
     print(
-        f"    simulation phase {sim:.1f} s: {cl:,.0f} scenario-steps/s "
-        f"({sim / res.steps * 1e6 * args.workers:.2f} us per scenario-step per core)"
-    )
-    wall, steps = rollout_baseline(camp, args.workers)
-    base = steps / wall
-    nstep = steps // camp.n_units
-    print(
-        f"    MuJoCo rollout, same plants, precomputed controls, nstep = {nstep}, "
-        f"Rollout(nthread={args.workers}): {wall:.1f} s: {base:,.0f} scenario-steps/s"
-    )
-    ratio = cl / base
-    print(
-        f"    ratio closed loop / rollout = {ratio:.2f} (target >= 0.5: "
-        f"{'met' if ratio >= 0.5 else 'NOT met'})"
+        f"    best closed loop / best rollout = {ratio:.2f} (target >= 0.5: "
+        f"{'met' if ratio >= 0.5 else 'NOT met'}); per round: "
+        + ", ".join(f"{c / b:.2f}" for c, b in zip(cls, bases, strict=True))
     )
 
 
@@ -189,6 +186,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--duration-a", type=float, default=20.0)
     ap.add_argument("--batch-a", type=int, default=128)
+    ap.add_argument("--repeat-a", type=int, default=2)
     ap.add_argument("--skip-b", action="store_true")
     ap.add_argument("--memory-n", type=int, default=128)
     args = ap.parse_args()
