@@ -213,21 +213,15 @@ def read_manifest(out: Path) -> dict[str, Any]:
         raise FTCError(f"{out} holds no campaign ({MANIFEST} missing)") from None
 
 
+_INT = ("unit", "batch", "sample", "seed")
+_STR = ("gains", "family", "error")
+_BOOL = ("passed", "diverged")
+_BASE = ("unit", "batch", "sample", "gains", "seed", "family", "passed", "diverged",
+         "diverged_at", "error")  # fmt: skip
+
+
 def _flat(row: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key in (
-        "unit",
-        "batch",
-        "sample",
-        "gains",
-        "seed",
-        "family",
-        "passed",
-        "diverged",
-        "diverged_at",
-        "error",
-    ):
-        out[key] = row.get(key)
+    out: dict[str, Any] = {key: row.get(key) for key in _BASE}
     for group in ("factors", "plant", "metrics"):
         for k, v in (row.get(group) or {}).items():
             out[f"{group}.{k}"] = v
@@ -236,32 +230,68 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def write_table(out: Path) -> Path:
+def _index(path: Path) -> tuple[dict[int, tuple[int, int]], list[str]]:
+    """Byte offset and length of the first complete row of every unit, and the union of
+    the flattened column names (in first-seen order). One pass, rows not kept."""
+    where: dict[int, tuple[int, int]] = {}
+    names: dict[str, None] = dict.fromkeys(_BASE)
+    pos = 0
+    with path.open("rb") as fh:
+        for raw in fh:
+            if not raw.endswith(b"\n"):
+                break
+            try:
+                row = json.loads(raw)
+                u = int(row["unit"])
+            except (ValueError, KeyError, TypeError):
+                break
+            if u not in where:
+                where[u] = (pos, len(raw))
+                names.update(dict.fromkeys(_flat(row)))
+            pos += len(raw)
+    return where, list(names)
+
+
+def write_table(out: Path, rows_per_group: int = 1024) -> Path:
     """``results.parquet``: every row sorted by unit, nested fields flattened
-    (``factors.<p>``, ``plant.<p>``, ``metrics.<m>``, ``pass.<criterion>``); NaN for null."""
+    (``factors.<p>``, ``plant.<p>``, ``metrics.<m>``, ``pass.<criterion>``); NaN for a
+    null number. Streamed: one pass indexes the rows, then row groups of
+    ``rows_per_group`` units are read back in unit order and written, so memory does not
+    grow with the campaign."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    rows = sorted((_flat(r) for r in iter_rows(out)), key=lambda r: r["unit"])
-    cols: dict[str, list[Any]] = {}
-    for r in rows:
-        for k in r:
-            cols.setdefault(k, [])
-    for r in rows:
-        for k, lst in cols.items():
-            lst.append(r.get(k))
-    arrays = {}
-    for k, vals in cols.items():
-        if all(v is None or isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
-            if any(isinstance(v, float) or v is None for v in vals) and k not in (
-                "unit",
-                "batch",
-                "sample",
-                "seed",
-            ):
-                vals = [math.nan if v is None else float(v) for v in vals]
-        arrays[k] = pa.array(vals)
-    table = pa.table(arrays)
+    src = Path(out) / RESULTS
+    where, names = _index(src) if src.exists() else ({}, list(_BASE))
+
+    def kind(name: str) -> pa.DataType:
+        if name in _INT:
+            return pa.int64()
+        if name in _STR:
+            return pa.string()
+        if name in _BOOL or name.startswith("pass."):
+            return pa.bool_()
+        return pa.float64()
+
+    schema = pa.schema([(n, kind(n)) for n in names])
+    units = sorted(where)
+
+    def write(tmp: Path) -> None:
+        with pq.ParquetWriter(tmp, schema, compression="zstd") as w, src.open("rb") as fh:
+            for start in range(0, len(units), rows_per_group):
+                flat = []
+                for u in units[start : start + rows_per_group]:
+                    off, n = where[u]
+                    fh.seek(off)
+                    flat.append(_flat(json.loads(fh.read(n))))
+                cols = {}
+                for f in schema:
+                    vals = [r.get(f.name) for r in flat]
+                    if f.type == pa.float64():
+                        vals = [math.nan if v is None else float(v) for v in vals]
+                    cols[f.name] = pa.array(vals, type=f.type)
+                w.write_table(pa.table(cols, schema=schema))
+
     path = Path(out) / TABLE
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    atomic_write(path, write)
     return path
