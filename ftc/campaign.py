@@ -35,6 +35,7 @@ from ftc import FTCError
 from ftc.faults import FaultSpec, parse_fault
 from ftc.params import Params, read_toml
 from ftc.scenario import Criterion, Scenario, _criterion, parse_scenario
+from ftc.tomlcheck import number, table
 
 TOP_KEYS = {
     "name",
@@ -348,26 +349,6 @@ class Campaign:
 # --------------------------------------------------------------------------------------
 
 
-def _number(where: str, v: Any, positive: bool = False, integer: bool = False) -> float:
-    bad = isinstance(v, bool) or not isinstance(v, int | float)
-    if bad or (integer and not isinstance(v, int)):
-        raise FTCError(f"{where}={v!r} is not {'an integer' if integer else 'a number'}")
-    if not math.isfinite(v):
-        raise FTCError(f"{where}={v!r} is not finite")
-    if positive and v <= 0:
-        raise FTCError(f"{where}={v!r} must be > 0")
-    return v
-
-
-def _table(where: str, v: Any, allowed: set[str]) -> dict[str, Any]:
-    if not isinstance(v, dict):
-        raise FTCError(f"{where} must be a table")
-    for key in v:
-        if key not in allowed:
-            raise FTCError(f"{where}: unknown key {key!r} (allowed: {', '.join(sorted(allowed))})")
-    return v
-
-
 def _list_of_tables(where: str, v: Any) -> list[dict[str, Any]]:
     if isinstance(v, dict):
         v = [v]
@@ -393,12 +374,12 @@ def parse_distribution(where: str, raw: dict[str, Any], extra: set[str]) -> Dist
         "normal": {"mean", "std", "low", "high"},
         "grid": {"values"},
     }[kind]
-    _table(where, raw, {"kind", *keys, *extra})
+    table(where, raw, {"kind", *keys, *extra})
     if kind == "grid":
         vals = raw.get("values")
         if not isinstance(vals, list) or not vals:
             raise FTCError(f"{where}.values must be a non-empty array of numbers")
-        vals = [float(_number(f"{where}.values[{i}]", v)) for i, v in enumerate(vals)]
+        vals = [float(number(f"{where}.values[{i}]", v)) for i, v in enumerate(vals)]
         if len(set(vals)) != len(vals):
             raise FTCError(f"{where}.values has repeated entries")
         return Distribution("grid", values=tuple(vals))
@@ -406,7 +387,7 @@ def parse_distribution(where: str, raw: dict[str, Any], extra: set[str]) -> Dist
         for key in ("low", "high"):
             if key not in raw:
                 raise FTCError(f"{where}: a uniform distribution needs '{key}'")
-        lo, hi = (float(_number(f"{where}.{k}", raw[k])) for k in ("low", "high"))
+        lo, hi = (float(number(f"{where}.{k}", raw[k])) for k in ("low", "high"))
         if not lo < hi:
             raise FTCError(f"{where}: low={lo} must be < high={hi}")
         return Distribution("uniform", low=lo, high=hi)
@@ -417,10 +398,10 @@ def parse_distribution(where: str, raw: dict[str, Any], extra: set[str]) -> Dist
         if "relative" not in extra or not raw.get("relative", True):
             raise FTCError(f"{where}: a normal distribution needs 'mean'")
         mean = 1.0
-    mean = float(_number(f"{where}.mean", mean))
-    std = float(_number(f"{where}.std", raw["std"], positive=True))
-    lo = float(_number(f"{where}.low", raw["low"])) if "low" in raw else None
-    hi = float(_number(f"{where}.high", raw["high"])) if "high" in raw else None
+    mean = float(number(f"{where}.mean", mean))
+    std = float(number(f"{where}.std", raw["std"], positive=True))
+    lo = float(number(f"{where}.low", raw["low"])) if "low" in raw else None
+    hi = float(number(f"{where}.high", raw["high"])) if "high" in raw else None
     if lo is not None and hi is not None and not lo < hi:
         raise FTCError(f"{where}: low={lo} must be < high={hi}")
     return Distribution("normal", low=lo, high=hi, mean=mean, std=std)
@@ -446,11 +427,11 @@ def _parameter(i: int, raw: Any) -> ParameterSpec:
 
 def _fault_family(i: int, raw: Any, duration: float) -> FaultFamily:
     where = f"fault_family[{i}]"
-    fam = _table(where, raw, {"name", "weight", "fault"})
+    fam = table(where, raw, {"name", "weight", "fault"})
     name = fam.get("name", f"family{i}")
     if not isinstance(name, str) or not name:
         raise FTCError(f"{where}.name={name!r} must be a non-empty string")
-    weight = float(_number(f"{where}.weight", fam.get("weight", 1.0), positive=True))
+    weight = float(number(f"{where}.weight", fam.get("weight", 1.0), positive=True))
     faults = []
     for j, f in enumerate(_list_of_tables(f"{where}.fault", fam.get("fault", []))):
         fw = f"{where}.fault[{j}]"
@@ -478,7 +459,7 @@ def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:
     where = f"gains[{i}]"
     if isinstance(raw, str):
         raw = {"gains": raw}
-    g = _table(where, raw, {"label", "gains", "observer", "derivative", "enabled"})
+    g = table(where, raw, {"label", "gains", "observer", "derivative", "enabled"})
     for key in ("label", "gains", "observer", "derivative"):
         if key in g and (not isinstance(g[key], str) or not g[key]):
             raise FTCError(f"{where}.{key}={g[key]!r} must be a non-empty string")
@@ -545,7 +526,7 @@ def _base_scenario(data: dict[str, Any], source: str) -> Scenario:
 def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campaign:
     """Validate a parsed campaign mapping and build a :class:`Campaign` (every sample is
     drawn once, so a bad draw is reported too)."""
-    _table(Path(source).name, data, TOP_KEYS)
+    table(Path(source).name, data, TOP_KEYS)
     if "base" not in data:
         raise FTCError("base: missing (a scenario file path or an inline [base] table)")
     base = _base_scenario(data, source)
@@ -563,15 +544,15 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
     has_grid = any(p.dist.kind == "grid" for p in params)
     has_random = any(p.dist.kind != "grid" for p in params)
     if "samples" in data:
-        replicates = int(_number("samples", data["samples"], positive=True, integer=True))
+        replicates = int(number("samples", data["samples"], positive=True, integer=True))
     elif has_random or not has_grid:
         raise FTCError("samples: missing (the number of samples to draw)")
     else:
         replicates = 1
-    seed = int(_number("seed", data.get("seed", 0), integer=True))
+    seed = int(number("seed", data.get("seed", 0), integer=True))
     if seed < 0:
         raise FTCError(f"seed={seed} must be >= 0")
-    batch = int(_number("batch_size", data.get("batch_size", 64), positive=True, integer=True))
+    batch = int(number("batch_size", data.get("batch_size", 64), positive=True, integer=True))
     sseed = data.get("scenario_seed", "per-sample")
     if sseed not in SCENARIO_SEEDS:
         raise FTCError(f"scenario_seed={sseed!r}: expected one of {', '.join(SCENARIO_SEEDS)}")
@@ -614,9 +595,9 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
         if c.metric not in known:
             raise FTCError(f"{where}[{i}].metric={c.metric!r} is not a metric name")
 
-    rec_raw = _table("record", data.get("record", {}), {"worst", "metric", "samples"})
+    rec_raw = table("record", data.get("record", {}), {"worst", "metric", "samples"})
     rec = RecordSpec(
-        worst=int(_number("record.worst", rec_raw.get("worst", 3), integer=True)),
+        worst=int(number("record.worst", rec_raw.get("worst", 3), integer=True)),
         metric=rec_raw.get("metric", "track_rms.theta_l"),
         samples=tuple(rec_raw.get("samples", ())),
     )
@@ -625,7 +606,7 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
     if rec.metric not in known:
         raise FTCError(f"record.metric={rec.metric!r} is not a metric name")
 
-    summ = _table("summary", data.get("summary", {}), {"metrics"})
+    summ = table("summary", data.get("summary", {}), {"metrics"})
     smetrics = summ.get("metrics")
     if smetrics is None:
         smetrics = list(dict.fromkeys([c.metric for c in criteria] + [rec.metric]))
@@ -638,9 +619,9 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
     req = data.get("required_pass_rate", {})
     if isinstance(req, int | float) and not isinstance(req, bool):
         req = {lab: req for lab in labels}
-    req = _table("required_pass_rate", req, set(labels))
+    req = table("required_pass_rate", req, set(labels))
     for lab, v in req.items():
-        if not 0 <= _number(f"required_pass_rate.{lab}", v) <= 1:
+        if not 0 <= number(f"required_pass_rate.{lab}", v) <= 1:
             raise FTCError(f"required_pass_rate.{lab}={v!r} must lie in [0, 1]")
 
     camp = Campaign(

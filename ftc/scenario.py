@@ -18,6 +18,7 @@ from ftc import ROOT, FTCError
 from ftc.faults import FaultSpec, parse_fault
 from ftc.params import Params, params_from_mapping, read_toml
 from ftc.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
+from ftc.tomlcheck import choice, number, table
 
 VALIDATION_DIR = ROOT / "validation"
 OBSERVERS = ("corrected", "printed")
@@ -85,39 +86,13 @@ TOP_KEYS = {
 }  # fmt: skip
 
 
-def _number(where: str, v: Any, positive: bool = False, integer: bool = False) -> float:
-    bad = isinstance(v, bool) or not isinstance(v, int | float)
-    if bad or (integer and not isinstance(v, int)):
-        raise FTCError(f"{where}={v!r} is not {'an integer' if integer else 'a number'}")
-    if not math.isfinite(v):
-        raise FTCError(f"{where}={v!r} is not finite")
-    if positive and v <= 0:
-        raise FTCError(f"{where}={v!r} must be > 0")
-    return v
-
-
-def _table(where: str, v: Any, allowed: set[str]) -> dict[str, Any]:
-    if not isinstance(v, dict):
-        raise FTCError(f"{where} must be a table")
-    for key in v:
-        if key not in allowed:
-            raise FTCError(f"{where}: unknown key {key!r} (allowed: {', '.join(sorted(allowed))})")
-    return v
-
-
-def _choice(where: str, v: Any, options: tuple[str, ...]) -> str:
-    if v not in options:
-        raise FTCError(f"{where}={v!r}: expected one of {', '.join(options)}")
-    return v
-
-
 def _params(where: str, raw: Any, scale: Any) -> Params:
     names = set(Params.__dataclass_fields__)
-    table = _table(where, raw, names)
+    values = table(where, raw, names)
     try:
-        p = params_from_mapping(table)
+        p = params_from_mapping(values)
         if scale is not None:
-            p = p.scaled(_table(f"{where}_scale", scale, names))
+            p = p.scaled(table(f"{where}_scale", scale, names))
         return p
     except FTCError as exc:
         raise FTCError(f"{where}: {exc}") from None
@@ -125,29 +100,29 @@ def _params(where: str, raw: Any, scale: Any) -> Params:
 
 def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
     """Validate a parsed scenario mapping and build a :class:`Scenario`."""
-    _table(source, data, TOP_KEYS)
+    table(source, data, TOP_KEYS)
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise FTCError(f"{source}: name={name!r} must be a non-empty string")
     kw: dict[str, Any] = {"name": name, "source": source}
     if "description" in data:
         kw["description"] = str(data["description"])
-    kw["duration"] = _number("duration", data.get("duration", 60.0), positive=True)
-    kw["dt"] = _number("dt", data.get("dt", 1e-3), positive=True)
+    kw["duration"] = number("duration", data.get("duration", 60.0), positive=True)
+    kw["dt"] = number("dt", data.get("dt", 1e-3), positive=True)
     if kw["dt"] > kw["duration"]:
         raise FTCError(f"dt={kw['dt']} is longer than duration={kw['duration']}")
-    kw["seed"] = int(_number("seed", data.get("seed", 0), integer=True))
-    kw["record_every"] = int(_number("record_every", data.get("record_every", 1), integer=True))
+    kw["seed"] = int(number("seed", data.get("seed", 0), integer=True))
+    kw["record_every"] = int(number("record_every", data.get("record_every", 1), integer=True))
     if kw["record_every"] < 1:
         raise FTCError(f"record_every={kw['record_every']} must be >= 1")
-    kw["integrator"] = _choice(
+    kw["integrator"] = choice(
         "integrator", data.get("integrator", "RK4"), ("RK4", "Euler", "implicit", "implicitfast")
     )
-    kw["outputs"] = _choice("outputs", data.get("outputs", "full"), ("full", "partial"))
+    kw["outputs"] = choice("outputs", data.get("outputs", "full"), ("full", "partial"))
     kw["params"] = _params("plant", data.get("plant", {}), data.get("plant_scale"))
     kw["design_params"] = _params("design_params", data.get("design_params", {}), None)
 
-    c = _table("controller", data.get("controller", {}), set(ControllerSpec.__dataclass_fields__))
+    c = table("controller", data.get("controller", {}), set(ControllerSpec.__dataclass_fields__))
     if "enabled" in c and not isinstance(c["enabled"], bool):
         raise FTCError(f"controller.enabled={c['enabled']!r} must be true or false")
     if "gains" in c and not isinstance(c["gains"], str):
@@ -155,9 +130,9 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
     ctrl = ControllerSpec(
         enabled=c.get("enabled", True),
         gains=c.get("gains", "design"),
-        observer=_choice("controller.observer", c.get("observer", "corrected"), OBSERVERS),
-        derivative=_choice("controller.derivative", c.get("derivative", "model"), DERIVATIVES),
-        derivative_tau=_number(
+        observer=choice("controller.observer", c.get("observer", "corrected"), OBSERVERS),
+        derivative=choice("controller.derivative", c.get("derivative", "model"), DERIVATIVES),
+        derivative_tau=number(
             "controller.derivative_tau", c.get("derivative_tau", 0.01), positive=True
         ),
     )
@@ -173,11 +148,11 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
         ctrl = replace(ctrl, gains=str(p))
     kw["controller"] = ctrl
 
-    inp = _table("input", data.get("input", {}), set(InputSpec.__dataclass_fields__))
-    _choice("input.type", inp.get("type", "sinusoid"), INPUT_KINDS)
+    inp = table("input", data.get("input", {}), set(InputSpec.__dataclass_fields__))
+    choice("input.type", inp.get("type", "sinusoid"), INPUT_KINDS)
     for key, v in inp.items():
         if key != "type":
-            _number(f"input.{key}", v)
+            number(f"input.{key}", v)
     kw["input"] = InputSpec(**inp)
 
     faults = data.get("fault", [])
@@ -185,7 +160,7 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
         faults = [faults]
     if not isinstance(faults, list):
         raise FTCError("fault must be a table or an array of tables ([[fault]])")
-    specs = tuple(parse_fault(_table(f"fault[{i}]", f, set(f)), f"fault[{i}]")
+    specs = tuple(parse_fault(table(f"fault[{i}]", f, set(f)), f"fault[{i}]")
                   for i, f in enumerate(faults))  # fmt: skip
     for i, s in enumerate(specs):
         if s.start >= kw["duration"]:
@@ -198,33 +173,33 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
             )
     kw["faults"] = specs
 
-    dist = _table("disturbance", data.get("disturbance", {}), {"type", "std", "period"})
-    _choice("disturbance.type", dist.get("type", "gaussian"), DISTURBANCE_KINDS)
-    if "std" in dist and _number("disturbance.std", dist["std"]) < 0:
+    dist = table("disturbance", data.get("disturbance", {}), {"type", "std", "period"})
+    choice("disturbance.type", dist.get("type", "gaussian"), DISTURBANCE_KINDS)
+    if "std" in dist and number("disturbance.std", dist["std"]) < 0:
         raise FTCError(f"disturbance.std={dist['std']!r} must be >= 0")
     if "period" in dist:
-        _number("disturbance.period", dist["period"], positive=True)
+        number("disturbance.period", dist["period"], positive=True)
     kw["disturbance"] = DisturbanceSpec(**dist)
 
-    noise = _table("noise", data.get("noise", {}), {"std"})
+    noise = table("noise", data.get("noise", {}), {"std"})
     nout = 4 if kw["outputs"] == "full" else 3
     std = noise.get("std", 0.0)
     std = [std] * nout if not isinstance(std, list) else std
     if len(std) != nout:
         raise FTCError(f"noise.std has {len(std)} entries; outputs={kw['outputs']} has {nout}")
     for i, v in enumerate(std):
-        if _number(f"noise.std[{i}]", v) < 0:
+        if number(f"noise.std[{i}]", v) < 0:
             raise FTCError(f"noise.std[{i}]={v!r} must be >= 0")
     kw["noise_std"] = tuple(float(v) for v in std)
 
-    act = _table("actuator", data.get("actuator", {}), {"voltage_limit"})
+    act = table("actuator", data.get("actuator", {}), {"voltage_limit"})
     if "voltage_limit" in act:
         kw["voltage_limit"] = float(
-            _number("actuator.voltage_limit", act["voltage_limit"], positive=True)
+            number("actuator.voltage_limit", act["voltage_limit"], positive=True)
         )
 
-    met = _table("metrics", data.get("metrics", {}), {"window_start"})
-    ws = float(_number("metrics.window_start", met.get("window_start", 10.0)))
+    met = table("metrics", data.get("metrics", {}), {"window_start"})
+    ws = float(number("metrics.window_start", met.get("window_start", 10.0)))
     if not 0 <= ws < kw["duration"]:
         raise FTCError(f"metrics.window_start={ws} lies outside the run")
     kw["window_start"] = ws
@@ -238,7 +213,7 @@ def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
 
 def _criterion(i: int, raw: Any) -> Criterion:
     where = f"criteria[{i}]"
-    c = _table(where, raw, {"metric", "max", "min", "relative_to", "note"})
+    c = table(where, raw, {"metric", "max", "min", "relative_to", "note"})
     if not isinstance(c.get("metric"), str):
         raise FTCError(f"{where}.metric must be a metric name")
     ops = [k for k in METRIC_OPS if k in c]
@@ -249,9 +224,9 @@ def _criterion(i: int, raw: Any) -> Criterion:
         raise FTCError(f"{where}: give exactly one of 'max' or 'min'")
     op = ops[0]
     if rel is None:
-        thr = float(_number(f"{where}.{op}", c[op]))
+        thr = float(number(f"{where}.{op}", c[op]))
         return Criterion(c["metric"], op, threshold=thr, note=str(c.get("note", "")))
-    factor = float(_number(f"{where}.{op}", c[op], positive=True))
+    factor = float(number(f"{where}.{op}", c[op], positive=True))
     note = str(c.get("note", ""))
     return Criterion(c["metric"], op, relative_to=rel, factor=factor, note=note)
 
