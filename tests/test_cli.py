@@ -14,23 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paper_reference import TABLE_1
 
 from ftc import __version__
 from ftc.cli import main
 from ftc.plant import DEFAULT_MJCF
 
 FTC = Path(sys.executable).with_name("ftc")
-
-TABLE_1 = {
-    "Jm": 3.7e-3,
-    "Jl": 9.3e-2,
-    "h": 1.55e-2,
-    "m": 2.04e-1,
-    "k": 1.8e-1,
-    "Bv": 4.6e-3,
-    "Ktau": 8e-2,
-    "g": 9.81,
-}
 
 
 def expected_vertex(p: dict[str, float], xi: float) -> tuple[np.ndarray, np.ndarray]:

@@ -6,21 +6,10 @@ import math
 from pathlib import Path
 
 import pytest
+from paper_reference import TABLE_1
 
 from ftc import FTCError
 from ftc.params import Params, load_params, params_from_mapping, read_toml
-
-#: Table 1 of the paper, typed in from the text (g is not printed; 9.81).
-TABLE_1 = {
-    "Jm": 3.7e-3,
-    "Jl": 9.3e-2,
-    "h": 1.55e-2,
-    "m": 2.04e-1,
-    "k": 1.8e-1,
-    "Bv": 4.6e-3,
-    "Ktau": 8e-2,
-    "g": 9.81,
-}
 
 
 def write(tmp_path: Path, text: str, name: str = "p.toml") -> Path:

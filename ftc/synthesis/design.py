@@ -620,7 +620,6 @@ def design_gains(
         settings["params"] = dict(params)
     provenance = {
         "method": "lmi",
-        "solver": "CLARABEL",
         "status": {
             "tracking": trk["info"].status,
             "observer": obs["info"].status,
@@ -635,8 +634,7 @@ def design_gains(
         "lmi_max_eig": {"tracking": trk["lmi_max_eig"], "observer": obs["lmi_max_eig"]},
         "design_decay": {"tracking": decay_tracking * fac, "observer": decay_observer * fac},
         "max_abs_gain": gains_abs,
-        "versions": lmi.library_versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **lmi.provenance_stamp(),
     }
     return Gains(
         C=C.copy(),

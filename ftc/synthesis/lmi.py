@@ -151,6 +151,15 @@ def solve(problem: cp.Problem, what: str, relax: str) -> SolveInfo:
     raise FTCError(f"{what} {verdict}; {relax}")
 
 
+def provenance_stamp() -> dict[str, object]:
+    """Provenance keys every design shares: the solver, library versions, creation time."""
+    return {
+        "solver": "CLARABEL",
+        "versions": library_versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
 def library_versions() -> dict[str, str]:
     """Versions of the numerical libraries a result depends on (for provenance)."""
     import clarabel

@@ -225,14 +225,12 @@ def design_theorem1(
     }
     provenance = {
         "method": "paper (Theorem 1 reconstructed)",
-        "solver": "CLARABEL",
         "status": info.status,
         "solve_time_s": {"theorem1": info.to_json(), "total_wall_s": round(wall, 6)},
         "lmi_max_eig": worst,
         "lmi_margin": float(t_margin.value),
         "max_abs_gain": gabs,
-        "versions": lmi.library_versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **lmi.provenance_stamp(),
     }
     return Gains(
         C=C.copy(),
