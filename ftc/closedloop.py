@@ -24,13 +24,6 @@ def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 def rk4_affine(M: np.ndarray, c: np.ndarray, x: np.ndarray, dt: float) -> np.ndarray:
     """One RK4 step of x' = M x + c with M (B, n, n) and c (B, n) held over the step."""
     k1 = matvec(M, x) + c
-    return rk4_affine_from_k1(M, c, x, k1, dt)
-
-
-def rk4_affine_from_k1(
-    M: np.ndarray, c: np.ndarray, x: np.ndarray, k1: np.ndarray, dt: float
-) -> np.ndarray:
-    """RK4 step of x' = M x + c given its first stage ``k1 = M x + c``."""
     k2 = matvec(M, x + 0.5 * dt * k1) + c
     k3 = matvec(M, x + 0.5 * dt * k2) + c
     k4 = matvec(M, x + dt * k3) + c

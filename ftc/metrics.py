@@ -26,8 +26,6 @@ import numpy as np
 from ftc.scenario import Criterion
 from ftc.trajectory import STATE
 
-OUTPUT_NAMES_FULL = STATE
-
 
 class MetricAccumulator:
     """Online sums for the metrics of a batch of runs (a few array ops per step).

@@ -12,8 +12,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ftc import ROOT, FTCError
 from ftc.faults import FaultSpec, parse_fault
 from ftc.params import Params, params_from_mapping, read_toml
@@ -237,7 +235,3 @@ def load_scenario(path: str | Path) -> Scenario:
     if p.is_dir():
         raise FTCError(f"{p} is a directory, not a scenario file")
     return parse_scenario(read_toml(p), source=str(p))
-
-
-def noise_array(s: Scenario) -> np.ndarray:
-    return np.asarray(s.noise_std, dtype=float)

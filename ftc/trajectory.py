@@ -27,7 +27,3 @@ COLUMNS: dict[str, str] = {
     "mu_2": "membership of vertex 2",
     "in_sector": "1 when |theta_l| <= pi/2 (the T-S model is exact), else 0",
 }
-
-STATE_COLUMNS = STATE
-REF_COLUMNS = tuple(f"ref_{s}" for s in STATE)
-EST_COLUMNS = tuple(f"est_{s}" for s in STATE)

@@ -19,6 +19,7 @@ from ftc import FTCError, __version__
 from ftc.metrics import evaluate_criteria
 from ftc.mismatch import mismatch_stats
 from ftc.params import Params
+from ftc.record import sector_events
 from ftc.runner import RunResult, fault_events, resolve_gains, run_scenarios
 from ftc.scenario import VALIDATION_DIR, Scenario, load_scenario
 from ftc.ts import TSModel
@@ -121,14 +122,8 @@ def events_of(r: RunResult) -> list[tuple[float, str, str]]:
     ev = list(fault_events(r.scenario))
     if not math.isnan(r.diverged_at):
         ev.append((r.diverged_at, "ERROR", "run diverged: stopped"))
-    traj = r.trajectory
-    if traj is not None:
-        ins = traj["in_sector"]
-        t = traj["t"]
-        for k in range(1, ins.shape[0]):
-            if ins[k] != ins[k - 1] and not math.isnan(ins[k]):
-                text = "left the sector |theta_l| <= pi/2" if ins[k] == 0 else "back in sector"
-                ev.append((float(t[k]), "WARN", text))
+    if r.trajectory is not None:
+        ev.extend(sector_events(r.trajectory))
     return sorted(ev)
 
 
