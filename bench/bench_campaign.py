@@ -40,15 +40,15 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from ftc import ROOT
 from ftc.campaign import Campaign, parse_campaign
 from ftc.campaign_run import run_campaign
 from ftc.faults import fault_arrays
 from ftc.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
+from ftc.resources import VALIDATION_DIR
 from ftc.signals import DisturbanceStream, streams
 from ftc.ts import PAPER_R
 
-ROBUSTNESS = ROOT / "validation" / "campaigns" / "robustness.toml"
+ROBUSTNESS = VALIDATION_DIR / "campaigns" / "robustness.toml"
 FTC = Path(sys.executable).with_name("ftc")
 
 
@@ -121,7 +121,8 @@ def part_a(args: argparse.Namespace, tmp: Path) -> None:
 def part_b(args: argparse.Namespace, tmp: Path) -> None:
     out = tmp / "b"
     cmd = [str(FTC), "campaign", str(ROBUSTNESS), "--out", str(out), "--workers", str(args.workers)]
-    print(f"(b) ftc campaign {ROBUSTNESS.relative_to(ROOT)} (256 runs x 60 s at 1 ms), end to end")
+    name = f"validation/campaigns/{ROBUSTNESS.name}"
+    print(f"(b) ftc campaign {name} (256 runs x 60 s at 1 ms), end to end")
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0

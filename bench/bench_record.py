@@ -58,8 +58,9 @@ def mujoco_loop(steps: int, u: np.ndarray) -> None:
 def engine_run() -> float | None:
     """Wall time of one 60 s closed-loop engine run, or None when unavailable."""
     try:
+        from ftc.resources import VALIDATION_DIR
         from ftc.runner import run_scenarios
-        from ftc.scenario import VALIDATION_DIR, load_scenario
+        from ftc.scenario import load_scenario
     except ImportError:
         return None
     path = VALIDATION_DIR / "paper" / "d_fault_ftc_paper_printed.toml"

@@ -5,12 +5,7 @@ Rabaoui and BenHadj Braiek for Takagi-Sugeno fuzzy systems, applied to a single-
 flexible joint robot, run against a MuJoCo model of that robot.
 """
 
-from pathlib import Path
-
 __version__ = "0.1.0"
-
-#: Repository root (the package is installed in editable mode from it).
-ROOT = Path(__file__).resolve().parents[1]
 
 
 class FTCError(Exception):

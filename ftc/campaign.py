@@ -34,6 +34,7 @@ import numpy as np
 from ftc import FTCError
 from ftc.faults import FaultSpec, parse_fault
 from ftc.params import Params, read_toml
+from ftc.resources import shipped
 from ftc.scenario import Criterion, Scenario, _criterion, parse_scenario
 from ftc.tomlcheck import number, table
 
@@ -89,14 +90,22 @@ class Distribution:
     std: float | None = None
     values: tuple[float, ...] = ()
 
+    def _needed(self, key: str) -> float:
+        """The parameter ``key`` (``low``, ``high``, ``mean``, ``std``) this kind requires."""
+        value = getattr(self, key)
+        if value is None:
+            raise FTCError(f"a {self.kind} distribution needs '{key}'")
+        return float(value)
+
     def draw(self, rng: np.random.Generator, where: str) -> float:
         """One value from ``rng`` (not for grids, whose values are enumerated)."""
         if self.kind == "uniform":
-            return float(rng.uniform(self.low, self.high))
+            return float(rng.uniform(self._needed("low"), self._needed("high")))
         lo = -math.inf if self.low is None else self.low
         hi = math.inf if self.high is None else self.high
+        mean, std = self._needed("mean"), self._needed("std")
         for _ in range(_MAX_REJECTIONS):
-            v = float(rng.normal(self.mean, self.std))
+            v = float(rng.normal(mean, std))
             if lo <= v <= hi:
                 return v
         raise FTCError(f"{where}: no value of the normal distribution fell in [{lo}, {hi}]")
@@ -106,8 +115,8 @@ class Distribution:
         if self.kind == "grid":
             return self.values[0]
         if self.kind == "uniform":
-            return 0.5 * (self.low + self.high)
-        return self.mean
+            return 0.5 * (self._needed("low") + self._needed("high"))
+        return self._needed("mean")
 
     def to_json(self) -> dict[str, Any]:
         d: dict[str, Any] = {"kind": self.kind}
@@ -400,11 +409,11 @@ def parse_distribution(where: str, raw: dict[str, Any], extra: set[str]) -> Dist
         mean = 1.0
     mean = float(number(f"{where}.mean", mean))
     std = float(number(f"{where}.std", raw["std"], positive=True))
-    lo = float(number(f"{where}.low", raw["low"])) if "low" in raw else None
-    hi = float(number(f"{where}.high", raw["high"])) if "high" in raw else None
-    if lo is not None and hi is not None and not lo < hi:
-        raise FTCError(f"{where}: low={lo} must be < high={hi}")
-    return Distribution("normal", low=lo, high=hi, mean=mean, std=std)
+    low = float(number(f"{where}.low", raw["low"])) if "low" in raw else None
+    high = float(number(f"{where}.high", raw["high"])) if "high" in raw else None
+    if low is not None and high is not None and not low < high:
+        raise FTCError(f"{where}: low={low} must be < high={high}")
+    return Distribution("normal", low=low, high=high, mean=mean, std=std)
 
 
 def _parameter(i: int, raw: Any) -> ParameterSpec:
@@ -651,8 +660,14 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
 
 
 def load_campaign(path: str | Path) -> Campaign:
-    """Read and validate a campaign file (every sample drawn once; nothing simulated)."""
+    """Read and validate a campaign file (every sample drawn once; nothing simulated).
+
+    A path that does not exist but names a shipped campaign (``campaigns/robustness``,
+    ``validation/campaigns/smoke.toml``) is read from the installed package.
+    """
     p = Path(path)
+    if not p.exists():
+        p = shipped(str(path)) or shipped(f"campaigns/{path}") or p
     if p.is_dir():
         raise FTCError(f"{p} is a directory, not a campaign file")
     if not p.is_file():

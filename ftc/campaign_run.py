@@ -10,10 +10,8 @@ client nor the workers hold more than a window of batches.
 
 from __future__ import annotations
 
-import datetime as _dt
 import hashlib
 import json
-import platform
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -21,11 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from ftc import FTCError, __version__
+from ftc import FTCError
 from ftc.campaign import Campaign
 from ftc.campaign_exec import BatchResult, BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign_store import ResultStore, write_table
 from ftc.gains import Gains
+from ftc.provenance import created, stamp
 
 
 def resolve_gain_sets(camp: Campaign) -> list[Gains]:
@@ -137,15 +136,13 @@ class CampaignOutcome:
 
 def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
     """The ``campaign.json`` manifest (see :mod:`ftc.campaign_store`)."""
-    import mujoco
-    import numpy
-
+    prov = stamp()
     return {
-        "tool": f"ftc {__version__}",
+        "tool": prov["tool"],
         "fingerprint": fp,
         "name": camp.name,
         "source": camp.source,
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "created": prov["created"],
         "samples": camp.n_samples,
         "gains": [
             {"label": gs.label, "name": g.name, "digest": gains_digest(g)}
@@ -156,11 +153,7 @@ def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
         "batches": camp.n_batches,
         "unit_order": "unit = sample * len(gains) + gains index; batch j = units "
         "[j * batch_size, (j + 1) * batch_size)",
-        "versions": {
-            "python": platform.python_version(),
-            "mujoco": mujoco.__version__,
-            "numpy": numpy.__version__,
-        },
+        "versions": prov["versions"],
         "spec": camp.spec_json(),
     }
 
@@ -284,6 +277,6 @@ def run_campaign(
     phases["record"] = time.perf_counter() - t_rec
     summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
     summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
-    summary["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    summary["created"] = created()
     write_summary(out / "summary.json", summary)
     return CampaignOutcome(out, summary, ran, already, time.perf_counter() - t0, phases, steps, rss)

@@ -11,8 +11,10 @@ import argparse
 import importlib
 import os
 import sys
+from types import ModuleType
 
 from ftc import FTCError, __version__
+from ftc.console import captured_stderr, say
 
 #: Subcommand name -> (module, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -25,7 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     parser = argparse.ArgumentParser(
         prog="ftc",
         description="Validation suite for the adaptive PID fault-tolerant tracking controller "
@@ -33,7 +35,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     )
     parser.add_argument("--version", action="version", version=f"ftc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    modules: dict[str, object] = {}
+    modules: dict[str, ModuleType] = {}
     for name, (modname, help_text) in COMMANDS.items():
         mod = importlib.import_module(modname)
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -48,13 +50,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    with captured_stderr():  # libraries' logging never reaches the user's stderr
+        return _run(modules[args.command], args)
+
+
+def _run(mod: ModuleType, args: argparse.Namespace) -> int:
+    """Run one subcommand; a user's mistake is one line on stderr, never a traceback."""
     try:
-        return int(modules[args.command].run(args) or 0)
+        return int(mod.run(args) or 0)
     except FTCError as exc:
-        print(f"ftc {args.command}: error: {exc}", file=sys.stderr)
+        say(f"ftc {args.command}: error: {exc}")
         return 2
     except KeyboardInterrupt:
-        print(f"ftc {args.command}: interrupted", file=sys.stderr)
+        say(f"ftc {args.command}: interrupted")
         return 130
     except BrokenPipeError:
         # the reader went away (ftc model | head): not an error of ours, and no traceback
@@ -63,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except OSError as exc:
         where = f": {exc.filename}" if exc.filename else ""
-        print(f"ftc {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        say(f"ftc {args.command}: error: {exc.strerror or exc}{where}")
         return 2
 
 

@@ -18,10 +18,11 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from ftc import ROOT, FTCError
+from ftc import FTCError
 from ftc.params import Params
+from ftc.resources import default_mjcf
 
-DEFAULT_MJCF = ROOT / "mjcf" / "flexible_joint.xml"
+DEFAULT_MJCF = default_mjcf()
 
 #: Index of x's components in MuJoCo's full-physics state [time, qpos0, qpos1, qvel0, qvel1].
 X_FROM_FULLPHYSICS = np.array([1, 3, 2, 4])

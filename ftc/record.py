@@ -59,6 +59,7 @@ from rerun.error_utils import catch_and_log_exceptions
 
 from ftc import FTCError, __version__
 from ftc.params import Params
+from ftc.provenance import versions, viewer_requirement
 from ftc.trajectory import COLUMNS, STATE
 
 #: Name of the one timeline (a duration, integer nanoseconds).
@@ -254,15 +255,15 @@ def _log_robot_static(rec: rr.RecordingStream, m: mujoco.MjModel) -> list[str]:
             raise FTCError(f"the MuJoCo model has no body named {body!r}")
         bodies[bid] = entity
     for g in range(m.ngeom):
-        entity = bodies.get(int(m.geom_bodyid[g]))
-        if entity is None:
+        parent = bodies.get(int(m.geom_bodyid[g]))
+        if parent is None:
             continue
         arch = _geom_archetype(m, g)
         name = _geom_name(m, g)
         if arch is None:
             skipped.append(name)
             continue
-        path = f"{entity}/{name}"
+        path = f"{parent}/{name}"
         rec.log(
             path,
             rr.Transform3D(
@@ -389,6 +390,12 @@ def _info_markdown(meta: RunMeta, n_rows: int, t_ns: np.ndarray, skipped: list[s
     return "\n".join(lines) + "\n"
 
 
+def recording_provenance() -> dict[str, str]:
+    """The ``/__properties/ftc`` property: who wrote the file and the viewer it needs."""
+    v = versions()
+    return {"ftc": v["ftc"], "rerun_sdk": v["rerun-sdk"], "viewer": viewer_requirement()}
+
+
 def default_blueprint(layout: Iterable[str]) -> rrb.Blueprint:
     """Viewer layout: the robot beside tabs of plots (states, fault/control, mismatch)."""
     entities = set(layout)
@@ -507,6 +514,7 @@ def write_recording(
         # as a warning and silently leaving an entity out
         with catch_and_log_exceptions(strict=True):
             rec.send_recording_name(meta.scenario)
+            rec.send_property("ftc", rr.AnyValues(**recording_provenance()))
             _send_all(rec, traj, layout, drive, model, t_ns, events, meta, progress)
         rec.disconnect()  # flushes and writes the footer
         os.replace(tmp, path)

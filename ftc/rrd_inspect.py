@@ -257,9 +257,9 @@ def read_recording(path: str | Path, *, allow_incomplete: bool = False) -> Recor
             names = [str(i) for i in range(values.shape[1])]
         series[key] = Series(key[0], key[1], times[order], values[order], list(names))
     texts = {}
-    for key, parts in text_pieces.items():
-        times = np.concatenate([p[0] for p in parts])
-        vals = [v for p in parts for v in p[1]]
+    for key, tparts in text_pieces.items():
+        times = np.concatenate([p[0] for p in tparts])
+        vals = [v for p in tparts for v in p[1]]
         order = np.argsort(times, kind="stable")
         texts[key] = (times[order], [vals[i] for i in order])
     return Recording(
@@ -378,8 +378,14 @@ def summarise(rec: Recording) -> dict[str, Any]:
         "max_rows": max(stamps) if stamps else 0,
         "entities": rec.entities,
         "series": {k: _stat(v) for k, (_, v) in table.items()},
+        "written_by": {
+            k: v[0] if isinstance(v, list) and v else v
+            for k, v in rec.static.get("/__properties/ftc", {}).items()
+        },
         "static": {
-            e: sorted(comps) for e, comps in sorted(rec.static.items()) if e != "/__properties"
+            e: sorted(comps)
+            for e, comps in sorted(rec.static.items())
+            if not e.startswith("/__properties")
         },
         "events": [list(e) for e in rec.events()],
     }
@@ -401,6 +407,12 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"{'complete' if s['complete'] else 'INCOMPLETE (no footer)'}"
         f"{', with blueprint' if s['blueprint'] else ''}",
     ]
+    w = s.get("written_by") or {}
+    if w:
+        lines.append(
+            f"  written by ftc {w.get('ftc', '?')} with rerun-sdk {w.get('rerun_sdk', '?')}; "
+            f"view it with that viewer: pip install '{w.get('viewer', '?')}' && rerun FILE"
+        )
     if s["time_range"]:
         t0, t1 = s["time_range"]
         lines.append(f"  timeline '{s['timeline']}': {t0:.9g} .. {t1:.9g} s, up to "

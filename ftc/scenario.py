@@ -12,13 +12,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ftc import ROOT, FTCError
+from ftc import FTCError
 from ftc.faults import FaultSpec, parse_fault
 from ftc.params import Params, params_from_mapping, read_toml
 from ftc.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
 from ftc.tomlcheck import choice, number, table
 
-VALIDATION_DIR = ROOT / "validation"
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal", "filtered")
 METRIC_OPS = ("max", "min")

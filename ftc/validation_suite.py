@@ -8,30 +8,39 @@ The steps are plain functions so that campaigns and tests reuse them:
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
-import platform
 import time
 from pathlib import Path
 from typing import Any
 
-from ftc import FTCError, __version__
+import numpy as np
+
+from ftc import FTCError
 from ftc.metrics import evaluate_criteria
 from ftc.mismatch import mismatch_stats
 from ftc.params import Params
+from ftc.provenance import stamp, viewer_requirement
 from ftc.record import sector_events
+from ftc.resources import VALIDATION_DIR, shipped
 from ftc.runner import RunResult, fault_events, resolve_gains, run_scenarios
-from ftc.scenario import VALIDATION_DIR, Scenario, load_scenario
+from ftc.scenario import Scenario, load_scenario
 from ftc.ts import TSModel
 
 DEFAULT_SUITE = VALIDATION_DIR / "paper"
 
 
 def collect_scenarios(paths: list[str]) -> list[Scenario]:
-    """Scenario files from paths (files, or directories of ``*.toml``), fully validated."""
+    """Scenario files from paths (files, or directories of ``*.toml``), fully validated.
+
+    A path that does not exist but names a shipped suite or scenario (``paper``,
+    ``validation/soak``, ``soak/soak_design``) is read from the installed package
+    (:func:`ftc.resources.shipped`), so the shipped suites run from any directory.
+    """
     files: list[Path] = []
     for raw in paths or [str(DEFAULT_SUITE)]:
         p = Path(raw)
+        if not p.exists():
+            p = shipped(raw) or p
         if p.is_dir():
             found = sorted(p.glob("*.toml"))
             if not found:
@@ -128,20 +137,11 @@ def events_of(r: RunResult) -> list[tuple[float, str, str]]:
 
 
 def report_header(started: float) -> dict[str, Any]:
-    import cvxpy
-    import mujoco
-    import numpy
-
+    """Provenance of a report (:func:`ftc.provenance.stamp`), its wall time and viewer."""
     return {
-        "tool": f"ftc {__version__}",
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **stamp(),
         "wall_time_s": round(time.perf_counter() - started, 3),
-        "versions": {
-            "python": platform.python_version(),
-            "mujoco": mujoco.__version__,
-            "numpy": numpy.__version__,
-            "cvxpy": cvxpy.__version__,
-        },
+        "viewer": viewer_requirement(),
     }
 
 
@@ -169,14 +169,21 @@ def design_reference(r: RunResult) -> Params | TSModel | None:
     return s.design_params if s.design_params != s.params else None
 
 
-def run_mismatch(r: RunResult) -> tuple[dict, dict]:
+def run_mismatch(r: RunResult) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Model-mismatch series and summary of one run (see :mod:`ftc.mismatch`)."""
     s = r.scenario
     if s.record_every > 1:  # the shadow model needs every step's input
         return {}, {"skipped": f"trajectory decimated (record_every = {s.record_every})"}
-    return mismatch_stats(
-        r.trajectory, s.params, s.dt, r.design_model.R[0], design_params=design_reference(r)
+    series, summary = mismatch_stats(
+        r.recorded_trajectory(),
+        s.params,
+        s.dt,
+        r.design_model.R[0],
+        design_params=design_reference(r),
     )
+    if not isinstance(summary, dict):  # one run's (T,) columns give one summary
+        raise TypeError(f"{s.name}: mismatch_stats gave a batch summary for one run")
+    return series, summary
 
 
 def flatten_mismatch(summary: dict[str, Any]) -> dict[str, float]:

@@ -19,14 +19,15 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from ftc import ROOT, FTCError
+from ftc import FTCError
 from ftc.campaign import load_campaign, parse_campaign
 from ftc.campaign_run import Progress, run_campaign
 from ftc.campaign_store import RESULTS, iter_rows
 from ftc.cli import main
 from ftc.params import Params
+from ftc.resources import VALIDATION_DIR
 
-CAMPAIGNS = ROOT / "validation" / "campaigns"
+CAMPAIGNS = VALIDATION_DIR / "campaigns"
 FTC = Path(sys.executable).with_name("ftc")
 
 #: A small campaign: 1 s runs, two perturbed parameters, both gains sets.

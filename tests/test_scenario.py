@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ftc import ROOT, FTCError
+from ftc import FTCError
 from ftc.cli import main
 from ftc.gains import paper_gains, save_gains
+from ftc.resources import VALIDATION_DIR
 from ftc.scenario import load_scenario, parse_scenario
 
-SHIPPED = sorted(p for p in (ROOT / "validation").rglob("*.toml") if p.parent.name != "campaigns")
+SHIPPED = sorted(p for p in VALIDATION_DIR.rglob("*.toml") if p.parent.name != "campaigns")
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
@@ -102,12 +103,12 @@ def test_validate_cli_missing_file_and_gains_for_other_c(tmp_path):
     save_gains(paper_gains(), gains)
     p = _write(
         tmp_path, "s.toml", f'name = "x"\noutputs = "partial"\n[controller]\ngains = "{gains}"\n'
-    )  # noqa
+    )
     proc = subprocess.run(
         [sys.executable, "-m", "ftc.cli", "validate", str(p), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
-    )  # noqa
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "controller.gains" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     ok = _write(tmp_path, "ok.toml", 'name = "ok"\nduration = 1.0\n[metrics]\nwindow_start = 0.5\n')
@@ -119,7 +120,7 @@ def test_validate_cli_missing_file_and_gains_for_other_c(tmp_path):
     assert proc.returncode == 2 and "--out" in proc.stderr and "Traceback" not in proc.stderr
     proc = subprocess.run(
         [sys.executable, "-m", "ftc.cli", "validate", "nope.toml"], capture_output=True, text=True
-    )  # noqa
+    )
     assert proc.returncode == 2 and "not found" in proc.stderr
 
 
@@ -131,7 +132,7 @@ def test_validate_cli_writes_report_and_judges(tmp_path):
         'name = "off"\nduration = 6.0\n[controller]\n'
         'enabled = false\ngains = "paper"\n[[fault]]\ntype = "step"\nstart = 1.0\n'
         "value = 0.05\n[metrics]\nwindow_start = 2.0\n",
-    )  # noqa
+    )
     b = _write(
         tmp_path,
         "b.toml",
@@ -140,7 +141,7 @@ def test_validate_cli_writes_report_and_judges(tmp_path):
         '[metrics]\nwindow_start = 2.0\n[[criteria]]\nmetric = "track_rms.theta_l"\n'
         'max = 0.5\nrelative_to = "off"\n[[criteria]]\nmetric = "fault_est_rms_rel"\n'
         "max = 1e-9\n",
-    )  # noqa
+    )
     out = tmp_path / "out"
     rc = main(["validate", str(a), str(b), "--out", str(out), "--no-figures", "--no-recordings"])
     assert rc == 1  # the second criterion is impossible: the suite fails, honestly

@@ -16,7 +16,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ftc import ROOT, FTCError
+from ftc import FTCError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and args.overwrite:
         raise FTCError("--resume and --overwrite exclude each other")
     camp = load_campaign(args.file)
-    out = args.out or ROOT / "recordings" / "campaigns" / camp.name
+    out = args.out or Path("recordings") / "campaigns" / camp.name
     if args.dry_run:
         print(
             f"campaign {camp.name}: {camp.n_samples} samples x {len(camp.gains)} gains sets "

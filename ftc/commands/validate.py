@@ -11,7 +11,7 @@ import argparse
 import time
 from pathlib import Path
 
-from ftc import ROOT, FTCError
+from ftc import FTCError
 from ftc.record import write_recording
 from ftc.report import summary_table, write_junit, write_report, write_trajectory
 from ftc.validation_suite import (
@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="scenario TOML files or directories (default: validation/paper)",
     )  # fmt: skip
     parser.add_argument(
-        "--out", type=Path, default=ROOT / "recordings" / "validate",
+        "--out", type=Path, default=Path("recordings") / "validate",
         help="output directory (default: recordings/validate)",
     )  # fmt: skip
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -57,19 +57,19 @@ def run(args: argparse.Namespace) -> int:
     runs = judge(results)
     for r, entry, ser, summ in zip(results, runs, series, summaries, strict=True):
         name = r.scenario.name
-        write_trajectory(out / f"{name}.parquet", r.trajectory)
+        traj = r.recorded_trajectory()
+        write_trajectory(out / f"{name}.parquet", traj)
         entry["mismatch"] = summ
         entry["files"] = {"trajectory": f"{name}.parquet"}
         if not args.no_recordings:
-            write_recording(out / f"{name}.rrd", r.trajectory, recording_meta(r, summ), ser)
+            write_recording(out / f"{name}.rrd", traj, recording_meta(r, summ), ser)
             entry["files"]["recording"] = f"{name}.rrd"
     figures = []
     if not args.no_figures:
         from ftc.figures import paper_figures
 
-        figures = [
-            f.name for f in paper_figures({r.scenario.name: r.trajectory for r in results}, out)
-        ]
+        trajs = {r.scenario.name: r.recorded_trajectory() for r in results}
+        figures = [f.name for f in paper_figures(trajs, out)]
     report = {
         **report_header(started),
         "passed": all(r["passed"] for r in runs),

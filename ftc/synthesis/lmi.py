@@ -24,6 +24,7 @@ import cvxpy as cp
 import numpy as np
 
 from ftc import FTCError
+from ftc.provenance import stamp
 
 #: The conic solver used for every LMI.
 SOLVER = cp.CLARABEL
@@ -51,14 +52,30 @@ def bmat_sym(upper: list[list[cp.Expression | np.ndarray | None]]) -> cp.Express
         for c in range(nb):
             if c > r:
                 row.append(upper[r][c])
-            elif c == r:
-                blk = upper[r][r]
+                continue
+            blk = upper[c][r]
+            if blk is None:
+                raise ValueError(f"bmat_sym: block ({c}, {r}) on or above the diagonal is None")
+            if c == r:
                 row.append(sym(blk) if isinstance(blk, cp.Expression) else (blk + blk.T) / 2)
             else:
-                blk = upper[c][r]
                 row.append(blk.T)
         rows.append(row)
     return cp.bmat(rows)
+
+
+def solved(v: cp.Expression) -> np.ndarray:
+    """The value of a variable (or expression) of a solved problem.
+
+    Raises
+    ------
+    FTCError
+        When it has no value, i.e. its problem was not solved.
+    """
+    val = v.value
+    if val is None:
+        raise FTCError(f"LMI variable of shape {v.shape} has no value: its problem was not solved")
+    return val
 
 
 def margin(*mats: np.ndarray, rel: float = MARGIN_REL) -> float:
@@ -82,7 +99,7 @@ def min_eig_sym(M: np.ndarray) -> float:
 def asymmetry(M: np.ndarray) -> float:
     """Relative asymmetry ``||M - M^T|| / max(1, ||M||)`` of a solved matrix variable."""
     M = np.asarray(M, dtype=float)
-    return float(np.linalg.norm(M - M.T) / max(1.0, np.linalg.norm(M)))
+    return float(np.linalg.norm(M - M.T) / max(1.0, float(np.linalg.norm(M))))
 
 
 @dataclass(frozen=True)
@@ -153,24 +170,5 @@ def solve(problem: cp.Problem, what: str, relax: str) -> SolveInfo:
 
 def provenance_stamp() -> dict[str, object]:
     """Provenance keys every design shares: the solver, library versions, creation time."""
-    return {
-        "solver": "CLARABEL",
-        "versions": library_versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-
-
-def library_versions() -> dict[str, str]:
-    """Versions of the numerical libraries a result depends on (for provenance)."""
-    import clarabel
-    import scipy
-
-    import ftc
-
-    return {
-        "ftc": ftc.__version__,
-        "cvxpy": cp.__version__,
-        "clarabel": getattr(clarabel, "__version__", "unknown"),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-    }
+    prov = stamp()
+    return {"solver": "CLARABEL", "versions": prov["versions"], "created": prov["created"]}
