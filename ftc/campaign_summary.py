@@ -32,6 +32,7 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.campaign import Campaign
+from ftc.atomic import atomic_write, check_png
 from ftc.campaign_store import iter_rows
 from ftc.report import write_report
 
@@ -327,8 +328,10 @@ def plot_sensitivity(camp: Campaign, cols: dict[str, dict], out: Path) -> list[s
         axes.flat[0].legend(fontsize=7, title="x failed, v diverged", title_fontsize=6)
         fig.suptitle(f"{camp.name}: {m} against the plant parameters")
         path = out / f"sensitivity_{m}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        try:
+            atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110), check_png)
+        finally:
+            plt.close(fig)
         files.append(path.name)
     return files
 
@@ -372,19 +375,21 @@ def record_cases(
                 "why": units[u],
                 "metrics": r.metrics,
             }
-            s = r.scenario
+            scn = r.scenario
             try:
-                traj = r.trajectory
+                traj = r.recorded_trajectory()
                 R = r.design_model.R[0]
-                series, mm = mismatch_stats(traj, s.params, s.dt, R, design_params=r.design_model)
-                events = list(fault_events(s))
+                series, mm = mismatch_stats(
+                    traj, scn.params, scn.dt, R, design_params=r.design_model
+                )
+                events = list(fault_events(scn))
                 if not math.isnan(r.diverged_at):
                     events.append((r.diverged_at, "ERROR", "run diverged: stopped"))
                 meta = {
-                    "scenario": s.name,
-                    "dt": s.dt,
-                    "params": s.params,
-                    "design_params": s.design_params,
+                    "scenario": scn.name,
+                    "dt": scn.dt,
+                    "params": scn.params,
+                    "design_params": scn.design_params,
                     "R": R,
                     "events": sorted(events),
                     "summary": mm,
@@ -392,10 +397,10 @@ def record_cases(
                         "campaign": camp.name,
                         "sample": sample,
                         "gains": label,
-                        "seed": s.seed,
+                        "seed": scn.seed,
                     },
                 }
-                model = load_model(s.params, PlantSettings(s.integrator, s.dt))
+                model = load_model(scn.params, PlantSettings(scn.integrator, scn.dt))
                 write_recording(out / "worst" / f"{stem}.rrd", traj, meta, series, model)
                 write_trajectory(out / "worst" / f"{stem}.parquet", traj)
                 entry["recording"] = f"worst/{stem}.rrd"

@@ -35,6 +35,18 @@ class RunResult:
     diverged_at: float
     trajectory: dict[str, np.ndarray] | None
 
+    def recorded_trajectory(self) -> dict[str, np.ndarray]:
+        """The trajectory columns, which only runs made with ``record=True`` have.
+
+        Raises
+        ------
+        RuntimeError
+            When the run was made without ``record=True``.
+        """
+        if self.trajectory is None:
+            raise RuntimeError(f"{self.scenario.name}: run without record=True, no trajectory")
+        return self.trajectory
+
 
 _DESIGN_CACHE: dict[tuple, Gains] = {}
 
