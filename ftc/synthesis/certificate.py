@@ -115,7 +115,8 @@ class Certificate:
     @property
     def slowest_vertex(self) -> tuple[int, int, int]:
         v = int(np.argmax(self.slowest.real))
-        return tuple(int(x) for x in self.index[v])
+        i, j, k = (int(x) for x in self.index[v])
+        return i, j, k
 
     def table(self) -> str:
         """Human-readable report (1-based vertex indices, as the paper numbers rules)."""
@@ -285,11 +286,12 @@ def certify(
     # A common P of the whole restricts to certificates of both diagonal blocks with the
     # same kappa (P11 for (e_t, x_I); (P^-1)_22 for (e_s, e_f), since the system is block
     # upper-triangular), so min(block rates) bounds the whole loop's rate.
-    if es.is_block_triangular() and (trk is None or est is None):
+    if not es.is_block_triangular():
+        whole = max_decay(es.A, kappa=kappa, upper=None)
+    elif trk is None or est is None:
         whole = DecayResult(None, None, min(rt.upper_bound, re.upper_bound), 0, 0.0)
     else:
-        cap = min(trk, est) if es.is_block_triangular() else None
-        whole = max_decay(es.A, kappa=kappa, upper=cap)
+        whole = max_decay(es.A, kappa=kappa, upper=min(trk, est))
     solves += whole.solves
     worst_v = int(np.argmax(slowest.real))
     lab = "(" + ",".join(str(int(x) + 1) for x in es.index[worst_v]) + ")"

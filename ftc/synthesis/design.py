@@ -198,7 +198,8 @@ def state_feedback_lmi(
         cons.append(lmi.bmat_sym([[rho * np.eye(p), Y[j]], [None, X]]) >> 0)
     prob = cp.Problem(cp.Minimize(rho + REG * cp.trace(X) / nt), cons)
     info = lmi.solve(prob, what, relax)
-    Xv = (X.value + X.value.T) / 2
+    Xs = lmi.solved(X)
+    Xv = (Xs + Xs.T) / 2
     Kcal = [Yj.value @ np.linalg.inv(Xv) for Yj in Y]
     worst = max(
         lmi.max_eig_sym(
@@ -214,7 +215,13 @@ def state_feedback_lmi(
             f"{what} was reported solved but fails the numpy re-check (max eig "
             f"{worst:.2e}); {relax}"
         )
-    return {"Kcal": Kcal, "X": Xv, "info": info, "lmi_max_eig": worst, "rho": float(rho.value)}
+    return {
+        "Kcal": Kcal,
+        "X": Xv,
+        "info": info,
+        "lmi_max_eig": worst,
+        "rho": float(lmi.solved(rho)),
+    }
 
 
 def design_tracking(
@@ -350,8 +357,9 @@ def design_observer_eta(
     prob = cp.Problem(cp.Minimize(rho + REG * cp.trace(P) / no), cons)
     what = f"observer LMI (decay {decay:.3g} 1/s, {h} vertices)"
     info = lmi.solve(prob, what, "lower --decay-observer or raise kappa")
-    Pv = (P.value + P.value.T) / 2
-    Lcal = np.linalg.solve(Pv, W.value)
+    Ps = lmi.solved(P)
+    Pv = (Ps + Ps.T) / 2
+    Lcal = np.linalg.solve(Pv, lmi.solved(W))
     worst = max(
         lmi.max_eig_sym((Ao[k] - Lcal @ Ccal).T @ Pv + Pv @ (Ao[k] - Lcal @ Ccal) + 2 * decay * Pv)
         for k in range(h)
@@ -417,8 +425,9 @@ def design_observer_matched(
     prob = cp.Problem(cp.Minimize(cp.norm(W - Ps @ E_star, "fro") + REG * cp.trace(Ps) / n), cons)
     what1 = f"observer LMI 1 (state estimate, decay {decay:.3g} 1/s, {h} vertices)"
     info1 = lmi.solve(prob, what1, "lower --decay-observer or raise kappa")
-    Psv = (Ps.value + Ps.value.T) / 2
-    E = np.linalg.solve(Psv, W.value)
+    Pss = lmi.solved(Ps)
+    Psv = (Pss + Pss.T) / 2
+    E = np.linalg.solve(Psv, lmi.solved(W))
     N = [T1 @ A[k] + E @ C for k in range(h)]
     worst1 = max(lmi.max_eig_sym(Psv @ N[k] + N[k].T @ Psv + 2 * decay * Psv) for k in range(h))
     if worst1 >= 0:
@@ -448,8 +457,9 @@ def design_observer_matched(
         f"{fault_bandwidth:g} 1/s)"
     )
     info2 = lmi.solve(prob, what2, "lower --fault-bandwidth or --decay-observer")
-    Phiv = Phi.value
-    Qv = (Qs.value + Qs.value.T) / 2
+    Phiv = lmi.solved(Phi)
+    Qss = lmi.solved(Qs)
+    Qv = (Qss + Qss.T) / 2
     Pv = np.block([[Qv, np.zeros((n, p))], [np.zeros((p, n)), Gi]])
     worst2 = -np.inf
     for k in range(h):
@@ -588,7 +598,7 @@ def design_gains(
         "N": float(np.abs(N).max()),
         "Phi": float(np.abs(Phi).max()),
     }
-    worst_gain = max(gains_abs, key=gains_abs.get)
+    worst_gain = max(gains_abs, key=gains_abs.__getitem__)
     if gains_abs[worst_gain] > max_gain:
         raise FTCError(
             f"the design needs |{worst_gain}| up to {gains_abs[worst_gain]:.3g} > max_gain "

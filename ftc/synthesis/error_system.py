@@ -365,6 +365,6 @@ def representation_residual(ts: TSModel, gains: Gains, es: ErrorSystem, points: 
     worst = 0.0
     for mu in membership_grid(ts.n_vertices, points):
         ref = blended_matrix(ts, gains, mu, es.observer, es.derivative)
-        diff = np.linalg.norm(vertex_sum(es, mu) - ref) / max(1.0, np.linalg.norm(ref))
+        diff = np.linalg.norm(vertex_sum(es, mu) - ref) / max(1.0, float(np.linalg.norm(ref)))
         worst = max(worst, float(diff))
     return worst

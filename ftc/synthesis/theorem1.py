@@ -173,15 +173,18 @@ def design_theorem1(
         f"{h**3} vertex triples)"
     )
     info = lmi.solve(prob, what, "Theorem 1 is infeasible as reconstructed; use --method lmi")
-    if t_margin.value is None or t_margin.value < eps:
+    if t_margin.value is None:
+        raise FTCError(f"{what}: the solver returned no margin; use --method lmi")
+    if t_margin.value < eps:
         raise FTCError(
             f"{what} is infeasible: best margin {t_margin.value:.2e} < {eps:.1e}; use --method lmi"
         )
 
-    Xcv = (Xc.value + Xc.value.T) / 2
-    X3v = (X3.value + X3.value.T) / 2
+    Xcs, X3s = lmi.solved(Xc), lmi.solved(X3)
+    Xcv = (Xcs + Xcs.T) / 2
+    X3v = (X3s + X3s.T) / 2
     # numpy re-check of the LMI at the solution, every vertex triple
-    worst = max(lmi.max_eig_sym(b.value) for b in bigs)
+    worst = max(lmi.max_eig_sym(lmi.solved(b)) for b in bigs)
     if worst > -0.5 * eps or lmi.min_eig_sym(Xcv) <= 0 or lmi.min_eig_sym(X3v) <= 0:
         raise FTCError(f"{what} was reported solved but fails the numpy re-check")
     Kcal = [Yj.value @ np.linalg.inv(Xcv) for Yj in Y]
@@ -192,7 +195,7 @@ def design_theorem1(
     N = np.stack([T1 @ A[k] + E[k] @ C for k in range(h)])
     L = np.stack([N[k] @ T2 - E[k] for k in range(h)])
     G = np.stack([T1 @ B[k] for k in range(h)])
-    Phiv = np.stack([ph.value for ph in Phi])
+    Phiv = np.stack([lmi.solved(ph) for ph in Phi])
     wall = time.perf_counter() - t0
     if isinstance(params, Params):
         params = params.to_dict()
