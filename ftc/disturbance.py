@@ -28,7 +28,9 @@ def velocity_accel(R: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.asarray(d) @ np.asarray(R)[list(VELOCITY_ROWS)].T
 
 
-def disturbance_qfrc(R: np.ndarray, d: np.ndarray, Jm: np.ndarray, Jl: np.ndarray) -> np.ndarray:
+def disturbance_qfrc(
+    R: np.ndarray, d: np.ndarray, Jm: float | np.ndarray, Jl: float | np.ndarray
+) -> np.ndarray:
     """Applied generalised torques (B, 2) on (theta_m, theta_l) realising R's velocity rows.
 
     ``Jm`` and ``Jl`` may be scalars or arrays of shape (B,) (one plant per scenario).

@@ -58,10 +58,10 @@ class MetricAccumulator:
         self.out_steps = np.zeros(B)
         # growth windows: the first and the last fifth of [window_start, t_end)
         span = ((self.ws + 1.0 if t_end is None else t_end) - self.ws) / 5.0
-        t_end = self.ws + 5.0 * span
+        end = self.ws + 5.0 * span
         self.first_end = self.ws + span
-        self.last_start = t_end - span
-        self.growth_span = t_end - span / 2 - (self.ws + span / 2)
+        self.last_start = end - span
+        self.growth_span = end - span / 2 - (self.ws + span / 2)
         self.first_sq = np.zeros((B, m))
         self.last_sq = np.zeros((B, m))
 
@@ -133,6 +133,8 @@ def evaluate_criteria(
     for c in criteria:
         value = metrics.get(c.metric, math.nan)
         if c.relative_to is None:
+            if c.threshold is None:
+                raise ValueError(f"criterion on {c.metric}: no threshold and no relative_to")
             thr = c.threshold
             desc = f"{c.metric} {'<=' if c.op == 'max' else '>='} {thr:g}"
         else:

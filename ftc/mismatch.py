@@ -37,7 +37,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
+from typing import Any, cast
 
 import mujoco
 import numpy as np
@@ -119,9 +119,9 @@ def _rows(model: TSModel, z: list[str], u: list[str], g: dict[int, str]) -> list
     n, p = B2.shape
     exprs = []
     for i in range(n):
-        terms = [_term(_coef(float(A2[i, j]), float(dA[i, j])), z[j]) for j in range(n)]
-        terms += [_term(_coef(float(B2[i, j]), float(dB[i, j])), u[j]) for j in range(p)]
-        terms = [t for t in terms if t is not None]
+        maybe = [_term(_coef(float(A2[i, j]), float(dA[i, j])), z[j]) for j in range(n)]
+        maybe += [_term(_coef(float(B2[i, j]), float(dB[i, j])), u[j]) for j in range(p)]
+        terms = [t for t in maybe if t is not None]
         if i in g:
             terms.append(g[i])
         exprs.append(" + ".join(terms) if terms else "0.0")
@@ -209,7 +209,7 @@ def _generate(model: TSModel) -> Kernels:
         "maximum": np.maximum,
         "stack": _stack_broadcast,
     }
-    exec(compile(source, "<ftc.mismatch generated kernels>", "exec"), namespace)  # noqa: S102
+    exec(compile(source, "<ftc.mismatch generated kernels>", "exec"), namespace)
     return Kernels(
         namespace["shadow_scalar"], namespace["shadow_batch"], namespace["step_array"], source
     )
@@ -321,7 +321,8 @@ def shadow_simulation(
             ker.shadow_batch(list(x0.T), cols, float(dt), outs)
         out = np.stack(outs, axis=-1).transpose(1, 0, 2)
         out[:, 0] = x0
-        bad = ~np.isfinite(out).all(axis=-1)
+        # numpy's stubs type all(axis=-1) as "scalar or array"; on (B, T, n) it is (B, T)
+        bad = cast(np.ndarray, ~np.isfinite(out).all(axis=-1))
         first = np.where(bad.any(axis=1), bad.argmax(axis=1), T)
         out[np.arange(T)[None, :] >= first[:, None]] = np.nan
     return out[0] if single else out
@@ -354,7 +355,7 @@ def _per_state(values: np.ndarray, mask: np.ndarray | None = None) -> dict[str, 
     if mask is not None:
         ok &= mask
     v = values[ok]
-    out: dict[str, dict[str, Any]] = {"rms": {}, "max": {}}
+    out: dict[str, Any] = {"rms": {}, "max": {}}
     for i, s in enumerate(STATE):
         if v.shape[0] == 0:
             out["rms"][s] = out["max"][s] = None
@@ -493,10 +494,9 @@ def mismatch_stats(
         series[f"shadow/{s}"] = div[..., i]
         series[f"residual/{s}"] = res[..., i]
     dsum: list[dict[str, Any] | None] = [None] * lead[0]
-    distinct = isinstance(design_params, TSModel) or (
-        design_params is not None and design_params != params
-    )
-    if distinct:
+    if design_params is not None and (
+        isinstance(design_params, TSModel) or design_params != params
+    ):
         ddiv, dres, dsum_ = _model_stats(design_params, x, u, g, inc, float(dt), in_sector)
         dsum = list(dsum_)
         for i, s in enumerate(STATE):

@@ -68,8 +68,9 @@ def write_junit(path: Path, runs: list[dict[str, Any]]) -> None:
         tc = ET.SubElement(suite, "testcase", classname=classname, name=name)
         if not ok:
             ET.SubElement(tc, "failure", message=msg).text = msg
-    tree = ET.ElementTree(ET.Element("testsuites"))
-    tree.getroot().append(suite)
+    root = ET.Element("testsuites")
+    root.append(suite)
+    tree = ET.ElementTree(root)
     atomic_write(path, lambda tmp: tree.write(tmp, encoding="utf-8", xml_declaration=True))
 
 

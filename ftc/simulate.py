@@ -110,6 +110,8 @@ class BatchInputs:
     def source(self) -> SignalSource:
         if self.signals is not None:
             return self.signals
+        if self.u is None or self.d is None or self.actuator is None:
+            raise ValueError("BatchInputs needs either signals or the u, d and actuator arrays")
         return ArraySignals(self.u, self.d, self.noise, self.actuator)
 
 
@@ -187,8 +189,9 @@ def _expand_params(b, models, fields) -> bool:
         v0 = _field(ref, name)
         if v0 is None or v0.size == 0:
             continue
-        vals = [_field(m, name) for m in models]
-        if any(v.shape != v0.shape for v in vals):
+        maybe = [_field(m, name) for m in models]
+        vals = [v for v in maybe if v is not None]
+        if len(vals) != len(maybe) or any(v.shape != v0.shape for v in vals):
             return False
         if all(np.array_equal(v, v0) for v in vals[1:]):
             continue
@@ -203,6 +206,8 @@ def _expand_params(b, models, fields) -> bool:
         got = b.expanded(name)
         for i, m in enumerate(models):
             want = _field(m, name)
+            if want is None:
+                return False
             have = v0 if got is None else got[i]
             if not np.array_equal(np.asarray(have).reshape(want.shape), want):
                 return False
@@ -330,7 +335,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
             was_stuck = stuck_now
         u_act = ch.actuator.apply(j, np.where(alive, u_f, 0.0), held)
 
-        if record and k % every == 0:
+        if rows is not None and k % every == 0:  # rows is None unless record
             rows[:, k // every] = np.concatenate(
                 [np.full((B, 1), t), x, xr, xhat,
                  np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
@@ -371,7 +376,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
 
     np.seterr(**err_state)
     traj = None
-    if record:
+    if rows is not None:
         for b in np.flatnonzero(~np.isnan(diverged_at)):
             rows[b, -(-int(round(diverged_at[b] / dt)) // every) :, 1:] = np.nan
         traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
