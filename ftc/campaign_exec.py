@@ -140,13 +140,13 @@ def run_task(task: BatchTask) -> BatchResult:
             _row(i, s, m, d, task.batch)
             for i, s, m, d in zip(task.units, scen, metrics, div, strict=True)
         ]
-    except Exception:  # noqa: BLE001 (isolate the failing scenario, below)
+    except Exception:  # isolate the failing scenario, below
         rows = []
         for info, s, g in zip(task.units, scen, gains, strict=True):
             try:
                 (m,), (d,) = _simulate([s], [g])
                 rows.append(_row(info, s, m, d, task.batch))
-            except Exception as exc:  # noqa: BLE001 (recorded as an error row)
+            except Exception as exc:  # recorded as an error row
                 msg = " ".join(f"{type(exc).__name__}: {exc}".split())
                 tb = traceback.extract_tb(exc.__traceback__)
                 where = f" at {tb[-1].filename}:{tb[-1].lineno}" if tb else ""
@@ -259,6 +259,8 @@ class ProcessExecutor(Executor):
                         "out of memory, or failed to start); the finished batches are kept "
                         "(--resume continues)"
                     )
+                if self._pool is None:
+                    raise RuntimeError("ProcessExecutor.run after close() or abort()")
                 try:
                     inflight[self._pool.submit(run_task, t)] = t
                 except BrokenProcessPool:  # a worker died before this submission
@@ -319,7 +321,7 @@ class DaskExecutor(Executor):
             raise FTCError("--scheduler needs the 'distributed' package") from None
         _check_reachable(address, timeout)
         try:
-            self.client = Client(address, timeout=timeout)
+            self.client: Client | None = Client(address, timeout=timeout)
         except (OSError, TimeoutError, ValueError) as exc:
             msg = " ".join(str(exc).split())
             raise FTCError(f"cannot reach the Dask scheduler at {address}: {msg}") from None
@@ -338,6 +340,9 @@ class DaskExecutor(Executor):
         attempts: dict[int, int] = {}
         by_key: dict[str, BatchTask] = {}
         window = self._window or max(4, 2 * self.slots)
+        client = self.client
+        if client is None:
+            raise RuntimeError("DaskExecutor.run after close()")
         ac = as_completed()
 
         def submit(t: BatchTask) -> None:
@@ -348,7 +353,7 @@ class DaskExecutor(Executor):
                     "finished batches are kept (--resume continues)"
                 )
             key = f"{self.prefix}-b{t.batch}-a{attempts[t.batch]}"
-            fut = self.client.submit(run_task, t, key=key, pure=False)
+            fut = client.submit(run_task, t, key=key, pure=False)
             by_key[key] = t
             ac.add(fut)
 
@@ -364,7 +369,7 @@ class DaskExecutor(Executor):
             t = by_key.pop(fut.key)
             try:
                 res = fut.result()
-            except Exception as exc:  # noqa: BLE001 (KilledWorker, lost data, ...: resubmit)
+            except Exception as exc:  # KilledWorker, lost data, ...: resubmit
                 if isinstance(exc, FTCError | KeyboardInterrupt):
                     raise
                 self.resubmitted += 1

@@ -18,6 +18,7 @@ A directory holding another campaign (a different fingerprint) is refused.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import math
@@ -27,7 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from ftc import FTCError
-from ftc.report import _clean, atomic_write
+from ftc.atomic import atomic_write, check_parquet, write_bytes_atomic
+from ftc.report import _clean
 
 MANIFEST = "campaign.json"
 RESULTS = "results.jsonl"
@@ -73,7 +75,7 @@ class ResultStore:
         if self.out.exists() and not self.out.is_dir():
             raise FTCError(f"--out {self.out} exists and is not a directory")
         self.out.mkdir(parents=True, exist_ok=True)
-        self._lock = open(self.out / LOCK, "a")  # noqa: SIM115 (held for the store's life)
+        self._lock = open(self.out / LOCK, "a")  # held for the store's life
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -112,7 +114,7 @@ class ResultStore:
             stray = [p.name for p in self.out.iterdir() if p.name in (RESULTS, TABLE)]
             if stray:
                 raise FTCError(f"--out {self.out} holds {stray[0]} without a {MANIFEST}")
-            atomic_write(mpath, lambda tmp: tmp.write_text(json.dumps(_clean(manifest), indent=2)))
+            write_bytes_atomic(mpath, json.dumps(_clean(manifest), indent=2).encode())
         self.done: set[int] = set()
         self.n_torn = 0
         path = self.out / RESULTS
@@ -121,21 +123,38 @@ class ResultStore:
             if good < path.stat().st_size:
                 with path.open("r+b") as fh:  # cut a torn last line before appending
                     fh.truncate(good)
-        self._fh = path.open("a", encoding="utf-8")
+        self._fh = path.open("ab", buffering=0)  # rows go straight to the descriptor
 
     def append(self, rows: Iterable[dict[str, Any]]) -> int:
-        """Append the rows whose unit is not stored yet; flush and fsync. Returns how many."""
+        """Append the rows whose unit is not stored yet; flush and fsync. Returns how many.
+
+        A failed write (e.g. ENOSPC, no space left) or an interrupt cuts the file back to
+        its last complete row and raises; the batch's units are then not stored (a
+        ``--resume`` runs them again).
+        """
         lines = []
+        units: set[int] = set()
         for row in rows:
             u = int(row["unit"])
-            if u in self.done:
+            if u in self.done or u in units:
                 continue
-            self.done.add(u)
+            units.add(u)
             lines.append(dumps_row(row) + "\n")
         if lines:
-            self._fh.write("".join(lines))
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
+            fd = self._fh.fileno()
+            end = os.fstat(fd).st_size
+            try:
+                view = memoryview("".join(lines).encode("utf-8"))
+                while view:
+                    view = view[os.write(fd, view) :]
+                os.fsync(fd)
+            except BaseException as exc:
+                with contextlib.suppress(OSError):
+                    os.ftruncate(fd, end)
+                if isinstance(exc, OSError):
+                    raise OSError(exc.errno, exc.strerror, str(self._fh.name)) from None
+                raise
+            self.done |= units
         return len(lines)
 
     def close(self) -> None:
@@ -293,5 +312,5 @@ def write_table(out: Path, rows_per_group: int = 1024) -> Path:
                 w.write_table(pa.table(cols, schema=schema))
 
     path = Path(out) / TABLE
-    atomic_write(path, write)
+    atomic_write(path, write, verify=check_parquet(len(units)))
     return path

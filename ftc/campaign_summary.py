@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.atomic import atomic_write, check_png
 from ftc.campaign import Campaign
 from ftc.campaign_store import iter_rows
 from ftc.report import write_report
@@ -327,8 +328,10 @@ def plot_sensitivity(camp: Campaign, cols: dict[str, dict], out: Path) -> list[s
         axes.flat[0].legend(fontsize=7, title="x failed, v diverged", title_fontsize=6)
         fig.suptitle(f"{camp.name}: {m} against the plant parameters")
         path = out / f"sensitivity_{m}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        try:
+            atomic_write(path, lambda tmp, f=fig: f.savefig(tmp, format="png", dpi=110), check_png)
+        finally:
+            plt.close(fig)
         files.append(path.name)
     return files
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from ftc.atomic import atomic_write  # noqa: E402
+from ftc.atomic import atomic_write
 
 NO_FAULT, NO_FTC, FTC = "a_no_fault", "b_fault_no_ftc", "c_fault_ftc_design"
 PRINTED, CORRECTED = "d_fault_ftc_paper_printed", "e_fault_ftc_paper_corrected"
@@ -28,8 +28,10 @@ LABELS = {
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110), check_png)
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -1,7 +1,8 @@
 """Outputs of ``ftc validate``: trajectory tables, report.json, JUnit XML, summary table.
 
-Every file is written to a temporary name in its directory and renamed when complete, so
-an interrupted run never leaves a half-written file under its final name.
+Every file is written to a temporary name in its directory, flushed to disk, checked and
+renamed when complete (:mod:`ftc.atomic`), so neither an interrupted nor a failed write
+(e.g. a full disk) leaves a half-written file under its final name.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ftc.atomic import atomic_write, write_json_atomic
+from ftc.atomic import atomic_write, check_parquet, write_json_atomic
 from ftc.trajectory import COLUMNS
 
 
@@ -23,7 +24,11 @@ def write_trajectory(path: Path, traj: dict[str, np.ndarray]) -> None:
     import pyarrow.parquet as pq
 
     table = pa.table({k: np.asarray(traj[k], dtype=float) for k in COLUMNS})
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    atomic_write(
+        path,
+        lambda tmp: pq.write_table(table, tmp, compression="zstd"),
+        verify=check_parquet(table.num_rows),
+    )
 
 
 def read_trajectory(path: Path) -> dict[str, np.ndarray]:
@@ -71,7 +76,11 @@ def write_junit(path: Path, runs: list[dict[str, Any]]) -> None:
     root = ET.Element("testsuites")
     root.append(suite)
     tree = ET.ElementTree(root)
-    atomic_write(path, lambda tmp: tree.write(tmp, encoding="utf-8", xml_declaration=True))
+    atomic_write(
+        path,
+        lambda tmp: tree.write(tmp, encoding="utf-8", xml_declaration=True),
+        verify=ET.parse,
+    )
 
 
 def summary_table(runs: list[dict[str, Any]]) -> str:
