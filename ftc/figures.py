@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ftc.atomic import atomic_write
+from ftc.atomic import atomic_write, check_png
 
 NO_FAULT, NO_FTC, FTC = "a_no_fault", "b_fault_no_ftc", "c_fault_ftc_design"
 PRINTED, CORRECTED = "d_fault_ftc_paper_printed", "e_fault_ftc_paper_corrected"
