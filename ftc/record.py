@@ -514,7 +514,9 @@ def write_recording(
         # as a warning and silently leaving an entity out
         with catch_and_log_exceptions(strict=True):
             rec.send_recording_name(meta.scenario)
-            rec.send_property("ftc", rr.AnyValues(**recording_provenance()))
+            # drop_untyped_nones given (its default) so the str-valued ** cannot fill it
+            prov = rr.AnyValues(drop_untyped_nones=True, **recording_provenance())
+            rec.send_property("ftc", prov)
             _send_all(rec, traj, layout, drive, model, t_ns, events, meta, progress)
         rec.disconnect()  # flushes and writes the footer
         os.replace(tmp, path)
