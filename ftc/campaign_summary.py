@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -329,7 +330,7 @@ def plot_sensitivity(camp: Campaign, cols: dict[str, dict], out: Path) -> list[s
         fig.suptitle(f"{camp.name}: {m} against the plant parameters")
         path = out / f"sensitivity_{m}.png"
         try:
-            atomic_write(path, lambda tmp, f=fig: f.savefig(tmp, format="png", dpi=110), check_png)
+            atomic_write(path, partial(fig.savefig, format="png", dpi=110), check_png)
         finally:
             plt.close(fig)
         files.append(path.name)
