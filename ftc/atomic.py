@@ -13,6 +13,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -32,7 +33,11 @@ def _umask() -> int:
 
 
 def atomic_write(
-    path: str | Path, writer: Callable[[Path], object], verify: Verifier | None = None
+    path: str | Path,
+    writer: Callable[[Path], object],
+    verify: Verifier | None = None,
+    *,
+    temporary: Path | None = None,
 ) -> None:
     """Call ``writer(tmp)`` on a temporary path beside ``path``, then rename it into place.
 
@@ -46,6 +51,9 @@ def atomic_write(
     verify
         Checks the written file before the rename (e.g. :func:`check_size`,
         :func:`check_parquet`); any exception it raises counts as a failed write.
+    temporary
+        The temporary file's name, in ``path``'s directory and not existing yet (created
+        exclusively); default a fresh ``.<name>.<random>.tmp``.
 
     Raises
     ------
@@ -55,9 +63,16 @@ def atomic_write(
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        if temporary is None:
+            fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            tmp = Path(name)
+        else:
+            tmp = Path(temporary)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except OSError as exc:
+        raise _named(exc, path) from None
     os.close(fd)
-    tmp = Path(name)
     try:
         try:
             writer(tmp)
@@ -74,7 +89,7 @@ def atomic_write(
     _fsync_dir(path.parent)
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+def write_bytes_atomic(path: str | Path, data: bytes, *, temporary: Path | None = None) -> None:
     """Write ``data`` atomically; the file's size is checked before the rename."""
 
     def write(tmp: Path) -> None:
@@ -83,7 +98,7 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
             fh.flush()
             os.fsync(fh.fileno())
 
-    atomic_write(path, write, verify=check_size(len(data)))
+    atomic_write(path, write, verify=check_size(len(data)), temporary=temporary)
 
 
 def write_json_atomic(path: str | Path, payload: Any) -> None:
@@ -145,8 +160,17 @@ def _verified(verify: Verifier, tmp: Path, path: Path) -> None:
 
 
 def _named(exc: OSError, path: Path) -> OSError:
-    """The error with the final path as its file name (not the temporary one)."""
-    return OSError(exc.errno, exc.strerror or str(exc), str(path))
+    """The error with the final path as its file name (not the temporary one).
+
+    Libraries that wrap the system's error in their own text (pyarrow: ``Error writing
+    bytes to file. Detail: [errno 28] No space left on device``) get its errno back.
+    """
+    code, text = exc.errno, exc.strerror
+    found = re.search(r"\[errno (\d+)\]", str(exc), re.IGNORECASE)
+    if found and code in (None, int(found.group(1))):
+        code = int(found.group(1))
+        text = os.strerror(code)
+    return OSError(code, text or " ".join(str(exc).split()), str(path))
 
 
 def _fsync(path: Path) -> None:

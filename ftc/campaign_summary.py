@@ -385,7 +385,8 @@ def record_cases(
                 )
                 events = list(fault_events(scn))
                 if not math.isnan(r.diverged_at):
-                    events.append((r.diverged_at, "ERROR", "run diverged: stopped"))
+                    why = f" ({r.diverged_cause})" if r.diverged_cause else ""
+                    events.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
                 meta = {
                     "scenario": scn.name,
                     "dt": scn.dt,

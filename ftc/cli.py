@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 from types import ModuleType
 
 from ftc import FTCError, __version__
 from ftc.console import captured_stderr, say
+from ftc.output_guard import guarded_stdout
+
+#: Exit status when the environment failed (an OSError: disk full, permissions, I/O).
+EXIT_OS_ERROR = 4
 
 #: Subcommand name -> (module, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -57,22 +60,26 @@ def main(argv: list[str] | None = None) -> int:
 def _run(mod: ModuleType, args: argparse.Namespace) -> int:
     """Run one subcommand; a user's mistake is one line on stderr, never a traceback."""
     try:
-        return int(mod.run(args) or 0)
+        # stdout may go away (ftc validate | head -1, a full disk): the lines are dropped,
+        # the work goes on and the exit status stays the verdict's
+        with guarded_stdout() as out:
+            code = int(mod.run(args) or 0)
+        if out.error is not None and not out.reader_gone:
+            why = getattr(out.error, "strerror", None) or out.error
+            say(f"ftc {args.command}: warning: stdout failed ({why}); later lines dropped")
+        return code
     except FTCError as exc:
         say(f"ftc {args.command}: error: {exc}")
         return 2
     except KeyboardInterrupt:
         say(f"ftc {args.command}: interrupted")
         return 130
-    except BrokenPipeError:
-        # the reader went away (ftc model | head): not an error of ours, and no traceback
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 0
     except OSError as exc:
+        # the environment failed: an output could not be written (disk full, permissions,
+        # I/O error; the file under its final name is untouched), exit 4
         where = f": {exc.filename}" if exc.filename else ""
         say(f"ftc {args.command}: error: {exc.strerror or exc}{where}")
-        return 2
+        return EXIT_OS_ERROR
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ the velocity rows of the disturbance R d (see :mod:`ftc.disturbance`).
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,12 +122,35 @@ def apply_params(
     return spec
 
 
+#: MuJoCo's latest warning messages, newest last (see :func:`capture_mujoco_warnings`).
+MUJOCO_WARNINGS: collections.deque[str] = collections.deque(maxlen=32)
+
+
+def _keep_warning(message: str) -> None:
+    MUJOCO_WARNINGS.append(" ".join(str(message).split()))
+
+
+def capture_mujoco_warnings() -> None:
+    """Route MuJoCo's warnings to :data:`MUJOCO_WARNINGS` (idempotent, process-wide).
+
+    MuJoCo's default handler prints a warning on stdout and appends it to a
+    ``MUJOCO_LOG.TXT`` in the working directory, i.e. into the user's directory.
+    Warnings matter here as signals, not text: an unstable simulation (``Nan, Inf or
+    huge value in QACC``) is reset by MuJoCo, which the engine reads from the warning
+    counters (``data.warning``) and reports as a divergence. Called by
+    :func:`load_model` and :class:`BatchPlant`, so any plant ftc builds is covered.
+    """
+    if mujoco.get_mju_user_warning() is not _keep_warning:
+        mujoco.set_mju_user_warning(_keep_warning)
+
+
 def load_model(
     params: Params | None = None,
     settings: PlantSettings = PlantSettings(),
     mjcf: str | Path | None = None,
 ) -> mujoco.MjModel:
     """Compile the MJCF model with ``params`` swapped in through MjSpec."""
+    capture_mujoco_warnings()
     spec = apply_params(load_spec(mjcf), params or Params(), settings)
     try:
         model = spec.compile()
@@ -178,6 +202,12 @@ class BatchPlant:
     Each :meth:`step` advances every scenario by one time step with its own control voltage
     and applied generalised forces, through ``mujoco.rollout`` (multi-threaded, no Python
     loop over scenarios).
+
+    ``rollout`` clears a data's warning counters for each scenario, so they cannot say
+    which scenario MuJoCo reset; the time stamp can: a reset sets ``time`` to 0 before the
+    step, so the step ends at ``dt`` instead of ``t + dt`` (bit-exact otherwise, checked
+    for every integrator). :attr:`reset` holds that per scenario after each step (a reset
+    on the very first step, at t = 0, is seen one step later).
     """
 
     def __init__(self, models: list[mujoco.MjModel], nthread: int | None = None) -> None:
@@ -193,6 +223,9 @@ class BatchPlant:
         self._state = np.empty((self.nbatch, 1, 5))
         self._ctrl = np.zeros((self.nbatch, 1, 3))
         self.timestep = np.array([m.opt.timestep for m in self.models])
+        #: (B,) True where MuJoCo reset the simulation during the last step.
+        self.reset = np.zeros(self.nbatch, dtype=bool)
+        capture_mujoco_warnings()
 
     def step(
         self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None = None
@@ -212,4 +245,5 @@ class BatchPlant:
             self._roller.rollout(self.models, self.datas, state, self._ctrl, **kwargs)
         else:
             mj_rollout.rollout(self.models, self.datas, state, self._ctrl, **kwargs)
+        self.reset = self._state[:, 0, 0] != state[:, 0] + self.timestep
         return self._state[:, 0, :].copy()

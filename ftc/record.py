@@ -33,12 +33,15 @@ group costs one row id and one time stamp per row for the group instead of per s
 which halves the recording time. Scalars are stored as float64 (read back exactly); the
 robot's rotations are stored as float32 quaternions (about 1e-7 rad).
 
-Atomicity: the recording is written to a hidden temporary name in the destination
-directory (``.<name>.<pid>.<random>.rrd-partial``), closed (which writes the footer), and
-renamed onto the final name with :func:`os.replace`. On any exception, including
-KeyboardInterrupt, the temporary file is removed and nothing appears under the final name.
-A process killed with SIGKILL cannot clean up: its temporary file stays behind (never under
-the final name); :func:`stale_temporaries` finds such leftovers.
+Atomicity: rerun encodes the recording into memory (``rr.binary_stream``; closing the
+stream writes the footer); ftc then writes those bytes to a hidden temporary name in the
+destination directory (``.<name>.<pid>.<random>.rrd-partial``), fsyncs it, checks its size
+and renames it onto the final name with :func:`os.replace` (:func:`ftc.atomic.atomic_write`).
+A write error (e.g. ENOSPC, disk full) is an :class:`OSError` naming the final path, never
+a message in rerun's log; on any exception, including KeyboardInterrupt, the temporary
+file is removed and nothing appears under the final name. A process killed with SIGKILL
+while the bytes are being written cannot clean up: its temporary file stays behind (never
+under the final name); :func:`stale_temporaries` finds such leftovers.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ import rerun.blueprint as rrb
 from rerun.error_utils import catch_and_log_exceptions
 
 from ftc import FTCError, __version__
+from ftc.atomic import write_bytes_atomic
 from ftc.params import Params
 from ftc.provenance import versions, viewer_requirement
 from ftc.trajectory import COLUMNS, STATE
@@ -503,13 +507,18 @@ def write_recording(
     events.sort(key=lambda e: e[0])
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_name(path)
     rec = rr.RecordingStream(
         "ftc", recording_id=meta.recording_id or str(uuid.uuid4()), send_properties=True
     )
+    # Encoded into memory, written by ftc: rerun's file sink writes from its own thread and
+    # only logs a write error (a full disk gave a truncated file renamed into place, or a
+    # sink thread that blocked the process for ever). ENOSPC is now an ordinary OSError.
+    stream = rr.binary_stream(recording=rec)
     try:
-        bp = default_blueprint(layout) if blueprint else None
-        rec.save(tmp, default_blueprint=bp)
+        if blueprint:
+            rr.send_blueprint(
+                default_blueprint(layout), make_active=False, make_default=True, recording=rec
+            )
         # strict (this thread only): a rerun usage error raises instead of being logged
         # as a warning and silently leaving an entity out
         with catch_and_log_exceptions(strict=True):
@@ -518,14 +527,17 @@ def write_recording(
             prov = rr.AnyValues(drop_untyped_nones=True, **recording_provenance())
             rec.send_property("ftc", prov)
             _send_all(rec, traj, layout, drive, model, t_ns, events, meta, progress)
-        rec.disconnect()  # flushes and writes the footer
-        os.replace(tmp, path)
+        rec.disconnect()  # ends the stream: flushes and writes the footer
+        parts: list[bytes] = []
+        while chunk := stream.read(flush=not parts):
+            parts.append(chunk)
     except BaseException:
-        try:
-            rec.disconnect()
-        finally:
-            tmp.unlink(missing_ok=True)
+        rec.disconnect()
         raise
+    data = b"".join(parts)
+    if not data:
+        raise FTCError(f"{path}: rerun encoded no data for the recording")
+    write_bytes_atomic(path, data, temporary=temporary_name(path))
     return path
 
 

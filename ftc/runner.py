@@ -34,6 +34,8 @@ class RunResult:
     metrics: dict[str, float]
     diverged_at: float
     trajectory: dict[str, np.ndarray] | None
+    #: Why the run was stopped ("" when it completed; :func:`ftc.simulate.divergence_cause`).
+    diverged_cause: str = ""
 
     def recorded_trajectory(self) -> dict[str, np.ndarray]:
         """The trajectory columns, which only runs made with ``record=True`` have.
@@ -184,6 +186,7 @@ def run_scenarios(scenarios: list[Scenario], record: bool = True) -> list[RunRes
                 metrics=out.metrics[b],
                 diverged_at=float(out.diverged_at[b]),
                 trajectory=traj,
+                diverged_cause=out.diverged_cause[b] if out.diverged_cause else "",
             )
     return [r for r in results if r is not None]
 

@@ -26,14 +26,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from ftc.closedloop import LoopMatrices, matvec, rk4_affine, solve_p
 from ftc.disturbance import disturbance_qfrc
 from ftc.faults import ActuatorArrays
 from ftc.metrics import MetricAccumulator
-from ftc.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
-from ftc.trajectory import COLUMNS
+from ftc.plant import MUJOCO_WARNINGS, X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
+from ftc.trajectory import COLUMNS, STATE
 
 #: A run is stopped and marked diverged when a state leaves these bounds (or is NaN).
 ANGLE_BOUND = 100.0  # rad
@@ -42,6 +43,16 @@ COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturate
 
 _XI = X_FROM_FULLPHYSICS
 _QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
+
+#: MuJoCo warnings on which it resets the simulation (mj_checkPos / Vel / Acc).
+_RESET_WARNINGS = frozenset(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+    )
+)
 
 
 @dataclass
@@ -132,12 +143,22 @@ class PlantStepper:
     trajectories are bit-identical to ``BatchPlant.step`` (``tests/test_campaign.py``);
     when a check fails the Batch runs on the models themselves (``set_models``), and
     without ``mujoco.batch`` the :class:`~ftc.plant.BatchPlant` steps.
+
+    MuJoCo resets a simulation it finds unstable (a NaN, inf or huge qacc, qpos or qvel)
+    and carries on from the reset state, so the states alone can look fine. After each
+    step :attr:`unstable` is None when no simulation raised a MuJoCo warning, else a (B,)
+    mask of those that did (each Batch simulation has its own counters, ``Batch.warning``,
+    cleared here once read; the ``rollout`` fallback sees a reset in the time stamp,
+    :attr:`ftc.plant.BatchPlant.reset`), and :attr:`causes` the warning's text per
+    simulation.
     """
 
     def __init__(self, plant: BatchPlant) -> None:
         self.plant = plant
         self.mode = "rollout"
         self._batch = None
+        self.unstable: np.ndarray | None = None
+        self.causes: dict[int, str] = {}
         try:
             from mujoco.batch import MODEL_FIELDS, Batch
         except ImportError:
@@ -155,24 +176,49 @@ class PlantStepper:
         self._batch = b
         self._time, self._qpos, self._qvel = b.bind("time"), b.bind("qpos"), b.bind("qvel")
         self._ctrl, self._qfrc = b.bind("ctrl"), b.bind("qfrc_applied")
+        # (nsim, mjNWARNING, [lastinfo, number]), live: a simulation's own warning counters
+        self._warning = b.warning
+        self._warned = self._warning[:, :, 1]
 
     def step(
         self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None = None
     ) -> np.ndarray:
         """Full-physics states (B, 5) one step on under ctrl (B,) and qfrc (B, 2)."""
         if self._batch is None:
-            return self.plant.step(state, ctrl, qfrc)
+            out = self.plant.step(state, ctrl, qfrc)
+            reset = self.plant.reset
+            self.unstable = reset if reset.any() else None
+            if self.unstable is not None:
+                text = MUJOCO_WARNINGS[-1] if MUJOCO_WARNINGS else "unstable simulation"
+                for b in np.flatnonzero(reset):
+                    self.causes[int(b)] = f"MuJoCo reset the simulation: {text}"
+            return out
         self._time[:] = state[:, 0]
         self._qpos[:] = state[:, 1:3]
         self._qvel[:] = state[:, 3:5]
         self._ctrl[:, 0] = ctrl
         self._qfrc[:] = 0.0 if qfrc is None else qfrc
         self._batch.step()
+        self.unstable = self._read_warnings() if self._warned.any() else None
         out = np.empty_like(state)
         out[:, 0] = self._time
         out[:, 1:3] = self._qpos
         out[:, 3:5] = self._qvel
         return out
+
+    def _read_warnings(self) -> np.ndarray:
+        """The simulations whose warning counters rose, their texts in :attr:`causes`;
+        the counters are cleared so that the next step's warnings are seen anew."""
+        hit = self._warned.any(axis=1)
+        for b in np.flatnonzero(hit):
+            w = int(np.flatnonzero(self._warned[b])[0])
+            text = mujoco.mju_warningText(w, int(self._warning[b, w, 0]))
+            reset = w in _RESET_WARNINGS
+            self.causes[int(b)] = ("MuJoCo reset the simulation: " if reset else "MuJoCo: ") + (
+                " ".join(str(text).split())
+            )
+        self._warning[hit] = 0
+        return hit
 
 
 def _field(model, name: str) -> np.ndarray | None:
@@ -219,6 +265,8 @@ class BatchOutput:
     metrics: list[dict[str, float]]
     diverged_at: np.ndarray  # (B,), NaN when the run completed
     trajectory: dict[str, np.ndarray] | None  # columns (B, T) when recorded
+    #: Why each run was stopped ("" when it completed), see :func:`divergence_cause`.
+    diverged_cause: list[str] = field(default_factory=list)
 
 
 def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> BatchOutput:
@@ -263,7 +311,9 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     held = np.zeros(B)
     was_stuck = np.zeros(B, dtype=bool)
     alive = np.ones(B, dtype=bool)
+    all_alive = True
     diverged_at = np.full(B, np.nan)
+    causes = [""] * B
     on = inp.controller_on.astype(float)
     use_ideal = inp.derivative == "ideal"
     use_filtered = inp.derivative == "filtered"
@@ -344,7 +394,9 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
             )  # fmt: skip
         acc.add(t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l)
 
-        new_state = plant.step(state, u_act, qfrc_w[:, j])
+        # a stopped run's plant gets no input (a fault would keep MuJoCo resetting it)
+        u_plant = u_act if all_alive else np.where(alive, u_act, 0.0)
+        new_state = plant.step(state, u_plant, qfrc_w[:, j])
         new_state[:, _QPOS] += inc_w[:, j]
 
         # [x_r; z; q] over the step with y, u, u_f held and fhat = q + Gamma Phi e_y(z):
@@ -364,10 +416,20 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         gphi_prev, eyr_prev = bl.GPhi, eyr
 
         ok = (np.abs(new_state[:, _XI]) <= bound).all(axis=1) & (np.abs(u_f) <= COMMAND_BOUND)
+        # a non-finite number anywhere else: the actuator's output, the software states
+        # [x_r; z; q] (reference model, observer, fault estimate), the integral and the
+        # derivative filter (one sum each: NaN and inf survive it)
+        finite = np.isfinite(u_act + w.sum(axis=1) + xI.sum(axis=1) + w_filt.sum(axis=1))
+        ok &= finite
+        if plant.unstable is not None:  # MuJoCo warned: it reset (or clipped) the plant
+            ok &= ~plant.unstable
         bad = ~ok & alive  # NaN fails the comparisons too
         if bad.any():
             diverged_at[bad] = t + dt
+            for b in np.flatnonzero(bad):
+                causes[b] = divergence_cause(int(b), plant, new_state, u_f, finite)
             alive &= ~bad
+            all_alive = False
             # freeze diverged runs at rest so MuJoCo never sees non-finite numbers
             new_state[bad] = 0.0
             for arr in (w, fhat, xI, w_filt):
@@ -380,4 +442,27 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         for b in np.flatnonzero(~np.isnan(diverged_at)):
             rows[b, -(-int(round(diverged_at[b] / dt)) // every) :, 1:] = np.nan
         traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
-    return BatchOutput(acc.results(diverged_at), diverged_at, traj)
+    return BatchOutput(acc.results(diverged_at), diverged_at, traj, causes)
+
+
+def divergence_cause(
+    b: int, plant: PlantStepper, state: np.ndarray, u_f: np.ndarray, finite: np.ndarray
+) -> str:
+    """Why run ``b`` of a batch was stopped, in words, from its step's checks.
+
+    In order: a MuJoCo warning (an unstable simulation that MuJoCo reset), a non-finite
+    actuator input or software state, a non-finite plant state, a state beyond its bound,
+    the command ``u_f`` beyond :data:`COMMAND_BOUND`.
+    """
+    if plant.unstable is not None and plant.unstable[b]:
+        return plant.causes.get(b, "MuJoCo reset the simulation")
+    if not finite[b]:
+        return "a non-finite actuator input or controller / observer state"
+    x = state[b, _XI]
+    bounds = (ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND)
+    for name, v, lim in zip(STATE, x, bounds, strict=True):
+        if not np.isfinite(v):
+            return f"non-finite plant state {name}"
+        if abs(v) > lim:
+            return f"plant state {name} = {v:.4g} beyond +-{lim:g}"
+    return f"command u_f = {u_f[b]:.4g} V beyond +-{COMMAND_BOUND:g} V"

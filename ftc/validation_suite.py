@@ -119,6 +119,7 @@ def judge(results: list[RunResult]) -> list[dict[str, Any]]:
                 "criteria": crit,
                 "diverged": diverged,
                 "diverged_at": r.diverged_at,
+                "diverged_cause": r.diverged_cause or None,
                 "events": [list(e) for e in events_of(r)],
                 "passed": (not diverged) and all(c["passed"] for c in crit),
             }
@@ -130,7 +131,8 @@ def events_of(r: RunResult) -> list[tuple[float, str, str]]:
     """Fault onset/end, divergence and sector crossings of a run, time-ordered."""
     ev = list(fault_events(r.scenario))
     if not math.isnan(r.diverged_at):
-        ev.append((r.diverged_at, "ERROR", "run diverged: stopped"))
+        why = f" ({r.diverged_cause})" if r.diverged_cause else ""
+        ev.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
     if r.trajectory is not None:
         ev.extend(sector_events(r.trajectory))
     return sorted(ev)

@@ -213,17 +213,30 @@ def test_sigkill_mid_write_leaves_no_file_under_the_final_name(tmp_path):
         for line in proc.stdout:
             if line.strip() == "/states/theta_l" or time.monotonic() > deadline:
                 break
-        temps = stale_temporaries(tmp_path)
-        assert len(temps) == 1 and temps[0].stat().st_size > 0  # being written
+        # the recording is encoded in memory: nothing is on disk while data is handed over
+        assert stale_temporaries(tmp_path) == [] and not final.exists()
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.kill()
         proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
     assert not final.exists()
-    assert [p.name for p in tmp_path.iterdir()] == [temps[0].name]
+    assert list(tmp_path.iterdir()) == []  # killed before its bytes were written: nothing
+
+
+def test_leftover_of_a_writer_killed_while_writing_is_not_a_recording(tmp_path):
+    """A writer SIGKILLed while writing the bytes leaves only its temporary file."""
+    from ftc.record import temporary_name
+
+    final = tmp_path / "killed.rrd"
+    good = write_recording(tmp_path / "good.rrd", make_run(2, T=500), {"dt": DT})
+    data = good.read_bytes()
+    good.unlink()
+    leftover = temporary_name(final)
+    leftover.write_bytes(data[: len(data) // 2])  # what a kill mid-write leaves
+    assert stale_temporaries(tmp_path) == [leftover] and not final.exists()
     with pytest.raises(FTCError):  # the leftover is not a complete recording
-        read_recording(temps[0])
+        read_recording(leftover)
 
 
 def test_user_errors(tmp_path):
