@@ -25,6 +25,8 @@ import math
 import multiprocessing as mp
 import os
 import resource
+import sys
+import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -36,6 +38,8 @@ from ftc import FTCError
 from ftc.gains import Gains
 from ftc.metrics import evaluate_criteria
 from ftc.scenario import Scenario
+from ftc.scheduler import CONNECT_TIMEOUT
+from ftc.scheduler import connect as connect_scheduler
 
 #: How often one batch may be started before the campaign gives up on it.
 MAX_ATTEMPTS = 3
@@ -217,8 +221,68 @@ class SerialExecutor(Executor):
         return "1 worker (this process)"
 
 
-def _worker_init() -> None:
+#: Seconds between two checks of the client process where it cannot be waited on.
+PARENT_POLL_S = 0.5
+
+
+def _worker_init(client_pid: int | None = None) -> None:
+    """Initialise a pool worker: one thread, and exit when the client process is gone."""
     os.environ.update(SINGLE_THREAD_ENV)
+    if client_pid is not None:
+        watch_client(client_pid)
+
+
+def watch_client(client_pid: int) -> None:
+    """Make this (worker) process exit when the process ``client_pid`` ends, however it ends
+    (a SIGKILL included), so a killed campaign leaves no worker behind.
+
+    A forkserver worker's parent is the fork server, not the client, and the fork server
+    and the resource tracker each live until every worker has closed its end of their pipes:
+    so the workers watch the client themselves, and the fork server and the tracker exit
+    after them. On Linux, ``PR_SET_PDEATHSIG`` (SIGKILL) also ends the worker with its
+    parent when that is the fork server, and a thread waits on a pidfd of the client; where
+    there is no pidfd, the thread polls every :data:`PARENT_POLL_S` seconds whether the
+    client still exists and whether this process was re-parented.
+    """
+    import signal
+    import threading
+
+    parent = os.getppid()
+    if parent != client_pid and sys.platform.startswith("linux"):
+        try:  # the fork server dies: so does this worker
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            pass
+        if os.getppid() != parent:  # it died before prctl took effect
+            os._exit(1)
+    try:
+        pidfd: int | None = os.pidfd_open(client_pid)
+    except ProcessLookupError:  # the client is already gone
+        os._exit(1)
+    except (AttributeError, OSError):  # no pidfd on this platform or kernel
+        pidfd = None
+
+    def wait_for_client() -> None:
+        if pidfd is not None:
+            import select
+
+            select.select([pidfd], [], [])  # readable once the client has exited
+            os._exit(1)
+        while True:
+            time.sleep(PARENT_POLL_S)
+            try:
+                os.kill(client_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # the pid was reused by another user's process
+                os._exit(1)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=wait_for_client, name="ftc-watch-client", daemon=True).start()
 
 
 class ProcessExecutor(Executor):
@@ -237,7 +301,9 @@ class ProcessExecutor(Executor):
         ctx = mp.get_context(method)
         if method == "forkserver":
             ctx.set_forkserver_preload(["ftc.campaign_exec", "ftc.runner", "ftc.simulate"])
-        return ProcessPoolExecutor(self.slots, mp_context=ctx, initializer=_worker_init)
+        return ProcessPoolExecutor(
+            self.slots, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
+        )
 
     def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
         pending = iter(tasks)
@@ -314,17 +380,15 @@ class ProcessExecutor(Executor):
 class DaskExecutor(Executor):
     """Batches as tasks on a Dask distributed cluster (``distributed.Client(address)``)."""
 
-    def __init__(self, address: str, window: int | None = None, timeout: float = 10.0) -> None:
+    def __init__(
+        self, address: str, window: int | None = None, timeout: float = CONNECT_TIMEOUT
+    ) -> None:
         try:
             from distributed import Client
         except ImportError:
             raise FTCError("--scheduler needs the 'distributed' package") from None
-        _check_reachable(address, timeout)
-        try:
-            self.client: Client | None = Client(address, timeout=timeout)
-        except (OSError, TimeoutError, ValueError) as exc:
-            msg = " ".join(str(exc).split())
-            raise FTCError(f"cannot reach the Dask scheduler at {address}: {msg}") from None
+        # syntax, a probe of the peer's Dask handshake, then the client: one deadline
+        self.client: Client | None = connect_scheduler(address, timeout)
         self.address = address
         info = self.client.scheduler_info()
         threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
@@ -390,26 +454,13 @@ class DaskExecutor(Executor):
         return f"Dask scheduler {self.address} ({self.slots} worker threads)"
 
 
-def _check_reachable(address: str, timeout: float) -> None:
-    """Fail fast (a refused connection) on a ``tcp://host:port`` that nothing listens on;
-    Dask's client would retry until its timeout."""
-    import socket
-    from urllib.parse import urlsplit
-
-    parts = urlsplit(address if "://" in address else f"tcp://{address}")
-    if parts.scheme != "tcp" or not parts.hostname or not parts.port:
-        return
-    try:
-        socket.create_connection((parts.hostname, parts.port), timeout=min(timeout, 5.0)).close()
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise FTCError(f"cannot reach the Dask scheduler at {address}: {reason}") from None
-
-
-def make_executor(workers: int | None, scheduler: str | None) -> Executor:
-    """The executor for ``--workers`` / ``--scheduler``."""
+def make_executor(
+    workers: int | None, scheduler: str | None, timeout: float = CONNECT_TIMEOUT
+) -> Executor:
+    """The executor for ``--workers`` / ``--scheduler`` (``timeout``: seconds to connect to
+    the scheduler, :func:`ftc.scheduler.connect`)."""
     if scheduler:
-        return DaskExecutor(scheduler)
+        return DaskExecutor(scheduler, timeout=timeout)
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise FTCError(f"--workers={n} must be >= 1")
