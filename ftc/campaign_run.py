@@ -24,7 +24,9 @@ from ftc.campaign import Campaign
 from ftc.campaign_exec import BatchResult, BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign_store import ResultStore, write_table
 from ftc.gains import Gains
+from ftc.outdir import CAMPAIGN_FILES, CAMPAIGN_PATTERNS, Owner, claim
 from ftc.provenance import created, stamp
+from ftc.scheduler import CONNECT_TIMEOUT
 
 
 def resolve_gain_sets(camp: Campaign) -> list[Gains]:
@@ -158,12 +160,19 @@ def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
     }
 
 
+def campaign_owner(camp: Campaign, fp: str) -> Owner:
+    """What a campaign writes into its output directory (:func:`ftc.outdir.claim`)."""
+    label = f"campaign {camp.name}, fingerprint {fp[:12]}"
+    return Owner("campaign", fp, label, CAMPAIGN_FILES, CAMPAIGN_PATTERNS)
+
+
 def run_campaign(
     camp: Campaign,
     out: Path,
     *,
     workers: int | None = None,
     scheduler: str | None = None,
+    connect_timeout: float = CONNECT_TIMEOUT,
     executor: Executor | None = None,
     resume: bool = False,
     overwrite: bool = False,
@@ -184,6 +193,9 @@ def run_campaign(
     workers, scheduler
         Local worker processes (default: one per core; 1 runs in this process) or the
         address of a Dask scheduler. Ignored when ``executor`` is given.
+    connect_timeout
+        Seconds the connection to the scheduler may take (:func:`ftc.scheduler.connect`);
+        nothing is written to ``out`` before the scheduler is confirmed.
     resume, overwrite
         Continue the campaign already in ``out`` / discard a previous one there.
     recordings, plots
@@ -206,77 +218,90 @@ def run_campaign(
     out = Path(out)
     ran = 0
     # the executor first: an unreachable scheduler fails before --out is touched
-    ex = executor or make_executor(workers, scheduler)
+    ex = executor or make_executor(workers, scheduler, connect_timeout)
+    try:  # then the directory: locked, and no other run's outputs in it (ftc.outdir)
+        outdir = claim(out, campaign_owner(camp, fp), overwrite=overwrite)
+    except BaseException:
+        ex.close()
+        raise
     try:
         store = ResultStore(out, fp, manifest_of(camp, fp, gains), resume, overwrite)
     except BaseException:
         ex.close()
+        outdir.release()
         raise
-    with store:
-        already = len(store.done & set(range(camp.n_units)))
-        todo = [
-            j
-            for j in range(camp.n_batches)
-            if any(u not in store.done for u in camp.batch_units(j))
-        ]
-        if store.n_torn:
-            print(f"campaign: dropped a torn last line of {out / 'results.jsonl'}", file=stream)
-        if already:
-            print(
-                f"campaign: resuming, {already} of {camp.n_units} runs already stored", file=stream
-            )
-        t_sim = time.perf_counter()
-        if not todo:
-            ex.close()
-        else:
-            print(
-                f"campaign {camp.name}: {camp.n_units - already} runs in {len(todo)} batches "
-                f"of <= {camp.batch_size} on {ex.describe()} -> {out}",
-                file=stream,
-                flush=True,
-            )
-            progress = Progress(camp.n_units, already, stream=stream, tty=tty)
-
-            def tasks() -> Iterator[BatchTask]:
-                for j in todo:
-                    yield make_task(camp, j, gains)
-
-            try:
-                with ex:
-                    for res in ex.run(tasks()):
-                        new = store.append(res.rows)
-                        ran += 1
-                        steps += res.steps
-                        rss = max(rss, res.rss_mb)
-                        progress.update(res, new)
-                        if on_batch is not None:
-                            on_batch(res)
-            except (KeyboardInterrupt, FTCError):
-                n = len(store.done & set(range(camp.n_units)))
+    with outdir:
+        with store:
+            already = len(store.done & set(range(camp.n_units)))
+            todo = [
+                j
+                for j in range(camp.n_batches)
+                if any(u not in store.done for u in camp.batch_units(j))
+            ]
+            if store.n_torn:
+                torn = out / "results.jsonl"
+                print(f"campaign: dropped a torn last line of {torn}", file=stream)
+            if already:
                 print(
-                    f"\ncampaign: stopped with {n} of {camp.n_units} runs stored in {out}; "
-                    "--resume continues",
+                    f"campaign: resuming, {already} of {camp.n_units} runs already stored",
+                    file=stream,
+                )
+            t_sim = time.perf_counter()
+            if not todo:
+                ex.close()
+            else:
+                print(
+                    f"campaign {camp.name}: {camp.n_units - already} runs in {len(todo)} batches "
+                    f"of <= {camp.batch_size} on {ex.describe()} -> {out}",
                     file=stream,
                     flush=True,
                 )
-                raise
-        phases["simulate"] = time.perf_counter() - t_sim
-        t_sum = time.perf_counter()
-        missing = camp.n_units - len(store.done & set(range(camp.n_units)))
-        if missing:
-            raise FTCError(f"{missing} runs are missing after the campaign (--resume retries)")
-        write_table(out)
-    summary, cols = build_summary(camp, out)
-    summary["fingerprint"] = fp
-    summary["files"] = {"results": "results.jsonl", "table": "results.parquet"}
-    if plots:
-        summary["plots"] = [f"plots/{f}" for f in plot_sensitivity(camp, cols, out / "plots")]
-    phases["summary"] = time.perf_counter() - t_sum
-    t_rec = time.perf_counter()
-    summary["recorded"] = record_cases(camp, summary, out) if recordings else []
-    phases["record"] = time.perf_counter() - t_rec
-    summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
-    summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
-    summary["created"] = created()
-    write_summary(out / "summary.json", summary)
-    return CampaignOutcome(out, summary, ran, already, time.perf_counter() - t0, phases, steps, rss)
+                progress = Progress(camp.n_units, already, stream=stream, tty=tty)
+
+                def tasks() -> Iterator[BatchTask]:
+                    for j in todo:
+                        yield make_task(camp, j, gains)
+
+                try:
+                    with ex:
+                        for res in ex.run(tasks()):
+                            new = store.append(res.rows)
+                            ran += 1
+                            steps += res.steps
+                            rss = max(rss, res.rss_mb)
+                            progress.update(res, new)
+                            if on_batch is not None:
+                                on_batch(res)
+                except (KeyboardInterrupt, FTCError):
+                    n = len(store.done & set(range(camp.n_units)))
+                    print(
+                        f"\ncampaign: stopped with {n} of {camp.n_units} runs stored in {out}; "
+                        "--resume continues",
+                        file=stream,
+                        flush=True,
+                    )
+                    raise
+            phases["simulate"] = time.perf_counter() - t_sim
+            t_sum = time.perf_counter()
+            missing = camp.n_units - len(store.done & set(range(camp.n_units)))
+            if missing:
+                raise FTCError(f"{missing} runs are missing after the campaign (--resume retries)")
+            write_table(out)
+        summary, cols = build_summary(camp, out)
+        summary["fingerprint"] = fp
+        summary["files"] = {"results": "results.jsonl", "table": "results.parquet"}
+        # plots and recordings are made again: none of a previous run's may stay beside them
+        outdir.remove(CAMPAIGN_PATTERNS)
+        if plots:
+            made = plot_sensitivity(camp, cols, out / "plots")
+            summary["plots"] = [f"plots/{f}" for f in made]
+        phases["summary"] = time.perf_counter() - t_sum
+        t_rec = time.perf_counter()
+        summary["recorded"] = record_cases(camp, summary, out) if recordings else []
+        phases["record"] = time.perf_counter() - t_rec
+        summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
+        summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
+        summary["created"] = created()
+        write_summary(out / "summary.json", summary)
+        wall = time.perf_counter() - t0
+        return CampaignOutcome(out, summary, ran, already, wall, phases, steps, rss)

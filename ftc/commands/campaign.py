@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 
 from ftc import FTCError
+from ftc.scheduler import CONNECT_TIMEOUT, parse_address
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the batches on a Dask distributed scheduler (e.g. tcp://host:8786)",
     )
     parser.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=CONNECT_TIMEOUT,
+        metavar="S",
+        help=f"seconds to reach the scheduler and a first worker (default {CONNECT_TIMEOUT:g})",
+    )
+    parser.add_argument(
         "--resume",
         action="store_true",
         help="continue the campaign already in --out (finished runs are not re-run)",
@@ -48,7 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output directory (default: recordings/campaigns/<name>)",
     )
     parser.add_argument(
-        "--overwrite", action="store_true", help="discard a previous campaign in --out first"
+        "--overwrite",
+        action="store_true",
+        help="remove another run's outputs in --out first (only the files ftc wrote there)",
     )
     parser.add_argument(
         "--no-recordings", action="store_true", help="do not re-run the worst cases recorded"
@@ -75,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
         raise FTCError(f"--workers={args.workers} must be >= 1")
     if args.resume and args.overwrite:
         raise FTCError("--resume and --overwrite exclude each other")
+    if not 0 < args.connect_timeout < math.inf:
+        raise FTCError(f"--connect-timeout {args.connect_timeout!r} must be a positive number")
+    if args.scheduler is not None:
+        parse_address(args.scheduler)  # the syntax, before the campaign file is read
     camp = load_campaign(args.file)
     out = args.out or Path("recordings") / "campaigns" / camp.name
     if args.dry_run:
@@ -92,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         out,
         workers=args.workers,
         scheduler=args.scheduler,
+        connect_timeout=args.connect_timeout,
         resume=args.resume,
         overwrite=args.overwrite,
         recordings=not args.no_recordings,

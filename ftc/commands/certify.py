@@ -17,6 +17,7 @@ import argparse
 
 from ftc import FTCError
 from ftc.gains import load_gains, write_json_atomic
+from ftc.outdir import same_file
 from ftc.params import load_params
 
 
@@ -55,6 +56,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ftc.synthesis.certificate import KAPPA, certify, export_payload, model_for_gains
 
+    if args.export:  # never over an input: the gains file or the plant file, any spelling
+        gains_file = None if args.gains == "paper" else args.gains  # 'paper': a keyword
+        for flag, src in (("GAINS", gains_file), ("--params", args.params)):
+            if src and same_file(args.export, src):
+                raise FTCError(
+                    f"--export {args.export} is the {flag} file {src}; choose another file"
+                )
     gains = load_gains(args.gains)
     params = load_params(args.params) if args.params else None
     kappa = KAPPA if args.kappa is None else args.kappa

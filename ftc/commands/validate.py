@@ -12,8 +12,17 @@ import time
 from pathlib import Path
 
 from ftc import FTCError
+from ftc.outdir import (
+    VALIDATE_FILES,
+    VALIDATE_PATTERNS,
+    Owner,
+    claim,
+    validation_id,
+    validation_label,
+)
 from ftc.record import write_recording
 from ftc.report import summary_table, write_junit, write_report, write_trajectory
+from ftc.scenario import Scenario
 from ftc.validation_suite import (
     collect_scenarios,
     judge,
@@ -34,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--no-recordings", action="store_true", help="skip the .rrd files")
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="replace another run's outputs in --out (only the files ftc wrote there)",
+    )  # fmt: skip
 
 
 def check_writable(out: Path) -> None:
@@ -47,11 +60,29 @@ def check_writable(out: Path) -> None:
         raise FTCError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
 
 
+def validation_owner(scenarios: list[Scenario], recordings: bool) -> Owner:
+    """What a validation of ``scenarios`` writes into its output directory
+    (:func:`ftc.outdir.claim`): one run is identified by its scenario names."""
+    names = [s.name for s in scenarios]
+    exts = (".parquet", ".rrd") if recordings else (".parquet",)
+    files = (*VALIDATE_FILES, *(f"{n}{e}" for n in names for e in exts))
+    return Owner(
+        "validate", validation_id(names), validation_label(names), files, VALIDATE_PATTERNS
+    )
+
+
 def run(args: argparse.Namespace) -> int:
+    """Claim --out (locked, no other run's outputs in it), run the scenarios, write."""
     started = time.perf_counter()
     scenarios = collect_scenarios(args.scenarios)
     out: Path = args.out
     check_writable(out)
+    owner = validation_owner(scenarios, not args.no_recordings)
+    with claim(out, owner, overwrite=args.overwrite, replace_same=True):
+        return _run(args, scenarios, out, started)
+
+
+def _run(args: argparse.Namespace, scenarios: list[Scenario], out: Path, started: float) -> int:
     print(f"ftc validate: {len(scenarios)} scenario(s) -> {out}", flush=True)
     results, series, summaries = run_suite(scenarios)
     runs = judge(results)
