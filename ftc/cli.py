@@ -2,7 +2,10 @@
 
 Every subcommand lives in ``ftc/commands/<name>.py`` with ``add_arguments(parser)`` and
 ``run(args) -> int``. A user's mistake (:class:`ftc.FTCError`) is printed as one line
-``ftc <command>: error: ...`` with exit status 2, never a traceback.
+``ftc <command>: error: ...`` with exit status 2, never a traceback; an :class:`OSError`
+(an output that cannot be written: disk full, permissions) likewise, with exit status 4.
+stdout goes through :mod:`ftc.output_guard`: a closed pipe or a failing stdout drops the
+remaining lines, never the work or the exit status.
 """
 
 from __future__ import annotations

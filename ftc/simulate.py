@@ -36,7 +36,8 @@ from ftc.metrics import MetricAccumulator
 from ftc.plant import MUJOCO_WARNINGS, X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
 from ftc.trajectory import COLUMNS, STATE
 
-#: A run is stopped and marked diverged when a state leaves these bounds (or is NaN).
+#: A run is stopped and marked diverged when a state leaves these bounds (or is NaN), and
+#: also on any non-finite value or MuJoCo warning (see :func:`divergence_cause`).
 ANGLE_BOUND = 100.0  # rad
 RATE_BOUND = 1.0e3  # rad/s
 COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturated actuator

@@ -2,7 +2,9 @@
 
 With no scenario it runs the paper suite ``validation/paper`` (cases a-e of section 4.2).
 Exit status 0 only when every criterion of every run passes; 1 when one fails; 2 on bad
-input (reported before any simulation starts).
+input (reported before any simulation starts); 4 when an output cannot be written (disk
+full; nothing truncated is left under a final name); 130 when interrupted. A closed stdout
+(``| head -1``) changes neither the work nor the exit status.
 """
 
 from __future__ import annotations
