@@ -7,12 +7,12 @@ downstream ever sees an unknown name, a non-finite number or a non-positive iner
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 from ftc import FTCError
+from ftc.inputfile import read_toml as read_checked_toml
 
 #: Meaning and unit of every parameter, in the order of Table 1 (g added).
 DESCRIPTIONS: dict[str, str] = {
@@ -28,6 +28,11 @@ DESCRIPTIONS: dict[str, str] = {
 
 #: Parameters that may be zero (a link without gravity, a rotor without friction).
 NONNEGATIVE = frozenset({"Bv", "g", "h", "m"})
+
+#: Range of the magnitude of a non-zero parameter value, in the units of
+#: :data:`DESCRIPTIONS`: beyond it the plant's constants overflow or MuJoCo refuses the
+#: model (its smallest mass or inertia is 1e-15), long after any physical robot.
+MAGNITUDE = (1e-9, 1e9)
 
 
 @dataclass(frozen=True)
@@ -88,11 +93,15 @@ def check_names(values: dict[str, Any]) -> None:
 def _as_float(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise FTCError(f"parameter {name}={value!r} is not a number")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        raise FTCError(f"parameter {name}={value!r} is not finite") from None
 
 
 def validate_value(name: str, value: Any) -> None:
-    """Check one parameter value: a finite number, positive where physics needs it."""
+    """Check one parameter value: a finite number, positive where physics needs it, and
+    (when not zero) within :data:`MAGNITUDE`."""
     v = _as_float(name, value)
     if not math.isfinite(v):
         raise FTCError(f"parameter {name}={value!r} is not finite")
@@ -101,20 +110,17 @@ def validate_value(name: str, value: Any) -> None:
             raise FTCError(f"parameter {name}={value!r} must be >= 0")
     elif v <= 0:
         raise FTCError(f"parameter {name}={value!r} must be > 0")
+    lo, hi = MAGNITUDE
+    if v != 0 and not lo <= v <= hi:
+        zero = "0 or " if name in NONNEGATIVE else ""
+        raise FTCError(f"parameter {name}={value!r} must be {zero}within [{lo:g}, {hi:g}]")
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax errors into one-line :class:`FTCError`."""
-    p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise FTCError(f"file not found: {p}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FTCError(f"malformed TOML in {p}: {exc}") from None
-    except OSError as exc:
-        raise FTCError(f"cannot read {p}: {exc.strerror}") from None
+    """Read a TOML file, turning I/O and syntax errors, non-UTF-8 bytes, a path that is not
+    a regular file and deep nesting into one-line :class:`FTCError`
+    (:func:`ftc.inputfile.read_toml`)."""
+    return read_checked_toml(path)
 
 
 def params_from_mapping(values: dict[str, Any], base: Params | None = None) -> Params:
