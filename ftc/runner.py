@@ -68,7 +68,10 @@ def resolve_gains(s: Scenario) -> Gains:
             )
         g = _DESIGN_CACHE[key]
     else:
-        g = load_gains(spec)
+        try:
+            g = load_gains(spec)
+        except FTCError as exc:  # the message names the gains file; say which scenario
+            raise FTCError(f"{s.source}: controller.gains: {exc}") from None
     C = output_matrix(s.outputs)
     if g.C.shape != C.shape or not np.array_equal(g.C, C):
         raise FTCError(

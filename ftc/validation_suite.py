@@ -16,13 +16,17 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.inputfile import path_kind
 from ftc.metrics import evaluate_criteria
 from ftc.mismatch import mismatch_stats
+from ftc.names import printable
 from ftc.params import Params
+from ftc.plant import PlantSettings, load_model
 from ftc.provenance import stamp, viewer_requirement
 from ftc.record import sector_events
 from ftc.resources import VALIDATION_DIR, shipped
 from ftc.runner import RunResult, fault_events, resolve_gains, run_scenarios
+from ftc.runsize import check, estimate_suite, notify
 from ftc.scenario import Scenario, load_scenario
 from ftc.ts import TSModel
 
@@ -35,34 +39,61 @@ def collect_scenarios(paths: list[str]) -> list[Scenario]:
     A path that does not exist but names a shipped suite or scenario (``paper``,
     ``validation/soak``, ``soak/soak_design``) is read from the installed package
     (:func:`ftc.resources.shipped`), so the shipped suites run from any directory.
+
+    Checked before any simulation, each error one line naming the file and the key: every
+    file (:func:`ftc.scenario.load_scenario`), the names (unique) and the scenarios that
+    relative criteria refer to, the size of the whole run (refused above the memory limit,
+    :func:`ftc.runsize.check`), every plant (compiled by MuJoCo) and the gains (designed or
+    read). The warnings, and a note when the run is large, are printed once all passed.
     """
     files: list[Path] = []
     for raw in paths or [str(DEFAULT_SUITE)]:
+        if not raw:
+            raise FTCError("an empty scenario path: give a scenario file or a directory")
         p = Path(raw)
-        if not p.exists():
+        kind = path_kind(p)
+        if kind == "missing":
             p = shipped(raw) or p
-        if p.is_dir():
+            kind = path_kind(p)
+        if kind == "dir":
             found = sorted(p.glob("*.toml"))
             if not found:
-                raise FTCError(f"no scenario files (*.toml) in {p}")
+                raise FTCError(f"no scenario files (*.toml) in {printable(p)}")
             files.extend(found)
-        elif p.is_file():
-            files.append(p)
+        elif kind == "missing":
+            raise FTCError(f"scenario file not found: {printable(p)}")
         else:
-            raise FTCError(f"scenario file not found: {p}")
-    scenarios = [load_scenario(f) for f in files]
-    names = [s.name for s in scenarios]
+            files.append(p)  # a device or FIFO is refused by the reader
+    notes: list[str] = []
+    scenarios = [load_scenario(f, notes) for f in files]
+    by_name: dict[str, Scenario] = {}
     for s in scenarios:
-        if names.count(s.name) > 1:
-            raise FTCError(f"two scenarios are named {s.name!r}")
-        for c in s.criteria:
-            if c.relative_to is not None and c.relative_to not in names:
+        if s.name in by_name:
+            raise FTCError(
+                f"two scenarios are named {s.name!r} ({printable(by_name[s.name].source)} and "
+                f"{printable(s.source)})"
+            )
+        by_name[s.name] = s
+    for s in scenarios:
+        for i, c in enumerate(s.criteria):
+            if c.relative_to is not None and c.relative_to not in by_name:
                 raise FTCError(
-                    f"{s.source}: criterion on {c.metric} is relative_to {c.relative_to!r}, "
-                    "which is not among the scenarios being run"
+                    f"{printable(s.source)}: criteria[{i}].relative_to={c.relative_to!r} (on "
+                    f"{c.metric}) is not among the scenarios being run"
                 )
+    big = max(scenarios, key=lambda s: s.steps // s.record_every)
+    what = printable(big.source)
+    if len(scenarios) > 1:
+        what = f"{len(scenarios)} scenarios (the largest: {what})"
+    size = check(estimate_suite(scenarios), what)
+    for s in scenarios:
+        try:
+            load_model(s.params, PlantSettings(s.integrator, s.dt))
+        except FTCError as exc:
+            raise FTCError(f"{printable(s.source)}: plant: {exc}") from None
     for s in scenarios:
         resolve_gains(s)  # designs and gains files checked before any simulation starts
+    notify([*notes, size])
     return scenarios
 
 

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from ftc import FTCError
+from ftc.names import safe_join
 from ftc.outdir import (
     VALIDATE_FILES,
     VALIDATE_PATTERNS,
@@ -91,11 +92,11 @@ def _run(args: argparse.Namespace, scenarios: list[Scenario], out: Path, started
     for r, entry, ser, summ in zip(results, runs, series, summaries, strict=True):
         name = r.scenario.name
         traj = r.recorded_trajectory()
-        write_trajectory(out / f"{name}.parquet", traj)
+        write_trajectory(safe_join(out, f"{name}.parquet"), traj)
         entry["mismatch"] = summ
         entry["files"] = {"trajectory": f"{name}.parquet"}
         if not args.no_recordings:
-            write_recording(out / f"{name}.rrd", traj, recording_meta(r, summ), ser)
+            write_recording(safe_join(out, f"{name}.rrd"), traj, recording_meta(r, summ), ser)
             entry["files"]["recording"] = f"{name}.rrd"
     figures = []
     if not args.no_figures:
