@@ -33,10 +33,20 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.faults import FaultSpec, parse_fault
-from ftc.params import Params, read_toml
+from ftc.inputfile import path_kind, read_toml
+from ftc.names import check_name, check_path, printable
+from ftc.params import Params
 from ftc.resources import shipped
-from ftc.scenario import Criterion, Scenario, _criterion, parse_scenario
-from ftc.tomlcheck import number, table
+from ftc.runsize import MAX_RUNS, check, estimate_campaign, notify
+from ftc.scenario import (
+    Criterion,
+    Scenario,
+    _criterion,
+    check_fault,
+    check_metric,
+    parse_scenario,
+)
+from ftc.tomlcheck import number, table, text
 
 TOP_KEYS = {
     "name",
@@ -64,13 +74,8 @@ _STREAM_PARAM, _STREAM_FAMILY, _STREAM_FAULT, _STREAM_SEED = 0, 1, 2, 3
 _MAX_REJECTIONS = 10_000
 
 
-def metric_names(outputs: str) -> tuple[str, ...]:
-    """Every metric name a run reports for ``outputs`` (``ftc.metrics``)."""
-    from ftc.metrics import MetricAccumulator
-    from ftc.ts import output_matrix
-
-    acc = MetricAccumulator(1, output_matrix(outputs), np.zeros(1), 1e-3)
-    return tuple(acc.results(np.array([math.nan]))[0])
+#: Why a campaign criterion cannot be on a ``mismatch.*`` metric.
+_NO_MISMATCH = "campaigns do not compute the model-mismatch statistics"
 
 
 # --------------------------------------------------------------------------------------
@@ -212,6 +217,8 @@ class Campaign:
     summary_metrics: tuple[str, ...] = ()
     required_pass_rate: dict[str, float] = field(default_factory=dict)
     description: str = ""
+    #: Warnings and the size note found while checking the file (not part of the spec).
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     # -- the plan --------------------------------------------------------------------
 
@@ -293,7 +300,7 @@ class Campaign:
             k: (v.draw(rng, where) if isinstance(v, Distribution) else v) for k, v in raw.items()
         }
         spec = parse_fault(concrete, where)
-        _check_window(spec, self.base.duration, where)
+        check_fault(spec, self.base.duration, self.base.dt, where)
         return spec
 
     def scenario(self, u: int) -> Scenario:
@@ -366,13 +373,6 @@ def _list_of_tables(where: str, v: Any) -> list[dict[str, Any]]:
     return v
 
 
-def _check_window(spec: FaultSpec, duration: float, where: str) -> None:
-    if spec.start >= duration:
-        raise FTCError(f"{where}.start={spec.start} lies outside the run (duration={duration})")
-    if math.isfinite(spec.end) and spec.end > duration:
-        raise FTCError(f"{where}.end={spec.end} lies outside the run (duration={duration})")
-
-
 def parse_distribution(where: str, raw: dict[str, Any], extra: set[str]) -> Distribution:
     """A :class:`Distribution` from a table with ``kind`` and its keys (plus ``extra``)."""
     kind = raw.get("kind")
@@ -434,7 +434,7 @@ def _parameter(i: int, raw: Any) -> ParameterSpec:
     return ParameterSpec(name, dist, rel)
 
 
-def _fault_family(i: int, raw: Any, duration: float) -> FaultFamily:
+def _fault_family(i: int, raw: Any, base: Scenario, notes: list[str]) -> FaultFamily:
     where = f"fault_family[{i}]"
     fam = table(where, raw, {"name", "weight", "fault"})
     name = fam.get("name", f"family{i}")
@@ -456,7 +456,8 @@ def _fault_family(i: int, raw: Any, duration: float) -> FaultFamily:
             k: (v.representative() if isinstance(v, Distribution) else v) for k, v in parsed.items()
         }
         spec = parse_fault(typical, fw)
-        _check_window(spec, duration, fw)
+        drawn = frozenset(k for k, v in parsed.items() if isinstance(v, Distribution))
+        check_fault(spec, base.duration, base.dt, fw, notes, drawn)
         faults.append(parsed)
     return FaultFamily(name, weight, tuple(faults))
 
@@ -472,6 +473,8 @@ def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:
     for key in ("label", "gains", "observer", "derivative"):
         if key in g and (not isinstance(g[key], str) or not g[key]):
             raise FTCError(f"{where}.{key}={g[key]!r} must be a non-empty string")
+    if "gains" in g:
+        check_path(f"{where}.gains", g["gains"])
     if "enabled" in g and not isinstance(g["enabled"], bool):
         raise FTCError(f"{where}.enabled={g['enabled']!r} must be true or false")
     if g.get("observer", OBSERVERS[0]) not in OBSERVERS:
@@ -486,15 +489,14 @@ def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:
     label = g.get("label")
     if gains is not None and gains not in ("design", "paper"):
         p = Path(gains) if Path(gains).is_absolute() else here / gains
-        if not p.is_file():
-            raise FTCError(f"{where}: gains file not found: {gains}")
+        if path_kind(p) != "file":
+            raise FTCError(f"{where}: gains file not found: {printable(gains)}")
         label = label or p.stem
         gains = str(p)
     label = label or gains
     if label is None:
         raise FTCError(f"{where}: give a 'label' (or 'gains')")
-    if "/" in label:
-        raise FTCError(f"{where}: label {label!r} must not contain '/'")
+    check_name(f"{where}.label" if "label" in g else f"{where}.label (default: from gains)", label)
     return GainsSet(label, gains, g.get("observer"), g.get("derivative"), g.get("enabled"))
 
 
@@ -509,16 +511,17 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _base_scenario(data: dict[str, Any], source: str) -> Scenario:
+def _base_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scenario:
     raw = data.get("base")
     here = Path(source).parent
     if isinstance(raw, str):
+        check_path("base", raw)
         path = Path(raw) if Path(raw).is_absolute() else here / raw
-        if not path.is_file():
-            raise FTCError(f"base: scenario file not found: {raw}")
-        mapping, src = read_toml(path), str(path)
+        if path_kind(path) != "file":
+            raise FTCError(f"base: scenario file not found: {printable(raw)}")
+        mapping, src, where = read_toml(path, "scenario file"), str(path), printable(path)
     elif isinstance(raw, dict):
-        mapping, src = raw, source
+        mapping, src, where = raw, source, ""
     else:
         raise FTCError("base must be a scenario file path or an inline [base] table")
     override = data.get("override")
@@ -527,21 +530,30 @@ def _base_scenario(data: dict[str, Any], source: str) -> Scenario:
             raise FTCError("override must be a table of scenario keys")
         mapping = _merge(mapping, override)
     try:
-        return parse_scenario(mapping, source=src)
+        return parse_scenario(mapping, source=src, where=where, notes=notes)
     except FTCError as exc:
         raise FTCError(f"base: {exc}") from None
 
 
-def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campaign:
+def parse_campaign(
+    data: dict[str, Any], source: str = "campaign.toml", workers: int | None = None
+) -> Campaign:
     """Validate a parsed campaign mapping and build a :class:`Campaign` (every sample is
-    drawn once, so a bad draw is reported too)."""
-    table(Path(source).name, data, TOP_KEYS)
+    drawn once, so a bad draw is reported too).
+
+    Its size is checked before the samples are drawn (:data:`ftc.runsize.MAX_RUNS` runs,
+    the memory estimate of :func:`ftc.runsize.estimate_campaign` on ``workers`` processes);
+    the warnings and a note on a large campaign are in :attr:`Campaign.notes`.
+    """
+    notes: list[str] = []
+    table("", data, TOP_KEYS)
     if "base" not in data:
         raise FTCError("base: missing (a scenario file path or an inline [base] table)")
-    base = _base_scenario(data, source)
-    name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name or "/" in name:
-        raise FTCError(f"name={name!r} must be a non-empty string without '/'")
+    base = _base_scenario(data, source, notes)
+    if "name" in data:
+        name = check_name("name", data["name"])
+    else:
+        name = check_name("name (default: the file name)", Path(source).stem)
     params = tuple(
         _parameter(i, p)
         for i, p in enumerate(_list_of_tables("parameters", data.get("parameters", [])))
@@ -558,16 +570,14 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
         raise FTCError("samples: missing (the number of samples to draw)")
     else:
         replicates = 1
-    seed = int(number("seed", data.get("seed", 0), integer=True))
-    if seed < 0:
-        raise FTCError(f"seed={seed} must be >= 0")
+    seed = int(number("seed", data.get("seed", 0), integer=True, nonnegative=True))
     batch = int(number("batch_size", data.get("batch_size", 64), positive=True, integer=True))
     sseed = data.get("scenario_seed", "per-sample")
     if sseed not in SCENARIO_SEEDS:
         raise FTCError(f"scenario_seed={sseed!r}: expected one of {', '.join(SCENARIO_SEEDS)}")
 
     families = tuple(
-        _fault_family(i, f, base.duration)
+        _fault_family(i, f, base, notes)
         for i, f in enumerate(_list_of_tables("fault_family", data.get("fault_family", [])))
     )
     fnames = [f.name for f in families]
@@ -587,7 +597,15 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
         if labels.count(lab) > 1:
             raise FTCError(f"gains: two gains sets are labelled {lab!r}; give each a 'label'")
 
-    known = metric_names(base.outputs)
+    runs = replicates * len(gains)
+    for p in params:
+        runs *= len(p.dist.values) if p.dist.kind == "grid" else 1
+    if runs > MAX_RUNS:
+        raise FTCError(
+            f"samples: {runs} runs (samples x grid points x gains sets), more than the "
+            f"{MAX_RUNS} a campaign may have"
+        )
+
     if "criteria" in data:
         if not isinstance(data["criteria"], list):
             raise FTCError("criteria must be an array of tables ([[criteria]])")
@@ -601,19 +619,22 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
                 f"{where}[{i}] on {c.metric} is relative_to {c.relative_to!r}: campaign criteria "
                 "must be absolute (give [[criteria]] in the campaign)"
             )
-        if c.metric not in known:
-            raise FTCError(f"{where}[{i}].metric={c.metric!r} is not a metric name")
+        check_metric(f"{where}[{i}].metric", c.metric, base.outputs, False, _NO_MISMATCH)
 
     rec_raw = table("record", data.get("record", {}), {"worst", "metric", "samples"})
+    rec_samples = rec_raw.get("samples", [])
+    if not isinstance(rec_samples, list):
+        raise FTCError(f"record.samples={rec_samples!r} must be an array of sample ids")
     rec = RecordSpec(
         worst=int(number("record.worst", rec_raw.get("worst", 3), integer=True)),
         metric=rec_raw.get("metric", "track_rms.theta_l"),
-        samples=tuple(rec_raw.get("samples", ())),
+        samples=tuple(rec_samples),
     )
     if rec.worst < 0:
         raise FTCError(f"record.worst={rec.worst} must be >= 0")
-    if rec.metric not in known:
+    if not isinstance(rec.metric, str):
         raise FTCError(f"record.metric={rec.metric!r} is not a metric name")
+    check_metric("record.metric", rec.metric, base.outputs, False, _NO_MISMATCH)
 
     summ = table("summary", data.get("summary", {}), {"metrics"})
     smetrics = summ.get("metrics")
@@ -621,9 +642,8 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
         smetrics = list(dict.fromkeys([c.metric for c in criteria] + [rec.metric]))
     if not isinstance(smetrics, list) or not all(isinstance(m, str) for m in smetrics):
         raise FTCError("summary.metrics must be an array of metric names")
-    for m in smetrics:
-        if m not in known:
-            raise FTCError(f"summary.metrics: {m!r} is not a metric name")
+    for j, m in enumerate(smetrics):
+        check_metric(f"summary.metrics[{j}]", m, base.outputs, False, _NO_MISMATCH)
 
     req = data.get("required_pass_rate", {})
     if isinstance(req, int | float) and not isinstance(req, bool):
@@ -648,28 +668,33 @@ def parse_campaign(data: dict[str, Any], source: str = "campaign.toml") -> Campa
         record=rec,
         summary_metrics=tuple(smetrics),
         required_pass_rate={k: float(v) for k, v in req.items()},
-        description=str(data.get("description", "")),
+        description=text("description", data.get("description", "")),
     )
     for i, s in enumerate(rec.samples):
         if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s < camp.n_samples:
             raise FTCError(
                 f"record.samples[{i}]={s!r} is not a sample id (0 .. {camp.n_samples - 1})"
             )
+    size = check(estimate_campaign(camp, workers), f"campaign {name}")
     camp.check_all_samples()
-    return camp
+    return replace(camp, notes=(*notes, *([size] if size else [])))
 
 
-def load_campaign(path: str | Path) -> Campaign:
+def load_campaign(path: str | Path, workers: int | None = None) -> Campaign:
     """Read and validate a campaign file (every sample drawn once; nothing simulated).
 
     A path that does not exist but names a shipped campaign (``campaigns/robustness``,
-    ``validation/campaigns/smoke.toml``) is read from the installed package.
+    ``validation/campaigns/smoke.toml``) is read from the installed package. Errors name
+    the file; warnings and a note on a large campaign are printed on stderr
+    (:func:`ftc.runsize.notify`), after every check has passed.
     """
     p = Path(path)
-    if not p.exists():
+    if path_kind(p) == "missing":
         p = shipped(str(path)) or shipped(f"campaigns/{path}") or p
-    if p.is_dir():
-        raise FTCError(f"{p} is a directory, not a campaign file")
-    if not p.is_file():
-        raise FTCError(f"campaign file not found: {p}")
-    return parse_campaign(read_toml(p), source=str(p))
+    data = read_toml(p, "campaign file")
+    try:
+        camp = parse_campaign(data, source=str(p), workers=workers)
+    except FTCError as exc:
+        raise FTCError(f"{printable(p)}: {exc}") from None
+    notify(camp.notes)
+    return camp

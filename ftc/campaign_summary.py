@@ -35,6 +35,7 @@ from ftc import FTCError
 from ftc.atomic import atomic_write, check_png
 from ftc.campaign import Campaign
 from ftc.campaign_store import iter_rows
+from ftc.names import safe_join
 from ftc.report import write_report
 
 
@@ -328,7 +329,7 @@ def plot_sensitivity(camp: Campaign, cols: dict[str, dict], out: Path) -> list[s
             ax.set_visible(False)
         axes.flat[0].legend(fontsize=7, title="x failed, v diverged", title_fontsize=6)
         fig.suptitle(f"{camp.name}: {m} against the plant parameters")
-        path = out / f"sensitivity_{m}.png"
+        path = safe_join(out, f"sensitivity_{m}.png")
         try:
             atomic_write(path, partial(fig.savefig, format="png", dpi=110), check_png)
         finally:
@@ -403,8 +404,9 @@ def record_cases(
                     },
                 }
                 model = load_model(scn.params, PlantSettings(scn.integrator, scn.dt))
-                write_recording(out / "worst" / f"{stem}.rrd", traj, meta, series, model)
-                write_trajectory(out / "worst" / f"{stem}.parquet", traj)
+                rrd = safe_join(out, "worst", f"{stem}.rrd")  # label: a checked name
+                write_recording(rrd, traj, meta, series, model)
+                write_trajectory(safe_join(out, "worst", f"{stem}.parquet"), traj)
                 entry["recording"] = f"worst/{stem}.rrd"
                 entry["trajectory"] = f"worst/{stem}.parquet"
             except (FTCError, ValueError) as exc:

@@ -253,7 +253,7 @@ def test_cli_bad_input_exits_2_with_one_line(
     # the console script: no traceback, exit status 2
     p = subprocess.run([str(FTC), "campaign", str(path)], capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert p.stderr.strip() == "ftc campaign: error: tiny.toml: unknown key 'colour' " + (
+    assert p.stderr.strip() == f"ftc campaign: error: {path}: unknown key 'colour' " + (
         "(allowed: " + p.stderr.split("(allowed: ")[1].strip()
     )
 

@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 
 from ftc import FTCError
+from ftc.names import safe_join
 from ftc.scheduler import CONNECT_TIMEOUT, parse_address
 
 
@@ -89,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
         raise FTCError(f"--connect-timeout {args.connect_timeout!r} must be a positive number")
     if args.scheduler is not None:
         parse_address(args.scheduler)  # the syntax, before the campaign file is read
-    camp = load_campaign(args.file)
-    out = args.out or Path("recordings") / "campaigns" / camp.name
+    camp = load_campaign(args.file, workers=args.workers)
+    out = args.out or safe_join(Path("recordings") / "campaigns", camp.name)
     if args.dry_run:
         print(
             f"campaign {camp.name}: {camp.n_samples} samples x {len(camp.gains)} gains sets "
