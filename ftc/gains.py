@@ -19,7 +19,6 @@ integrators of x_t = int e_t collapse exactly into one, x_I = K_I1 int e_yr.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,9 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.atomic import write_json_atomic
+from ftc.inputfile import read_json
+from ftc.names import printable
+from ftc.params import params_from_mapping
 
 #: Matrix fields, with their shape in terms of (h vertices, n states, m outputs, p inputs,
 #: nI integral channels).
@@ -48,6 +50,11 @@ MATRIX_SHAPES: dict[str, tuple[str, ...]] = {
     "H_int": ("nI", "m"),
 }
 SCALAR_FIELDS = ("sigma",)
+#: Largest magnitude of a gains entry (and of ``sigma``): the shipped and designed gains
+#: stay below 100; beyond this the loop's products overflow long before they mean anything.
+MAX_ENTRY = 1e9
+#: What ``settings.model`` may say (``docs/gains.md``).
+SETTINGS_MODELS = ("printed", "table1")
 
 #: Provenance keys written by :func:`ftc.synthesis.design.design_gains` and
 #: :func:`ftc.synthesis.theorem1.design_theorem1` (documented in ``docs/gains.md``).
@@ -115,7 +122,8 @@ class Gains:
 
 
 def check_gains(g: Gains) -> None:
-    """Check shapes (consistent h, n, m, p, nI), finiteness and nI <= p."""
+    """Check shapes (consistent h, n, m, p, nI; none empty), entries (finite, at most
+    :data:`MAX_ENTRY` in magnitude, not subnormal), ``sigma`` and nI <= p."""
     dims: dict[str, int] = {}
     for key, names in MATRIX_SHAPES.items():
         arr = np.asarray(getattr(g, key))
@@ -125,6 +133,8 @@ def check_gains(g: Gains) -> None:
                 f"({' x '.join(names)})"
             )
         for axis, (dim, size) in enumerate(zip(names, arr.shape, strict=True)):
+            if size == 0:
+                raise FTCError(f"gains field {key!r} is empty on axis {axis} ({dim})")
             if dims.setdefault(dim, size) != size:
                 raise FTCError(
                     f"gains field {key!r} has size {size} on axis {axis} ({dim}), "
@@ -132,8 +142,25 @@ def check_gains(g: Gains) -> None:
                 )
         if not np.all(np.isfinite(arr)):
             raise FTCError(f"gains field {key!r} contains a non-finite value")
-    if not (isinstance(g.sigma, int | float) and math.isfinite(g.sigma) and g.sigma > 0):
-        raise FTCError(f"gains field 'sigma'={g.sigma!r} must be a positive finite number")
+        big = np.abs(arr)
+        if big.max() > MAX_ENTRY:
+            raise FTCError(
+                f"gains field {key!r} has an entry of magnitude {big.max():.3g}, more than "
+                f"{MAX_ENTRY:.0e}"
+            )
+        if np.any((big > 0) & (big < np.finfo(float).tiny)):
+            raise FTCError(f"gains field {key!r} contains a subnormal value (below 2.2e-308)")
+    s = g.sigma
+    if not (
+        isinstance(s, int | float)
+        and not isinstance(s, bool)
+        and math.isfinite(s)
+        and np.finfo(float).tiny <= s <= MAX_ENTRY
+    ):
+        raise FTCError(
+            f"gains field 'sigma'={s!r} must be a positive finite number (at most "
+            f"{MAX_ENTRY:.0e}, not subnormal)"
+        )
     if dims["nI"] > dims["p"]:
         raise FTCError(f"gains have {dims['nI']} integral channels but only {dims['p']} input(s)")
 
@@ -149,25 +176,19 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
     unknown = [k for k in data if k not in known]
     if unknown:
         raise FTCError(f"{source}: unknown key {unknown[0]!r}")
-    kwargs: dict[str, Any] = {}
-    for key in MATRIX_SHAPES:
-        try:
-            arr = np.array(data[key], dtype=float)
-        except (TypeError, ValueError):
-            raise FTCError(
-                f"{source}: key {key!r} is not a numeric array (non-numbers, or rows of "
-                "unequal length)"
-            ) from None
-        kwargs[key] = arr
+    kwargs: dict[str, Any] = {key: _numeric_array(source, key, data[key]) for key in MATRIX_SHAPES}
     for key in ("settings", "provenance"):
         if key in data and not isinstance(data[key], dict):
             raise FTCError(f"{source}: key {key!r} must be a JSON object")
+    _check_settings(source, data.get("settings", {}))
     sigma = data["sigma"]
     if isinstance(sigma, bool) or not isinstance(sigma, int | float):
-        raise FTCError(f"{source}: key 'sigma' is not a number")
+        raise FTCError(f"{source}: key 'sigma'={sigma!r} is not a number")
+    if not isinstance(data.get("name", ""), str):
+        raise FTCError(f"{source}: key 'name'={data['name']!r} must be a string")
     try:
         return Gains(
-            sigma=float(sigma),
+            sigma=_float(source, "sigma", sigma),
             name=str(data.get("name", Path(source).stem)),
             settings=dict(data.get("settings", {})),
             provenance=dict(data.get("provenance", {})),
@@ -175,6 +196,59 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
         )
     except FTCError as exc:
         raise FTCError(f"{source}: {exc}") from None
+
+
+def _float(source: str, key: str, x: int | float) -> float:
+    try:
+        return float(x)
+    except OverflowError:  # a JSON integer beyond the float range
+        raise FTCError(f"{source}: key {key!r} holds an integer beyond the float range") from None
+
+
+def _numeric_array(source: str, key: str, value: Any) -> np.ndarray:
+    """A rectangular nested list of JSON numbers as a float array.
+
+    Booleans and strings are refused (``np.array`` would read ``true`` and ``"1.0"`` as
+    1.0), and so are ragged rows; the number of dimensions is checked by
+    :func:`check_gains`.
+    """
+    bad = f"{source}: key {key!r} is not a numeric array"
+    shape: list[int] = []
+    probe = value
+    while isinstance(probe, list):
+        shape.append(len(probe))
+        if not probe:
+            break
+        probe = probe[0]
+    level: list[Any] = [value]
+    for size in shape:
+        nxt: list[Any] = []
+        for row in level:
+            if not isinstance(row, list) or len(row) != size:
+                raise FTCError(f"{bad} (rows of unequal length, or a number where a row belongs)")
+            nxt.extend(row)
+        level = nxt
+    for x in level:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise FTCError(f"{bad}: it holds {x!r}, not a number")
+    return np.array([_float(source, key, x) for x in level], dtype=float).reshape(shape)
+
+
+def _check_settings(source: str, settings: Any) -> None:
+    """The ``settings`` keys the tools act on: ``model`` and ``params`` (``docs/gains.md``)."""
+    if not isinstance(settings, dict):
+        return
+    model = settings.get("model")
+    if model is not None and model not in SETTINGS_MODELS:
+        options = " or ".join(map(repr, SETTINGS_MODELS))
+        raise FTCError(f"{source}: key 'settings.model'={model!r}: expected {options}")
+    if "params" in settings:
+        if not isinstance(settings["params"], dict):
+            raise FTCError(f"{source}: key 'settings.params' must be a JSON object of parameters")
+        try:
+            params_from_mapping(settings["params"])
+        except FTCError as exc:
+            raise FTCError(f"{source}: key 'settings.params': {exc}") from None
 
 
 def max_abs_gains(g: Gains) -> dict[str, float]:
@@ -187,13 +261,8 @@ def load_gains(path: str | Path) -> Gains:
     if str(path) == "paper":
         return paper_gains()
     p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise FTCError(f"gains file not found: {p}") from None
-    except json.JSONDecodeError as exc:
-        raise FTCError(f"gains file {p} is not valid JSON: {exc}") from None
-    return gains_from_json(data, source=str(p))
+    data = read_json(p, "gains file")  # a regular file, UTF-8, JSON, not deeply nested
+    return gains_from_json(data, source=printable(p))
 
 
 def save_gains(gains: Gains, path: str | Path) -> None:
