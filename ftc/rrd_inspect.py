@@ -28,9 +28,31 @@ import numpy as np
 import pyarrow as pa
 
 from ftc import FTCError
+from ftc.inputfile import path_kind
+from ftc.names import printable
+from ftc.runsize import BASE_BYTES, fmt_bytes, memory_limit
 
 #: Timeline that ftc recordings use (integer nanoseconds).
 TIMELINE = "time"
+#: Peak memory of decoding a recording, per byte of the file (measured: about 3).
+DECODE_BYTES_PER_FILE_BYTE = 4
+#: What a malformed file can make rerun's reader or the decoding below raise.
+_DECODE_ERRORS = (
+    RuntimeError,
+    ValueError,
+    OSError,
+    KeyError,
+    TypeError,
+    IndexError,
+    OverflowError,
+    UnicodeDecodeError,
+    pa.ArrowException,
+)
+
+
+def _is_panic(exc: BaseException) -> bool:
+    """A Rust panic inside rerun (pyo3's ``PanicException``, a ``BaseException``)."""
+    return type(exc).__name__ == "PanicException"
 
 
 @dataclass
@@ -134,32 +156,52 @@ class Recording:
 def _open(path: Path, allow_incomplete: bool) -> tuple[Any, Any, bool, int]:
     import rerun as rr
 
-    if not path.exists():
-        raise FTCError(f"recording not found: {path}")
-    if path.is_dir():
-        raise FTCError(f"{path} is a directory, not a recording")
+    kind = path_kind(path)
+    shown = printable(path)
+    if kind == "missing":
+        raise FTCError(f"recording not found: {shown}")
+    if kind == "dir":
+        raise FTCError(f"{shown} is a directory, not a recording")
+    if kind == "other":  # a FIFO would block the reader forever, /dev/zero never end
+        raise FTCError(f"{shown} is not a regular file (a device, FIFO or socket)")
+    need = BASE_BYTES + DECODE_BYTES_PER_FILE_BYTE * path.stat().st_size
+    if need > memory_limit():
+        raise FTCError(
+            f"{shown}: decoding it would need about {fmt_bytes(need)} of memory, more than "
+            f"the limit of {fmt_bytes(memory_limit())}"
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
             reader = rr.chunk.RrdReader(path)
             recordings = reader.recordings()
             n_bp = len(reader.blueprints())
-        except (RuntimeError, ValueError, OSError) as exc:
-            raise FTCError(f"{path}: not a readable Rerun recording ({_first_line(exc)})") from None
+        except _DECODE_ERRORS as exc:
+            raise FTCError(
+                f"{shown}: not a readable Rerun recording ({_first_line(exc)})"
+            ) from None
+        except BaseException as exc:
+            if _is_panic(exc):
+                raise FTCError(f"{shown}: not a readable Rerun recording (reader panic)") from None
+            raise
         if not recordings:
-            raise FTCError(f"{path}: the file holds no recording")
+            raise FTCError(f"{shown}: the file holds no recording")
         complete = True
         try:
             reader.store(store=recordings[0])
-        except (RuntimeError, ValueError) as exc:
+        except _DECODE_ERRORS as exc:
             if "footer" not in str(exc).lower():
-                raise FTCError(f"{path}: unreadable recording ({_first_line(exc)})") from None
+                raise FTCError(f"{shown}: unreadable recording ({_first_line(exc)})") from None
             complete = False
             if not allow_incomplete:
                 raise FTCError(
-                    f"{path}: incomplete recording (no footer: the write was interrupted or "
+                    f"{shown}: incomplete recording (no footer: the write was interrupted or "
                     "is still running); --allow-incomplete reads what was flushed"
                 ) from None
+        except BaseException as exc:
+            if _is_panic(exc):
+                raise FTCError(f"{shown}: unreadable recording (reader panic)") from None
+            raise
     return reader, recordings[0], complete, n_bp
 
 
@@ -243,25 +285,15 @@ def read_recording(path: str | Path, *, allow_incomplete: bool = False) -> Recor
             for chunk in reader.stream(store=store):
                 n_chunks += 1
                 _decode_chunk(chunk, pieces, text_pieces, static)
-    except (RuntimeError, ValueError, OSError) as exc:
-        raise FTCError(f"{path}: cannot decode the recording ({_first_line(exc)})") from None
-    series = {}
-    for key, parts in pieces.items():
-        times = np.concatenate([p[0] for p in parts])
-        lengths = np.concatenate([p[1] for p in parts])
-        flat = np.concatenate([p[2] for p in parts])
-        values = _to_rows(lengths, flat)
-        order = np.argsort(times, kind="stable")
-        names = static.get(key[0], {}).get("SeriesLines:names")
-        if not (isinstance(names, list) and len(names) == values.shape[1]):
-            names = [str(i) for i in range(values.shape[1])]
-        series[key] = Series(key[0], key[1], times[order], values[order], list(names))
-    texts = {}
-    for key, tparts in text_pieces.items():
-        times = np.concatenate([p[0] for p in tparts])
-        vals = [v for p in tparts for v in p[1]]
-        order = np.argsort(times, kind="stable")
-        texts[key] = (times[order], [vals[i] for i in order])
+        series, texts = _assemble(pieces, text_pieces, static)
+    except _DECODE_ERRORS as exc:
+        raise FTCError(
+            f"{printable(path)}: cannot decode the recording ({_first_line(exc)})"
+        ) from None
+    except BaseException as exc:
+        if _is_panic(exc):
+            raise FTCError(f"{printable(path)}: cannot decode the recording (panic)") from None
+        raise
     return Recording(
         path=path,
         application_id=store.application_id,
@@ -273,6 +305,32 @@ def read_recording(path: str | Path, *, allow_incomplete: bool = False) -> Recor
         static=dict(static),
         blueprints=n_bp,
     )
+
+
+def _assemble(
+    pieces: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray, np.ndarray]]],
+    text_pieces: dict[tuple[str, str], list[tuple[np.ndarray, list[str]]]],
+    static: dict[str, dict[str, Any]],
+) -> tuple[dict[tuple[str, str], Series], dict[tuple[str, str], tuple[np.ndarray, list[str]]]]:
+    """The decoded pieces as time-sorted series and texts."""
+    series: dict[tuple[str, str], Series] = {}
+    for key, parts in pieces.items():
+        times = np.concatenate([p[0] for p in parts])
+        lengths = np.concatenate([p[1] for p in parts])
+        flat = np.concatenate([p[2] for p in parts])
+        values = _to_rows(lengths, flat)
+        order = np.argsort(times, kind="stable")
+        names = static.get(key[0], {}).get("SeriesLines:names")
+        if not (isinstance(names, list) and len(names) == values.shape[1]):
+            names = [str(i) for i in range(values.shape[1])]
+        series[key] = Series(key[0], key[1], times[order], values[order], list(names))
+    texts: dict[tuple[str, str], tuple[np.ndarray, list[str]]] = {}
+    for key, tparts in text_pieces.items():
+        times = np.concatenate([p[0] for p in tparts])
+        vals = [v for p in tparts for v in p[1]]
+        order = np.argsort(times, kind="stable")
+        texts[key] = (times[order], [vals[i] for i in order])
+    return series, texts
 
 
 def _decode_chunk(
