@@ -25,16 +25,21 @@ integrator's round-off (about 1e-13), because MuJoCo's RK4 integrates the same v
 field with the same held input; outside the sector they measure the clipping of the
 memberships, and with swapped parameters (iv) measures the parameter error.
 
-The shadow simulation is sequential in time. It runs as one generated straight-line
-Python loop over floats (about 3 us per step, 0.2 s for 60,000 steps) for a single run,
-and, for a batch of ``B`` runs, as one loop over time of numpy operations on arrays of
-shape ``(B,)`` (about 1 us per run-step for B >= 64).
+The shadow simulation is sequential in time. For a single run it is a loop over Python
+floats (:meth:`Kernels.shadow_scalar`; written out by hand for the flexible joint's
+sparsity, :func:`_shadow_flexible_joint`), for a batch of at least
+:data:`BATCH_THRESHOLD` runs one loop over time of numpy operations on arrays of shape
+``(B,)`` (:meth:`Kernels.shadow_batch`); the one-step predictions are one vectorised step
+(:meth:`Kernels.step_array`). All three evaluate the same terms in the same order, so a
+state gets the same bits on every path except for the premise: the float loops compute
+sin(x3)/x3 as ``math.sin(z) / z``, the numpy paths as :func:`ftc.ts.sinc`, which may
+differ in the last bit. ``bench/bench_mismatch.py`` measures their cost.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, cast
@@ -45,7 +50,7 @@ import numpy as np
 from ftc import FTCError
 from ftc.disturbance import POSITION_ROWS, VELOCITY_ROWS, disturbance_qfrc, position_increment
 from ftc.params import Params
-from ftc.plant import PlantSettings, get_x, load_model, set_x
+from ftc.plant import X_FROM_FULLPHYSICS, BatchPlant, PlantSettings, fullphysics_from_x, load_model
 from ftc.trajectory import STATE
 from ftc.ts import TSModel, build_ts_model, sinc
 
@@ -58,178 +63,392 @@ SERIES_KINDS = ("shadow", "residual")
 
 
 # --------------------------------------------------------------------------------------
-# Generated RK4 kernels
+# RK4 of the blended T-S model
 # --------------------------------------------------------------------------------------
+
+#: A state component, input or coefficient: a float in the scalar loops, an array in the
+#: batch and vectorised ones (the same code serves both).
+Value = Any
+
+
+def _sinc_float(z: float) -> float:
+    """The premise sin(z)/z of a float (1 at z = 0), in plain Python arithmetic.
+
+    The scalar shadow simulation's form of :func:`ftc.ts.sinc`, which goes through
+    numpy (``np.sinc(z / pi)``) and so can differ from this one in the last bit.
+    """
+    return math.sin(z) / z if z != 0.0 else 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class _Term:
+    """One nonzero term ``c * v`` of a row of the blended right-hand side.
+
+    ``v`` is entry ``var`` of ``[z_0 .. z_{n-1}, u_0 .. u_{p-1}]`` and its coefficient is
+    ``c = a + mu da``, the vertex-2 entry ``a`` plus ``mu = mu_1`` times the vertex
+    difference ``da`` (vertex 1 minus vertex 2), written in the fewest operations:
+    ``v`` (``a = 1``, ``da = 0``), ``a*v`` (``da = 0``), ``(mu*da)*v`` (``a = 0``) or
+    ``(a + mu*da)*v``. Skipping zero terms and multiplications by one keeps the rows
+    cheap for the sparse matrices of (124). Multiplying by 1.0 changes no bit; a
+    ``0.0*v`` term, on the other hand, would differ from its absence for a non-finite
+    ``v`` or a signed zero, and the definition here is that it is absent.
+    """
+
+    var: int
+    a: float
+    da: float
+
+    @property
+    def form(self) -> str:
+        """``"one"``, ``"const"``, ``"mu"`` or ``"blend"``: which of the four forms."""
+        if self.da == 0.0:
+            return "one" if self.a == 1.0 else "const"
+        return "mu" if self.a == 0.0 else "blend"
+
+    def value(self, mu: Value, v: Value) -> Value:
+        """The term's value for weight ``mu`` and variable value ``v``."""
+        if self.da == 0.0:
+            return v if self.a == 1.0 else self.a * v
+        if self.a == 0.0:
+            return (mu * self.da) * v
+        return (self.a + mu * self.da) * v
 
 
 @dataclass(frozen=True)
-class Kernels:
-    """RK4 step functions of one T-S model, generated as straight-line Python code.
+class _Row:
+    """A row of the right-hand side: its terms in order (states, then inputs) and the
+    position in ``g`` of the disturbance acceleration added last (None: not a velocity
+    row)."""
 
-    Attributes
-    ----------
-    shadow_scalar
-        ``shadow_scalar(x0, cols, dt) -> (rows, k_stop)``: simulate one run. ``x0`` is a
-        tuple of n floats, ``cols`` a list of per-step lists: the p inputs, then the
-        velocity-row accelerations, then the position-row increments. Returns the list of
-        visited state tuples (initial state first) and the number of steps taken before a
-        non-finite state stopped the run (the column length when none did).
-    shadow_batch
-        ``shadow_batch(x0, cols, dt, outs)``: simulate a batch. ``x0`` is a list of n arrays
-        ``(B,)``, ``cols`` a list of arrays ``(T - 1, B)`` in the order of ``shadow_scalar``,
-        ``outs`` a list of n arrays ``(T, B)`` whose rows 1.. are written (row 0 is left to
-        the caller).
-    step_array
-        ``step_array(x, u, g, q, dt) -> x_next``: one RK4 step for arrays of states
-        ``(..., n)``, inputs ``(..., p)``, accelerations ``(..., n_vel)`` and increments
-        ``(..., n_pos)``, vectorised over the leading axes.
-    source
-        The generated source code (for inspection and debugging).
-    """
-
-    shadow_scalar: Callable[..., tuple[list[tuple[float, ...]], int]]
-    shadow_batch: Callable[..., None]
-    step_array: Callable[..., np.ndarray]
-    source: str
+    terms: tuple[_Term, ...]
+    accel: int | None
 
 
-def _coef(a: float, da: float) -> str | None:
-    """Expression of a blended matrix entry ``a + mu * da`` (None when identically zero)."""
-    if a == 0.0 and da == 0.0:
-        return None
-    if da == 0.0:
-        return repr(a)
-    if a == 0.0:
-        return f"(mu*{da!r})"
-    return f"({a!r} + mu*{da!r})"
-
-
-def _term(coef: str | None, var: str) -> str | None:
-    if coef is None:
-        return None
-    if coef == "1.0":
-        return var
-    return f"{coef}*{var}"
-
-
-def _rows(model: TSModel, z: list[str], u: list[str], g: dict[int, str]) -> list[str]:
-    """Right-hand side expressions of the blended model for state names ``z``."""
+def _rows(model: TSModel) -> tuple[_Row, ...]:
+    """The rows of ``(A_2 + mu dA) z + (B_2 + mu dB) u + g`` with their nonzero terms."""
     A2, dA = model.A[1], model.A[0] - model.A[1]
     B2, dB = model.B[1], model.B[0] - model.B[1]
     n, p = B2.shape
-    exprs = []
-    for i in range(n):
-        maybe = [_term(_coef(float(A2[i, j]), float(dA[i, j])), z[j]) for j in range(n)]
-        maybe += [_term(_coef(float(B2[i, j]), float(dB[i, j])), u[j]) for j in range(p)]
-        terms = [t for t in maybe if t is not None]
-        if i in g:
-            terms.append(g[i])
-        exprs.append(" + ".join(terms) if terms else "0.0")
-    return exprs
-
-
-def _generate(model: TSModel) -> Kernels:
-    """Generate the scalar and array RK4 kernels of a two-vertex T-S model."""
-    if model.n_vertices != 2:
-        raise FTCError(f"mismatch statistics need a two-rule T-S model, got {model.n_vertices}")
-    n, p = model.B.shape[1:]
     vel = [i for i in VELOCITY_ROWS if i < n]
-    pos = [i for i in POSITION_ROWS if i < n]
-    lo, hi = float(model.lo), float(model.hi)
-    inv = 1.0 / (hi - lo)
-    idx = model.premise.index
-    fast_sinc = model.premise.fn is sinc
-    ys = [f"y{i}" for i in range(n)]
-    us = [f"u{j}" for j in range(p)]
-    gs = {i: f"g{i}" for i in vel}
-    stages = [("", 0.0), ("h2", 1), ("h2", 2), ("dt", 3)]
-
-    def body(mode: str, indent: str) -> list[str]:
-        lines: list[str] = []
-        for s, (h, prev) in enumerate(stages, start=1):
-            if s == 1:
-                z = ys
-            else:
-                z = [f"z{s}_{i}" for i in range(n)]
-                for i in range(n):
-                    lines.append(f"{z[i]} = y{i} + {h}*k{prev}_{i}")
-            if mode == "scalar":
-                zi = z[idx]
-                if fast_sinc:
-                    lines.append(f"xi = sin({zi})/{zi} if {zi} != 0.0 else 1.0")
-                else:
-                    lines.append(f"xi = float(fn({zi}))")
-                lines.append(f"xi = {hi!r} if xi > {hi!r} else ({lo!r} if xi < {lo!r} else xi)")
-            else:
-                lines.append(f"xi = minimum(maximum(fn({z[idx]}), {lo!r}), {hi!r})")
-            lines.append(f"mu = (xi - {lo!r})*{inv!r}")
-            for i, e in enumerate(_rows(model, z, us, gs)):
-                lines.append(f"k{s}_{i} = {e}")
-        for i in range(n):
-            inc = f" + q{i}" if i in pos else ""
-            lines.append(f"n{i} = y{i} + h6*(k1_{i} + 2.0*k2_{i} + 2.0*k3_{i} + k4_{i}){inc}")
-        return [indent + line for line in lines]
-
-    loop_vars = [*us, *gs.values(), *(f"q{i}" for i in pos)]
-    src = ["def shadow_scalar(x0, cols, dt):"]
-    src.append("    h2 = 0.5*dt; h6 = dt/6.0")
-    src.append(f"    {', '.join(ys)} = x0")
-    src.append("    rows = [tuple(x0)]; append = rows.append; k = 0")
-    src.append(f"    for {', '.join(loop_vars)} in zip(*cols):")
-    src += body("scalar", "        ")
-    src.append(f"        s = {' + '.join(f'n{i}' for i in range(n))}")
-    src.append("        if s - s != 0.0:")
-    src.append("            break")
-    src.append(f"        {', '.join(ys)} = {', '.join(f'n{i}' for i in range(n))}")
-    src.append(f"        append(({', '.join(ys)}))")
-    src.append("        k += 1")
-    src.append("    return rows, k")
-    src.append("")
-    src.append("def shadow_batch(x0, cols, dt, outs):")
-    src.append("    h2 = 0.5*dt; h6 = dt/6.0")
-    src.append(f"    {', '.join(ys)} = x0")
-    src.append(f"    for k, ({', '.join(loop_vars)}) in enumerate(zip(*cols), start=1):")
-    src += body("array", "        ")
-    src.append(f"        {', '.join(ys)} = {', '.join(f'n{i}' for i in range(n))}")
-    src += [f"        outs[{i}][k] = y{i}" for i in range(n)]
-    src.append("")
-    src.append("def step_array(x, u, g, q, dt):")
-    src.append("    h2 = 0.5*dt; h6 = dt/6.0")
-    src += [f"    y{i} = x[..., {i}]" for i in range(n)]
-    src += [f"    u{j} = u[..., {j}]" for j in range(p)]
-    src += [f"    g{i} = g[..., {c}]" for c, i in enumerate(vel)]
-    src += [f"    q{i} = q[..., {c}]" for c, i in enumerate(pos)]
-    src += body("array", "    ")
-    src.append(f"    return stack([{', '.join(f'n{i}' for i in range(n))}], axis=-1)")
-    source = "\n".join(src) + "\n"
-    namespace: dict[str, Any] = {
-        "sin": math.sin,
-        "fn": model.premise.fn,
-        "minimum": np.minimum,
-        "maximum": np.maximum,
-        "stack": _stack_broadcast,
-    }
-    exec(compile(source, "<ftc.mismatch generated kernels>", "exec"), namespace)
-    return Kernels(
-        namespace["shadow_scalar"], namespace["shadow_batch"], namespace["step_array"], source
-    )
+    rows = []
+    for i in range(n):
+        entries = [(float(A2[i, j]), float(dA[i, j])) for j in range(n)]
+        entries += [(float(B2[i, j]), float(dB[i, j])) for j in range(p)]
+        terms = tuple(
+            _Term(var, a, da) for var, (a, da) in enumerate(entries) if a != 0.0 or da != 0.0
+        )
+        rows.append(_Row(terms, vel.index(i) if i in vel else None))
+    return tuple(rows)
 
 
-def _stack_broadcast(arrs: list[Any], axis: int) -> np.ndarray:
-    """np.stack after broadcasting (a row that is a constant expression is a scalar)."""
-    return np.stack(np.broadcast_arrays(*arrs), axis=axis)
+@dataclass(frozen=True)
+class _FlexibleJoint:
+    """The coefficients of a T-S model with the sparsity of the flexible joint (124)::
+
+        theta_m' = omega_m
+        omega_m' = a10 theta_m + a11 omega_m + a12 theta_l + b1 u + g1
+        theta_l' = omega_l
+        omega_l' = a30 theta_m + (a32 + mu d32) theta_l + g3
+
+    with the premise sin(theta_l)/theta_l. For such a model :class:`Kernels` uses these
+    rows written out (:meth:`rhs`, and inline in the scalar loop
+    :func:`_shadow_flexible_joint`) instead of its term lists: the same terms in the same
+    order, with ``a*v`` also where a coefficient happens to be 1 (``1.0*v == v``).
+    """
+
+    a10: float
+    a11: float
+    a12: float
+    b1: float
+    a30: float
+    a32: float
+    d32: float
+
+    @classmethod
+    def match(cls, model: TSModel, rows: tuple[_Row, ...]) -> _FlexibleJoint | None:
+        """The coefficients when ``model`` has exactly that structure, else None."""
+        if (
+            model.B.shape[1:] != (4, 1)
+            or tuple(POSITION_ROWS) != (0, 2)
+            or model.premise.fn is not sinc
+            or model.premise.index != 2
+        ):
+            return None
+        const = {"one", "const"}
+        pattern = (  # per row: (variable, allowed forms) of each term, and the accel slot
+            (((1, {"one"}),), None),
+            (((0, const), (1, const), (2, const), (4, const)), 0),
+            (((3, {"one"}),), None),
+            (((0, const), (2, {"blend"})), 1),
+        )
+        for row, (want, accel) in zip(rows, pattern, strict=True):
+            if row.accel != accel or len(row.terms) != len(want):
+                return None
+            if any(
+                t.var != v or t.form not in forms
+                for t, (v, forms) in zip(row.terms, want, strict=True)
+            ):
+                return None
+        r1, r3 = rows[1].terms, rows[3].terms
+        return cls(r1[0].a, r1[1].a, r1[2].a, r1[3].a, r3[0].a, r3[1].a, r3[1].da)
+
+    def rhs(
+        self, z: Sequence[Value], u: Sequence[Value], g: Sequence[Value], mu: Value
+    ) -> list[Value]:
+        """The four rows above (the terms of :meth:`Kernels.rhs`, written out)."""
+        z0, z1, z2, z3 = z
+        return [
+            z1,
+            self.a10 * z0 + self.a11 * z1 + self.a12 * z2 + self.b1 * u[0] + g[0],
+            z3,
+            self.a30 * z0 + (self.a32 + mu * self.d32) * z2 + g[1],
+        ]
+
+
+def _shadow_flexible_joint(
+    c: _FlexibleJoint,
+    weight: Callable[[float], float],
+    x0: tuple[float, ...],
+    cols: list[list[float]],
+    dt: float,
+) -> tuple[list[tuple[float, ...]], int]:
+    """:meth:`Kernels.shadow_scalar` written out for the flexible joint (see there).
+
+    The four RK4 stages of :meth:`_FlexibleJoint.rhs` on Python floats, straight-line
+    with :func:`_sinc_float` inline (no function call per stage but the membership: this
+    loop is the hot path of the statistics). ``weight`` is
+    :meth:`ftc.ts.TSModel.blend_weight`.
+    """
+    a10, a11, a12, b1, a30, a32, d32 = c.a10, c.a11, c.a12, c.b1, c.a30, c.a32, c.d32
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
+    sin = math.sin
+    y0, y1, y2, y3 = x0
+    rows = [tuple(x0)]
+    append = rows.append
+    for u, g1, g3, q0, q2 in zip(*cols, strict=True):
+        mu = weight(sin(y2) / y2 if y2 != 0.0 else 1.0)
+        k10 = y1
+        k11 = a10 * y0 + a11 * y1 + a12 * y2 + b1 * u + g1
+        k12 = y3
+        k13 = a30 * y0 + (a32 + mu * d32) * y2 + g3
+
+        z0, z1, z2, z3 = y0 + h2 * k10, y1 + h2 * k11, y2 + h2 * k12, y3 + h2 * k13
+        mu = weight(sin(z2) / z2 if z2 != 0.0 else 1.0)
+        k20 = z1
+        k21 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+        k22 = z3
+        k23 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+
+        z0, z1, z2, z3 = y0 + h2 * k20, y1 + h2 * k21, y2 + h2 * k22, y3 + h2 * k23
+        mu = weight(sin(z2) / z2 if z2 != 0.0 else 1.0)
+        k30 = z1
+        k31 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+        k32 = z3
+        k33 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+
+        z0, z1, z2, z3 = y0 + dt * k30, y1 + dt * k31, y2 + dt * k32, y3 + dt * k33
+        mu = weight(sin(z2) / z2 if z2 != 0.0 else 1.0)
+        k40 = z1
+        k41 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+        k42 = z3
+        k43 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+
+        n0 = y0 + h6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40) + q0
+        n1 = y1 + h6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+        n2 = y2 + h6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42) + q2
+        n3 = y3 + h6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
+        s = n0 + n1 + n2 + n3
+        if s - s != 0.0:  # inf or NaN
+            break
+        y0, y1, y2, y3 = n0, n1, n2, n3
+        append((y0, y1, y2, y3))
+    return rows, len(rows) - 1
+
+
+class Kernels:
+    """Classical RK4 steps of one two-rule T-S model, for floats and for numpy arrays.
+
+    The T-S model (6) is simulated in its affine form (the memberships sum to one),
+
+        x' = (A_2 + mu dA) x + (B_2 + mu dB) u + g,   dA = A_1 - A_2,  dB = B_1 - B_2,
+
+    with ``mu = mu_1`` from :meth:`ftc.ts.TSModel.blend_weight` of the premise (clipped,
+    so a convex blend also out of the sector) and ``g`` the velocity-row acceleration of
+    ``R d`` (:mod:`ftc.disturbance`); the position-row increment ``q`` is added after the
+    step. Each row sums its nonzero terms (:class:`_Term`) from left to right: states
+    ``j = 0 .. n-1``, then inputs, then ``g``. The premise is :func:`_sinc_float` for
+    floats when the model's is the default sin(x3)/x3, else the model's own function.
+
+    Parameters
+    ----------
+    model
+        A T-S model with two vertices.
+    specialise
+        Use the written-out rows of :class:`_FlexibleJoint` (and the loop
+        :func:`_shadow_flexible_joint`) when the model has that structure; False keeps
+        the general term lists (same bits, slower; for tests and benchmarks).
+
+    Raises
+    ------
+    FTCError
+        When the model does not have two vertices.
+    """
+
+    def __init__(self, model: TSModel, specialise: bool = True) -> None:
+        if model.n_vertices != 2:
+            raise FTCError(f"mismatch statistics need a two-rule T-S model, got {model.n_vertices}")
+        self.model = model
+        self.n, self.p = model.B.shape[1:]
+        self.n_vel = sum(1 for i in VELOCITY_ROWS if i < self.n)
+        self.pos = [i for i in POSITION_ROWS if i < self.n]
+        self.rows = _rows(model)
+        self.flexible_joint = _FlexibleJoint.match(model, self.rows) if specialise else None
+        fn, idx = model.premise.fn, model.premise.index
+        self._premise_float: Callable[[float], float] = (
+            _sinc_float if fn is sinc else (lambda z: float(fn(np.asarray(z))))
+        )
+        self._index = idx
+
+    def rhs(
+        self, z: Sequence[Value], u: Sequence[Value], g: Sequence[Value], mu: Value
+    ) -> list[Value]:
+        """Right-hand side of every row for states ``z``, inputs ``u``, accelerations ``g``.
+
+        Rows without a term are the constant 0.0 (a float, also in array mode).
+        """
+        if self.flexible_joint is not None:
+            return self.flexible_joint.rhs(z, u, g, mu)
+        zu = [*z, *u]
+        out = []
+        for row in self.rows:
+            total = None
+            for t in row.terms:
+                v = t.value(mu, zu[t.var])
+                total = v if total is None else total + v
+            if row.accel is not None:
+                a = g[row.accel]
+                total = a if total is None else total + a
+            out.append(0.0 if total is None else total)
+        return out
+
+    def weight(self, z: Sequence[Value], floats: bool) -> Value:
+        """The weight mu = mu_1 at the states ``z`` (floats, or arrays)."""
+        zi = z[self._index]
+        xi = self._premise_float(zi) if floats else self.model.premise.fn(zi)
+        return self.model.blend_weight(xi)
+
+    def step(
+        self,
+        y: Sequence[Value],
+        u: Sequence[Value],
+        g: Sequence[Value],
+        q: Sequence[Value],
+        dt: float,
+        floats: bool,
+    ) -> list[Value]:
+        """One RK4 step of the state components ``y`` (held ``u`` and ``g``, then ``+ q``)."""
+        h2 = 0.5 * dt
+        h6 = dt / 6.0
+        k1 = self.rhs(y, u, g, self.weight(y, floats))
+        z = [yi + h2 * ki for yi, ki in zip(y, k1, strict=True)]
+        k2 = self.rhs(z, u, g, self.weight(z, floats))
+        z = [yi + h2 * ki for yi, ki in zip(y, k2, strict=True)]
+        k3 = self.rhs(z, u, g, self.weight(z, floats))
+        z = [yi + dt * ki for yi, ki in zip(y, k3, strict=True)]
+        k4 = self.rhs(z, u, g, self.weight(z, floats))
+        nxt = [
+            yi + h6 * (a + 2.0 * b + 2.0 * c + d)
+            for yi, a, b, c, d in zip(y, k1, k2, k3, k4, strict=True)
+        ]
+        for qi, i in zip(q, self.pos, strict=True):
+            nxt[i] = nxt[i] + qi
+        return nxt
+
+    def shadow_scalar(
+        self, x0: tuple[float, ...], cols: list[list[float]], dt: float
+    ) -> tuple[list[tuple[float, ...]], int]:
+        """Simulate one run on Python floats.
+
+        Parameters
+        ----------
+        x0
+            Initial state, n floats.
+        cols
+            The per-step inputs as columns (each a list over the steps): the p inputs,
+            then the velocity-row accelerations, then the position-row increments.
+        dt
+            Step length [s].
+
+        Returns
+        -------
+        rows : list of tuple
+            The visited states, the initial state first.
+        k_stop : int
+            Steps taken: the column length, or fewer when the next state was non-finite
+            (that state is not in ``rows``).
+        """
+        if self.flexible_joint is not None:
+            return _shadow_flexible_joint(
+                self.flexible_joint, self.model.blend_weight, x0, cols, dt
+            )
+        p, nv = self.p, self.n_vel
+        y: list[float] = list(x0)
+        rows = [tuple(x0)]
+        for vals in zip(*cols, strict=True):
+            nxt = self.step(y, vals[:p], vals[p : p + nv], vals[p + nv :], dt, floats=True)
+            s = nxt[0]
+            for v in nxt[1:]:
+                s = s + v
+            if s - s != 0.0:  # inf or NaN
+                break
+            y = nxt
+            rows.append(tuple(y))
+        return rows, len(rows) - 1
+
+    def shadow_batch(
+        self, x0: list[np.ndarray], cols: list[np.ndarray], dt: float, outs: list[np.ndarray]
+    ) -> None:
+        """Simulate a batch, one numpy step over the batch axis per time step.
+
+        ``x0`` holds n arrays ``(B,)``, ``cols`` arrays ``(T - 1, B)`` in the order of
+        :meth:`shadow_scalar`, and ``outs`` n arrays ``(T, B)`` whose rows 1.. are written
+        (row 0 is left to the caller).
+        """
+        p, nv = self.p, self.n_vel
+        y: list[np.ndarray] = list(x0)
+        for k, vals in enumerate(zip(*cols, strict=True), start=1):
+            y = self.step(y, vals[:p], vals[p : p + nv], vals[p + nv :], dt, floats=False)
+            for out, yi in zip(outs, y, strict=True):
+                out[k] = yi
+
+    def step_array(
+        self, x: np.ndarray, u: np.ndarray, g: np.ndarray, q: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """One RK4 step for states ``(..., n)``, inputs ``(..., p)``, accelerations
+        ``(..., n_vel)`` and increments ``(..., n_pos)``, vectorised over the leading axes.
+        """
+        nxt = self.step(
+            [x[..., i] for i in range(self.n)],
+            [u[..., j] for j in range(self.p)],
+            [g[..., c] for c in range(self.n_vel)],
+            [q[..., c] for c in range(len(self.pos))],
+            dt,
+            floats=False,
+        )
+        return np.stack(np.broadcast_arrays(*nxt), axis=-1)
 
 
 @lru_cache(maxsize=64)
 def _kernels_for(params: Params) -> Kernels:
-    return _generate(build_ts_model(params))
+    return Kernels(build_ts_model(params))
 
 
 def kernels(model: TSModel | Params) -> Kernels:
     """RK4 kernels of a T-S model (cached when given by its parameters)."""
     if isinstance(model, Params):
         return _kernels_for(model)
-    return _generate(model)
+    return Kernels(model)
 
 
 # --------------------------------------------------------------------------------------
@@ -534,9 +753,10 @@ def plant_trajectory(
 ) -> dict[str, np.ndarray]:
     """Step the MuJoCo plant open loop and return a full trajectory table.
 
-    The plant is driven exactly as the simulation engine drives it: ``ctrl = u_act[k]``
-    and ``qfrc_applied`` from :func:`ftc.disturbance.disturbance_qfrc` held over step k,
-    then :func:`ftc.disturbance.position_increment` added to the positions.
+    The plant is driven exactly as the simulation engine drives it, one
+    :meth:`ftc.plant.BatchPlant.step` per step: ``ctrl = u_act[k]`` and ``qfrc_applied``
+    from :func:`ftc.disturbance.disturbance_qfrc` held over step k, then
+    :func:`ftc.disturbance.position_increment` added to the positions.
 
     Parameters
     ----------
@@ -571,19 +791,16 @@ def plant_trajectory(
     d = np.zeros(T) if d is None else np.asarray(d, dtype=float)
     d2 = d.reshape(T, -1)
     m = model if model is not None else load_model(params, PlantSettings(timestep=dt))
-    data = mujoco.MjData(m)
-    set_x(data, np.zeros(4) if x0 is None else np.asarray(x0, dtype=float))
+    plant = BatchPlant([m])
     qfrc = disturbance_qfrc(R, d2, params.Jm, params.Jl)
-    incx = position_increment(R, d2, dt)
-    inc_q = incx[:, list(POSITION_ROWS)]
+    inc_q = position_increment(R, d2, dt)[:, list(POSITION_ROWS)]
+    qpos = X_FROM_FULLPHYSICS[list(POSITION_ROWS)]  # where theta_m, theta_l sit in the state
+    state = fullphysics_from_x(np.zeros(4) if x0 is None else np.asarray(x0, dtype=float))
     X = np.empty((T, 4))
-    uu = u_act.tolist()
     for k in range(T):
-        X[k] = get_x(data)
-        data.ctrl[0] = uu[k]
-        data.qfrc_applied[:] = qfrc[k]
-        mujoco.mj_step(m, data)
-        data.qpos[:] += inc_q[k]
+        X[k] = state[0, X_FROM_FULLPHYSICS]
+        state = plant.step(state, u_act[k : k + 1], qfrc[k : k + 1])
+        state[:, qpos] += inc_q[k]
     ts = build_ts_model(params)
     xi = ts.xi(X)
     mu = ts.memberships_from_xi(xi)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import overload
 
 import numpy as np
 
@@ -126,6 +127,29 @@ class TSModel:
             xi = np.clip(xi, self.lo, self.hi)
         mu1 = (xi - self.lo) / (self.hi - self.lo)
         return np.stack([mu1, 1.0 - mu1], axis=-1)
+
+    @overload
+    def blend_weight(self, xi: float) -> float: ...
+    @overload
+    def blend_weight(self, xi: np.ndarray) -> np.ndarray: ...
+    def blend_weight(self, xi: float | np.ndarray) -> float | np.ndarray:
+        """Clipped mu_1 as the weight of the affine blend ``M_2 + mu_1 (M_1 - M_2)``.
+
+        With two rules the memberships sum to one, so the blend ``sum_i mu_i M_i`` of the
+        vertex matrices is ``M_2 + mu_1 (M_1 - M_2)`` and one weight suffices:
+        ``mu_1 = (min(max(xi, lo), hi) - lo) * (1 / (hi - lo))``, for a float in plain
+        Python arithmetic (no numpy scalars: per-step loops call it) and for an array
+        elementwise; NaN stays NaN. It is mu_1 of :meth:`memberships_from_xi` but with
+        the reciprocal of the sector width instead of a division, so the two agree to
+        the last bit only most of the time (about 80 % of values); :mod:`ftc.mismatch`
+        uses this one.
+        """
+        lo, hi = self.lo, self.hi
+        if isinstance(xi, float):
+            xi = hi if xi > hi else (lo if xi < lo else xi)
+        else:
+            xi = np.minimum(np.maximum(xi, lo), hi)
+        return (xi - lo) * (1.0 / (hi - lo))
 
     def memberships(self, x: np.ndarray, clip: bool = True) -> np.ndarray:
         """Memberships (..., 2) of a batch of states (..., n)."""

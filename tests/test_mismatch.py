@@ -10,14 +10,16 @@ import pytest
 from ftc import FTCError
 from ftc.mismatch import (
     BATCH_THRESHOLD,
+    Kernels,
     mismatch_stats,
+    one_step_predictions,
     plant_trajectory,
     sector_summary,
     shadow_simulation,
 )
 from ftc.params import Params
 from ftc.trajectory import COLUMNS, STATE
-from ftc.ts import PAPER_R, build_ts_model, printed_ts_model
+from ftc.ts import PAPER_R, Premise, TSModel, build_ts_model, printed_ts_model
 
 DT = 1e-3
 
@@ -92,7 +94,7 @@ def test_design_model_may_be_a_ts_model(nominal_run):
 
 
 def test_shadow_matches_plain_numpy_rk4_out_of_sector():
-    """The generated kernels equal a direct RK4 of TSModel.vector_field, clipping included."""
+    """The kernels equal a direct RK4 of TSModel.vector_field, clipping included."""
     rng = np.random.default_rng(3)
     T = 400
     x0 = np.array([0.0, 0.0, 2.5, 0.0])  # far outside |theta_l| <= pi/2
@@ -118,6 +120,110 @@ def test_shadow_matches_plain_numpy_rk4_out_of_sector():
         x[[0, 2]] += inc[k]
         ref.append(x)
     assert np.abs(X - np.array(ref)).max() < 1e-12
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal bit for bit up to the NaN payload: values, NaN positions and signed zeros."""
+    a, b = np.asarray(a), np.asarray(b)
+    return bool(
+        np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b))
+    )
+
+
+def kernel_inputs(T: int, seed: int, p: int = 1) -> tuple[np.ndarray, ...]:
+    """Start state out of the sector, inputs, accelerations, increments (T steps)."""
+    rng = np.random.default_rng(seed)
+    x0 = np.array([0.0, 0.3, 2.5, -1.0])
+    return (x0, 5 * rng.standard_normal((T, p)), 0.01 * rng.standard_normal((T, 2)),
+            1e-5 * rng.standard_normal((T, 2)))  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "model",
+    [build_ts_model(), printed_ts_model(), build_ts_model(Params().scaled({"m": 1.3, "Bv": 0.5}))],
+    ids=["table1", "printed", "swapped"],
+)
+def test_flexible_joint_code_equals_the_general_rows(model):
+    """The written-out flexible-joint rows and loop give the bits of the general term lists,
+    on the scalar, batch and vectorised paths, through the sector's edge and a blow-up."""
+    fast, general = Kernels(model), Kernels(model, specialise=False)
+    assert fast.flexible_joint is not None and general.flexible_joint is None
+    x0, u, g, inc = kernel_inputs(3000, seed=5)
+    u[2500] = 1e308  # overflows: the run stops there
+    cols = np.concatenate([u, g, inc], axis=-1)[:-1].T.tolist()
+    start = tuple(x0.tolist())  # Python floats, as shadow_simulation passes them
+    got, want = fast.shadow_scalar(start, cols, DT), general.shadow_scalar(start, cols, DT)
+    assert got[1] == want[1] == 2500
+    assert same_bits(np.array(got[0]), np.array(want[0]))
+    states = np.array(got[0])
+    args = (states, u[:2501], g[:2501], inc[:2501], DT)
+    with np.errstate(all="ignore"):  # the step with u = 1e308 overflows
+        assert same_bits(fast.step_array(*args), general.step_array(*args))
+    B, T = BATCH_THRESHOLD, 90  # run 27 meets the overflow at its step 70
+    ugi = np.concatenate([u, g, inc], axis=-1)[: B * T].reshape(B, T, 5)
+    cols_b = list(ugi[:, :-1].transpose(2, 1, 0))
+    outs = [[np.zeros((T, B)) for _ in range(4)] for _ in range(2)]
+    for ker, out in zip((fast, general), outs, strict=True):
+        with np.errstate(all="ignore"):
+            ker.shadow_batch(list(states[:B].T), cols_b, DT, out)
+    assert all(same_bits(a, b) for a, b in zip(*outs, strict=True))
+    assert not np.isfinite(outs[0][1][-1, 27])
+
+
+def test_other_structures_use_the_general_rows():
+    """A model of another sparsity, with two inputs and another premise, runs on the general
+    term lists: scalar and batch paths agree bit for bit and match a direct RK4."""
+    rng = np.random.default_rng(6)
+    A = 0.3 * rng.standard_normal((2, 4, 4))
+    A[:, 0] = [0.0, 1.0, 0.0, 0.0]  # a bare variable
+    A[:, 2] = 0.0  # an empty row
+    A[0, 3, 3], A[1, 3, 3] = 0.0, 0.7  # a (mu*da) coefficient
+    B = rng.standard_normal((2, 4, 2))
+    B[:, [0, 2]] = 0.0
+    B[1, 1] = B[0, 1]  # constant coefficients
+    base = build_ts_model()
+    premise = Premise(fn=np.cos, index=1, sector=(-1.2, 1.2), name="cos(x2)")
+    model = TSModel(A, B, base.R, base.C, 0.3, 1.1, A0=A[1], A_xi=A[0] - A[1], premise=premise)
+    ker = Kernels(model)
+    assert ker.flexible_joint is None
+    assert [t.form for t in ker.rows[0].terms] == ["one"] and ker.rows[2].terms == ()
+    T = 400
+    x0, u, g, inc = kernel_inputs(T, seed=7, p=2)
+    X = shadow_simulation(model, x0, u, g, inc, DT)
+    nb = BATCH_THRESHOLD
+    ub, gb, ib = (np.tile(a, (nb, 1, 1)) for a in (u, g, inc))
+    batch = shadow_simulation(model, np.tile(x0, (nb, 1)), ub, gb, ib, DT)
+    assert all(same_bits(b, X) for b in batch)
+    assert same_bits(one_step_predictions(model, X, u, g, inc, DT)[:-1], X[1:])
+    x, ref = x0.copy(), [x0]
+    for k in range(T - 1):
+        a = np.zeros(4)
+        a[[1, 3]] = g[k]
+
+        def f(y, k=k, a=a):
+            return model.vector_field(y, u[k]) + a
+
+        k1 = f(x)
+        k2 = f(x + DT / 2 * k1)
+        k3 = f(x + DT / 2 * k2)
+        k4 = f(x + DT * k3)
+        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x[[0, 2]] += inc[k]
+        ref.append(x)
+    assert np.abs(X - np.array(ref)).max() < 1e-12
+
+
+def test_blend_weight_of_floats_and_arrays():
+    """TSModel.blend_weight: the same bits for a float and an array, clipped to [0, 1], and
+    mu_1 of memberships_from_xi to the last bit or one unit in it."""
+    ts = build_ts_model()
+    xi = np.concatenate([np.linspace(ts.lo - 0.1, ts.hi + 0.1, 2001), [np.nan]])
+    arr = ts.blend_weight(xi)
+    floats = np.array([ts.blend_weight(v) for v in xi.tolist()])
+    assert same_bits(arr, floats)
+    assert np.nanmin(arr) == 0.0 and np.nanmax(arr) == 1.0 and np.isnan(arr[-1])
+    mu1 = ts.memberships_from_xi(xi)[:, 0]
+    assert np.all(np.abs(arr - mu1)[:-1] <= np.spacing(1.0))
 
 
 def test_batch_equals_single_runs():
