@@ -78,6 +78,14 @@ def resolve_gains(s: Scenario) -> Gains:
             f"{s.source}: controller.gains {spec!r} were made for C of shape {g.C.shape} "
             f"but the scenario has outputs={s.outputs!r} (C of shape {C.shape})"
         )
+    ts = design_model(s, g)
+    have = (g.N.shape[0], g.N.shape[1], g.G.shape[2])
+    want = (ts.A.shape[0], ts.A.shape[1], ts.B.shape[2])
+    if have != want:
+        raise FTCError(
+            f"{s.source}: controller.gains {spec!r} have {have[0]} vertices, {have[1]} states "
+            f"and {have[2]} input(s); the T-S model has {want[0]}, {want[1]} and {want[2]}"
+        )
     return g
 
 
