@@ -33,6 +33,7 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.faults import FaultSpec, parse_fault
+from ftc.gains import check_gains_file
 from ftc.inputfile import path_kind, read_toml
 from ftc.names import check_name, check_path, printable
 from ftc.params import Params
@@ -491,6 +492,7 @@ def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:
         p = Path(gains) if Path(gains).is_absolute() else here / gains
         if path_kind(p) != "file":
             raise FTCError(f"{where}: gains file not found: {printable(gains)}")
+        check_gains_file(f"{where}.gains", p)
         label = label or p.stem
         gains = str(p)
     label = label or gains

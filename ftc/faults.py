@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.tomlcheck import number
 
 ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
 KINDS = (*ADDITIVE, "loss", "stuck")
@@ -79,10 +80,8 @@ def parse_fault(raw: dict[str, Any], where: str) -> FaultSpec:
     for key, val in raw.items():
         if key not in allowed:
             raise FTCError(f"{where}: unknown key {key!r} for a {kind} fault")
-        if key != "type" and (isinstance(val, bool) or not isinstance(val, int | float)):
-            raise FTCError(f"{where}.{key}={val!r} is not a number")
-        if key != "type" and not np.isfinite(val) and key != "end":
-            raise FTCError(f"{where}.{key}={val!r} is not finite")
+        if key != "type" and not (key == "end" and val == float("inf")):
+            number(f"{where}.{key}", val)  # finite (end may be inf), no bool, no subnormal
     start = float(raw.get("start", 0.0))
     end = float(raw.get("end", float("inf")))
     if start < 0 or not end > start:

@@ -265,6 +265,15 @@ def load_gains(path: str | Path) -> Gains:
     return gains_from_json(data, source=printable(p))
 
 
+def check_gains_file(where: str, path: str | Path) -> None:
+    """Load the gains file a scenario or campaign names, so that a bad one is refused while
+    the naming file is checked (the message names ``where``, the key, and the gains file)."""
+    try:
+        load_gains(path)
+    except FTCError as exc:
+        raise FTCError(f"{where}: {exc}") from None
+
+
 def save_gains(gains: Gains, path: str | Path) -> None:
     """Write a gains file atomically."""
     write_json_atomic(path, gains.to_json())

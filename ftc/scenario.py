@@ -19,6 +19,7 @@ from typing import Any
 
 from ftc import FTCError
 from ftc.faults import FaultSpec, parse_fault
+from ftc.gains import check_gains_file
 from ftc.inputfile import path_kind, read_toml
 from ftc.names import check_name, check_path, printable
 from ftc.params import Params, params_from_mapping
@@ -193,6 +194,7 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
                 f"controller.gains={ctrl.gains!r}: not 'design' or 'paper', "
                 "and no gains file of that name"
             )
+        check_gains_file("controller.gains", p)
         ctrl = replace(ctrl, gains=str(p))
     kw["controller"] = ctrl
 
