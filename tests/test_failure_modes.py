@@ -311,8 +311,12 @@ def test_validate_on_a_full_disk(
     assert "report.json" not in [p.name for p in files]  # it is the last word: not written
 
 
-@pytest.mark.parametrize("keep", [6_000, 60_000, 500_000], ids=["store", "plots", "record"])
+@pytest.mark.parametrize(
+    "keep", [6_000, 20_000, 60_000, 500_000], ids=["manifest", "results", "plots", "record"]
+)
 def test_campaign_on_a_full_disk(tmp_path: Path, small_fs: Path, keep: int) -> None:
+    """Where the space runs out depends on ``keep`` (the ids say where, measured); the
+    checks do not: one line, exit 4, nothing truncated, and --resume completes it."""
     camp = tmp_path / "tiny.toml"
     camp.write_text(
         'name = "tiny"\nsamples = 6\nseed = 1\nbatch_size = 1\ngains = ["paper"]\n'
@@ -333,6 +337,16 @@ def test_campaign_on_a_full_disk(tmp_path: Path, small_fs: Path, keep: int) -> N
     if out.exists():
         files = assert_outputs_complete(out)
         assert "summary.json" not in [p.name for p in files]
+    (small_fs / "filler").unlink()  # space again: the stored runs are kept, the rest run
+    proc = subprocess.run(
+        [*CLI, "campaign", str(camp), "--out", str(out), "--workers", "1", "--resume"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert pq.read_table(out / "results.parquet").num_rows == 6
+    assert_outputs_complete(out)
 
 
 # --------------------------------------------------------------------------------------
