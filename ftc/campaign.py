@@ -531,6 +531,7 @@ def _base_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scena
         if not isinstance(override, dict):
             raise FTCError("override must be a table of scenario keys")
         mapping = _merge(mapping, override)
+        where = f"{where} with [override]" if where else "[override]"
     try:
         return parse_scenario(mapping, source=src, where=where, notes=notes)
     except FTCError as exc:
