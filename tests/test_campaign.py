@@ -202,7 +202,7 @@ BAD = [
     ("[[fault_family]]\nfault = [{type = 'step', start = 1.5, value = 1}]", "outside the run"),
     ("[[fault_family]]\nfault = [{type = 'wobble'}]", "type='wobble'"),
     ("required_pass_rate = 1.5", "must lie in [0, 1]"),
-    ("[override]\nduration = -1", "base: duration=-1 must be > 0"),
+    ("[override]\nduration = -1", "base: [override]: duration=-1 must be > 0"),
 ]
 
 
