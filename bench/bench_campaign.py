@@ -40,13 +40,13 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from ftc.campaign import Campaign, parse_campaign
-from ftc.campaign_run import run_campaign
-from ftc.faults import fault_arrays
-from ftc.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
+from ftc.campaign.run import run_campaign
+from ftc.model.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
+from ftc.model.ts import PAPER_R
 from ftc.resources import VALIDATION_DIR
-from ftc.signals import DisturbanceStream, streams
-from ftc.ts import PAPER_R
+from ftc.sim.actuator import fault_arrays
+from ftc.sim.signals import DisturbanceStream, streams
+from ftc.spec.campaign import Campaign, parse_campaign
 
 ROBUSTNESS = VALIDATION_DIR / "campaigns" / "robustness.toml"
 FTC = Path(sys.executable).with_name("ftc")
@@ -143,8 +143,8 @@ MEMORY_SNIPPET = """
 import json, sys, os
 sys.path.insert(0, {bench!r})
 from bench_campaign import campaign
-from ftc.campaign_exec import peak_rss_mb
-from ftc.campaign_run import run_campaign
+from ftc.campaign.executors import peak_rss_mb
+from ftc.campaign.run import run_campaign
 camp = campaign(10.0, {samples}, 32, features=True)
 res = run_campaign(camp, {out!r}, workers={workers}, recordings=False, plots=False,
                    stream=open(os.devnull, "w"))

@@ -16,10 +16,10 @@ import cvxpy  # noqa: E402,F401
 
 T_IMPORT = time.perf_counter() - t0
 
-from ftc.params import Params  # noqa: E402
+from ftc.model.params import Params  # noqa: E402
+from ftc.model.ts import build_ts_model  # noqa: E402
 from ftc.synthesis.certificate import certify  # noqa: E402
 from ftc.synthesis.design import design_gains  # noqa: E402
-from ftc.ts import build_ts_model  # noqa: E402
 
 CASES = {
     "full (C = I4)": (None, "full"),

@@ -1,17 +1,17 @@
 """Benchmark: per-step cost of the mismatch statistics' RK4 kernels vs one MuJoCo step.
 
 A 60 s run at dt = 1 ms of the paper scenario ``c_fault_ftc_design`` (closed loop,
-``ftc.runner``; ``--open-loop`` steps the plant open loop with a seeded input instead,
+``ftc.suite.batch``; ``--open-loop`` steps the plant open loop with a seeded input instead,
 which needs no gain design) gives the trajectory. In the same process this measures,
 best of ``--repeat`` (CPU time):
 
 * one ``mujoco.mj_step`` of the plant (a plain loop of ``ctrl`` + ``mj_step``);
-* the scalar shadow simulation of that run (:meth:`ftc.mismatch.Kernels.shadow_scalar`,
+* the scalar shadow simulation of that run (:meth:`ftc.sim.mismatch.Kernels.shadow_scalar`,
   one loop over Python floats), per step;
-* the batch shadow simulation (:meth:`ftc.mismatch.Kernels.shadow_batch`, numpy over the
+* the batch shadow simulation (:meth:`ftc.sim.mismatch.Kernels.shadow_batch`, numpy over the
   batch axis) of ``--batch`` runs cut from the trajectory, per run-step;
-* the one-step predictions (:meth:`ftc.mismatch.Kernels.step_array`), per step;
-* :func:`ftc.mismatch.mismatch_stats` of the run against its own and a +10 % link-mass
+* the one-step predictions (:meth:`ftc.sim.mismatch.Kernels.step_array`), per step;
+* :func:`ftc.sim.mismatch.mismatch_stats` of the run against its own and a +10 % link-mass
   design model (the validation suite's per-run cost of the statistics).
 
 Run: ``.venv/bin/python bench/bench_mismatch.py [--open-loop] [--repeat R] [--batch B]``.
@@ -26,18 +26,18 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from ftc.disturbance import POSITION_ROWS, position_increment, velocity_accel
-from ftc.mismatch import (
+from ftc.model.disturbance import POSITION_ROWS, position_increment, velocity_accel
+from ftc.model.params import Params
+from ftc.model.plant import load_model
+from ftc.model.ts import PAPER_R
+from ftc.sim.mismatch import (
     BATCH_THRESHOLD,
     mismatch_stats,
     one_step_predictions,
     plant_trajectory,
     shadow_simulation,
 )
-from ftc.params import Params
-from ftc.plant import load_model
-from ftc.trajectory import STATE
-from ftc.ts import PAPER_R
+from ftc.sim.trajectory import STATE
 
 DT = 1e-3
 STEPS = 60_000
@@ -61,8 +61,8 @@ def trajectory(open_loop: bool) -> tuple[dict[str, np.ndarray], Params, np.ndarr
     """The benchmark's 60 s run: trajectory table, plant parameters, R, description."""
     if not open_loop:
         from ftc.resources import VALIDATION_DIR
-        from ftc.runner import run_scenarios
-        from ftc.scenario import load_scenario
+        from ftc.spec.scenario import load_scenario
+        from ftc.suite.batch import run_scenarios
 
         path = VALIDATION_DIR / "paper" / "c_fault_ftc_design.toml"
         s = load_scenario(path)

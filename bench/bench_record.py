@@ -3,12 +3,12 @@
 A 60 s run at dt = 1 ms (60,000 rows) of the MuJoCo plant is generated open loop with a
 seeded input and disturbance; its mismatch statistics are computed (against its own and
 a +10 % link-mass design model, so every mismatch entity is present) and it is recorded
-with :func:`ftc.record.write_recording`. The recording's wall time (best of ``--repeat``)
+with :func:`ftc.io.recording.write_recording`. The recording's wall time (best of ``--repeat``)
 is compared with
 
 * the reference of issue 5: stepping the MuJoCo plant 60,000 times in a plain Python loop
   (``data.ctrl[0] = u; mujoco.mj_step``), a lower bound on any run's wall time;
-* with ``--engine``, a real closed-loop run of the simulation engine (``ftc.runner``) on a
+* with ``--engine``, a real closed-loop run of the simulation engine (``ftc.suite.batch``) on a
   60 s paper scenario, when that module is available.
 
 Run: ``/work/venv/bin/python bench/bench_record.py [--steps N] [--repeat R] [--engine]``.
@@ -26,11 +26,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ftc.mismatch import mismatch_stats, plant_trajectory
-from ftc.params import Params
-from ftc.plant import load_model
-from ftc.record import write_recording
-from ftc.ts import PAPER_R
+from ftc.io.recording import write_recording
+from ftc.model.params import Params
+from ftc.model.plant import load_model
+from ftc.model.ts import PAPER_R
+from ftc.sim.mismatch import mismatch_stats, plant_trajectory
 
 DT = 1e-3
 TARGET = 0.10
@@ -59,8 +59,8 @@ def engine_run() -> float | None:
     """Wall time of one 60 s closed-loop engine run, or None when unavailable."""
     try:
         from ftc.resources import VALIDATION_DIR
-        from ftc.runner import run_scenarios
-        from ftc.scenario import load_scenario
+        from ftc.spec.scenario import load_scenario
+        from ftc.suite.batch import run_scenarios
     except ImportError:
         return None
     path = VALIDATION_DIR / "paper" / "d_fault_ftc_paper_printed.toml"

@@ -16,11 +16,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ftc.figures import paper_figures
-from ftc.plant import load_model
-from ftc.record import write_recording
-from ftc.report import write_trajectory
-from ftc.validation_suite import collect_scenarios, recording_meta, run_suite
+from ftc.io.figures import paper_figures
+from ftc.io.recording import write_recording
+from ftc.io.report import write_trajectory
+from ftc.model.plant import load_model
+from ftc.suite.validate import collect_scenarios, recording_meta, run_suite
 
 
 def main() -> None:

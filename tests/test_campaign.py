@@ -20,12 +20,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from ftc import FTCError
-from ftc.campaign import load_campaign, parse_campaign
-from ftc.campaign_run import Progress, run_campaign
-from ftc.campaign_store import RESULTS, iter_rows
+from ftc.campaign.run import Progress, run_campaign
+from ftc.campaign.store import RESULTS, iter_rows
 from ftc.cli import main
-from ftc.params import Params
+from ftc.model.params import Params
 from ftc.resources import VALIDATION_DIR
+from ftc.spec.campaign import load_campaign, parse_campaign
 
 CAMPAIGNS = VALIDATION_DIR / "campaigns"
 FTC = Path(sys.executable).with_name("ftc")
@@ -375,7 +375,7 @@ def test_required_pass_rate_sets_the_exit_status(tmp_path: Path) -> None:
 
 
 def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
-    from ftc.campaign_exec import BatchResult
+    from ftc.campaign.executors import BatchResult
 
     res = BatchResult(0, [{"diverged": False, "passed": True}] * 2, 0.1, 1, 10)
     tty = io.StringIO()
@@ -394,7 +394,7 @@ def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
 
 
 def test_sensitivity_measures() -> None:
-    from ftc.campaign_summary import sensitivity
+    from ftc.campaign.summary import sensitivity
 
     x = {"a": np.array([1.0, 2.0, 3.0, 4.0, math.nan]), "b": np.ones(5)}
     y = np.array([2.0, 4.0, 6.0, 8.0, 1.0])
@@ -419,14 +419,14 @@ def test_sensitivity_measures() -> None:
 
 def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
     """runner.prepare streams u, d, noise and the actuator model in windows of
-    ftc.simulate.CHUNK steps; the run equals one on whole-run arrays exactly."""
+    ftc.sim.engine.CHUNK steps; the run equals one on whole-run arrays exactly."""
     from dataclasses import replace
 
-    from ftc.faults import fault_arrays
-    from ftc.runner import prepare
-    from ftc.scenario import parse_scenario
-    from ftc.signals import disturbance_signal, noise_signal, streams
-    from ftc.simulate import CHUNK, run_batch
+    from ftc.sim.actuator import fault_arrays
+    from ftc.sim.engine import CHUNK, run_batch
+    from ftc.sim.signals import disturbance_signal, noise_signal, streams
+    from ftc.spec.scenario import parse_scenario
+    from ftc.suite.batch import prepare
 
     base = {"duration": 2.5, "metrics": {"window_start": 0.5}}
     scen = [
@@ -471,8 +471,8 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
 def test_plant_stepper_on_one_model_equals_rollout_over_many() -> None:
     """The engine steps a batch on one MuJoCo model with per-simulation parameter fields;
     each scenario's trajectory equals a rollout over its own compiled model, bit for bit."""
-    from ftc.plant import BatchPlant, PlantSettings, fullphysics_from_x, load_model
-    from ftc.simulate import PlantStepper
+    from ftc.model.plant import BatchPlant, PlantSettings, fullphysics_from_x, load_model
+    from ftc.sim.engine import PlantStepper
 
     rng = np.random.default_rng(2)
     names = ("Jm", "Jl", "h", "m", "k", "Bv", "Ktau", "g")
@@ -491,8 +491,8 @@ def test_plant_stepper_on_one_model_equals_rollout_over_many() -> None:
 
 
 def test_a_run_gives_the_same_bits_alone_or_in_another_batch(reference) -> None:
-    from ftc.campaign_exec import run_task
-    from ftc.campaign_run import make_task, resolve_gain_sets
+    from ftc.campaign.executors import run_task
+    from ftc.campaign.run import make_task, resolve_gain_sets
 
     out, rows = reference
     camp = load_campaign(out.parent / "tiny.toml")
@@ -522,6 +522,6 @@ def merge(a, b):
 
 
 def dumps(row: dict[str, Any]) -> str:
-    from ftc.campaign_store import dumps_row
+    from ftc.campaign.store import dumps_row
 
     return dumps_row(row)

@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from test_campaign import quiet_run, rows_by_unit, tiny_campaign
 
-from ftc.campaign import load_campaign
-from ftc.campaign_exec import BatchResult
-from ftc.campaign_store import RESULTS
+from ftc.campaign.executors import BatchResult
+from ftc.campaign.store import RESULTS
+from ftc.spec.campaign import load_campaign
 
 #: 12 samples x 2 gains sets in batches of 2: 12 batches, so a kill lands mid-way.
 SAMPLES, BATCH = 12, 2
@@ -74,7 +74,7 @@ def test_dead_local_worker_process_is_replaced(tmp_path: Path, reference) -> Non
             killed.append(res.pid)
             os.kill(res.pid, signal.SIGKILL)
 
-    from ftc.campaign_exec import ProcessExecutor
+    from ftc.campaign.executors import ProcessExecutor
 
     ex = ProcessExecutor(2)
     quiet_run(camp, tmp_path / "out", executor=ex, on_batch=kill_once)

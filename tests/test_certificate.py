@@ -10,7 +10,8 @@ import pytest
 from scipy.linalg import expm
 
 from ftc.cli import main
-from ftc.gains import paper_gains, save_gains
+from ftc.control.gains import paper_gains, save_gains
+from ftc.model.ts import build_ts_model, printed_ts_model
 from ftc.synthesis.certificate import certify, check_lyapunov, export_payload
 from ftc.synthesis.design import design_gains
 from ftc.synthesis.error_system import (
@@ -19,7 +20,6 @@ from ftc.synthesis.error_system import (
     representation_residual,
     vertex_sum,
 )
-from ftc.ts import build_ts_model, printed_ts_model
 
 
 def reference_vertex(ts, g, i, j, k, printed_observer):

@@ -1,6 +1,6 @@
 """The command line: ``ftc model`` output and bad input through ``ftc.cli.main``/the script.
 
-Expected matrices are written out from Table 1 and (123) here, not taken from ftc.ts.
+Expected matrices are written out from Table 1 and (123) here, not taken from ftc.model.ts.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from paper_reference import TABLE_1
 
 from ftc import __version__
 from ftc.cli import main
-from ftc.plant import DEFAULT_MJCF
+from ftc.model.plant import DEFAULT_MJCF
 
 FTC = Path(sys.executable).with_name("ftc")
 

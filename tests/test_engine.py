@@ -14,12 +14,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ftc import FTCError
-from ftc.faults import FaultSpec, fault_arrays
-from ftc.gains import paper_gains, save_gains
-from ftc.params import Params
-from ftc.runner import run_scenarios
-from ftc.scenario import parse_scenario
-from ftc.trajectory import STATE
+from ftc.control.gains import paper_gains, save_gains
+from ftc.model.params import Params
+from ftc.sim.actuator import FaultSpec, fault_arrays
+from ftc.sim.trajectory import STATE
+from ftc.spec.scenario import parse_scenario
+from ftc.suite.batch import run_scenarios
 
 P = Params()
 R = np.array([0.02, 0.01, 0.02, 0.0])

@@ -28,12 +28,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from ftc.plant import BatchPlant, fullphysics_from_x, load_model
-from ftc.record import stale_temporaries
-from ftc.rrd_inspect import read_recording
-from ftc.runner import prepare, run_scenarios
-from ftc.scenario import load_scenario
-from ftc.simulate import PlantStepper, SignalChunk, run_batch
+from ftc.io.recording import stale_temporaries
+from ftc.io.recording_reader import read_recording
+from ftc.model.plant import BatchPlant, fullphysics_from_x, load_model
+from ftc.sim.engine import PlantStepper, SignalChunk, run_batch
+from ftc.spec.scenario import load_scenario
+from ftc.suite.batch import prepare, run_scenarios
 
 CLI = [sys.executable, "-m", "ftc.cli"]
 EXIT_OS_ERROR = 4

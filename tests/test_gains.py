@@ -9,7 +9,7 @@ import pytest
 
 from ftc import FTCError
 from ftc.cli import main
-from ftc.gains import (
+from ftc.control.gains import (
     MATRIX_SHAPES,
     gains_from_json,
     load_gains,

@@ -2,7 +2,7 @@
 
 Every case is a mutation of a valid file: the shipped scenarios (``validation/paper``) and
 campaign (``validation/campaigns/smoke.toml``), a parameters file of Table 1, the printed
-gains (``ftc.gains.paper_gains``) and a small recording. Listed mutations (wrong types,
+gains (``ftc.control.gains.paper_gains``) and a small recording. Listed mutations (wrong types,
 booleans and strings for numbers, NaN and infinities, huge sizes, subnormals, non-UTF-8
 bytes, deep nesting, path-like names) are followed by a seeded random generator of type
 flips and unknown keys. Each case runs ``ftc.cli.main`` and must give exit status 2,
@@ -31,11 +31,11 @@ import numpy as np
 import pytest
 
 from ftc.cli import main
-from ftc.gains import paper_gains
-from ftc.params import NONNEGATIVE, Params
+from ftc.control.gains import paper_gains
+from ftc.io.recording_reader import DECODE_BYTES_PER_FILE_BYTE
+from ftc.model.params import NONNEGATIVE, Params
 from ftc.resources import VALIDATION_DIR
-from ftc.rrd_inspect import DECODE_BYTES_PER_FILE_BYTE
-from ftc.runsize import memory_limit
+from ftc.sim.runsize import memory_limit
 
 FTC = Path(sys.executable).with_name("ftc")
 SEED = 20260510
@@ -695,8 +695,8 @@ def test_gains_random(tmp_path: Path, cli: Callable[..., str]) -> None:
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> bytes:
-    from ftc.mismatch import plant_trajectory
-    from ftc.record import write_recording
+    from ftc.io.recording import write_recording
+    from ftc.sim.mismatch import plant_trajectory
 
     rng = np.random.default_rng(3)
     traj = plant_trajectory(0.3 * rng.standard_normal(300), rng.standard_normal(300))

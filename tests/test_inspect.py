@@ -11,11 +11,11 @@ import pytest
 import rerun as rr
 
 from ftc.cli import main
-from ftc.mismatch import mismatch_stats, plant_trajectory
-from ftc.params import Params
-from ftc.record import write_recording
-from ftc.rrd_inspect import read_recording, summarise
-from ftc.ts import PAPER_R
+from ftc.io.recording import write_recording
+from ftc.io.recording_reader import read_recording, summarise
+from ftc.model.params import Params
+from ftc.model.ts import PAPER_R
+from ftc.sim.mismatch import mismatch_stats, plant_trajectory
 
 DT = 1e-3
 

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from ftc import FTCError
-from ftc.mismatch import (
+from ftc.model.params import Params
+from ftc.model.ts import PAPER_R, Premise, TSModel, build_ts_model, printed_ts_model
+from ftc.sim.mismatch import (
     BATCH_THRESHOLD,
     Kernels,
     mismatch_stats,
@@ -17,9 +19,7 @@ from ftc.mismatch import (
     sector_summary,
     shadow_simulation,
 )
-from ftc.params import Params
-from ftc.trajectory import COLUMNS, STATE
-from ftc.ts import PAPER_R, Premise, TSModel, build_ts_model, printed_ts_model
+from ftc.sim.trajectory import COLUMNS, STATE
 
 DT = 1e-3
 

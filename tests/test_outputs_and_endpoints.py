@@ -22,10 +22,10 @@ import psutil
 import pytest
 
 from ftc import FTCError
+from ftc.campaign.scheduler import parse_address
 from ftc.cli import main
-from ftc.gains import paper_gains, save_gains
-from ftc.outdir import LOCK, MANIFEST, Owner, claim, owner_of
-from ftc.scheduler import parse_address
+from ftc.control.gains import paper_gains, save_gains
+from ftc.files.outdir import LOCK, MANIFEST, Owner, claim, owner_of
 
 #: --connect-timeout of the endpoint tests [s], and what the CLI may add to it (start-up,
 #: reading the campaign file, a loaded shared machine).
@@ -199,8 +199,8 @@ def test_address_syntax() -> None:
 def test_dask_peers_that_are_not_usable_schedulers(tmp_path: Path) -> None:
     """A worker's address, and a scheduler without workers: one-line errors, in time."""
     distributed = pytest.importorskip("distributed")
-    from ftc.campaign import load_campaign
-    from ftc.campaign_run import run_campaign
+    from ftc.campaign.run import run_campaign
+    from ftc.spec.campaign import load_campaign
 
     camp = load_campaign(campaign_file(tmp_path))
     out = tmp_path / "out"

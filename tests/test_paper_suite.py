@@ -13,7 +13,7 @@ import json
 import pytest
 
 from ftc.cli import main
-from ftc.rrd_inspect import read_recording
+from ftc.io.recording_reader import read_recording
 
 
 @pytest.fixture(scope="module")

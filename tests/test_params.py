@@ -9,7 +9,7 @@ import pytest
 from paper_reference import TABLE_1
 
 from ftc import FTCError
-from ftc.params import Params, load_params, params_from_mapping, read_toml
+from ftc.model.params import Params, load_params, params_from_mapping, read_toml
 
 
 def write(tmp_path: Path, text: str, name: str = "p.toml") -> Path:

@@ -16,8 +16,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ftc import FTCError
-from ftc.params import Params
-from ftc.plant import (
+from ftc.model.params import Params
+from ftc.model.plant import (
     DEFAULT_MJCF,
     X_FROM_FULLPHYSICS,
     BatchPlant,
@@ -28,13 +28,13 @@ from ftc.plant import (
     set_x,
     warnings_raised,
 )
-from ftc.ts import build_ts_model
+from ftc.model.ts import build_ts_model
 
 DT = 1e-3
 
 
 def eq123(p: Params, x: np.ndarray, u: float) -> np.ndarray:
-    """Equation (123) for one state, written independently of ftc.ts."""
+    """Equation (123) for one state, written independently of ftc.model.ts."""
     th_m, w_m, th_l, w_l = x
     return np.array(
         [

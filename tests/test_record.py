@@ -15,10 +15,7 @@ import numpy as np
 import pytest
 
 from ftc import FTCError
-from ftc.mismatch import mismatch_stats, plant_trajectory
-from ftc.params import Params
-from ftc.plant import load_model
-from ftc.record import (
+from ftc.io.recording import (
     TRAJECTORY_ENTITIES,
     RunMeta,
     sector_events,
@@ -26,9 +23,12 @@ from ftc.record import (
     time_ns,
     write_recording,
 )
-from ftc.rrd_inspect import read_recording, recording_table
-from ftc.trajectory import COLUMNS, STATE
-from ftc.ts import PAPER_R
+from ftc.io.recording_reader import read_recording, recording_table
+from ftc.model.params import Params
+from ftc.model.plant import load_model
+from ftc.model.ts import PAPER_R
+from ftc.sim.mismatch import mismatch_stats, plant_trajectory
+from ftc.sim.trajectory import COLUMNS, STATE
 
 DT = 1e-3
 T = 2500
@@ -195,7 +195,7 @@ def test_sigkill_mid_write_leaves_no_file_under_the_final_name(tmp_path):
         f"""
         import sys, time
         import numpy as np
-        from ftc.record import write_recording
+        from ftc.io.recording import write_recording
         T = 200_000
         rng = np.random.default_rng(0)
         traj = {{c: rng.standard_normal(T) for c in {list(COLUMNS)!r}}}
@@ -226,7 +226,7 @@ def test_sigkill_mid_write_leaves_no_file_under_the_final_name(tmp_path):
 
 def test_leftover_of_a_writer_killed_while_writing_is_not_a_recording(tmp_path):
     """A writer SIGKILLed while writing the bytes leaves only its temporary file."""
-    from ftc.record import temporary_name
+    from ftc.io.recording import temporary_name
 
     final = tmp_path / "killed.rrd"
     good = write_recording(tmp_path / "good.rrd", make_run(2, T=500), {"dt": DT})

@@ -13,9 +13,9 @@ import pytest
 
 from ftc import FTCError
 from ftc.cli import main
-from ftc.gains import paper_gains, save_gains
+from ftc.control.gains import paper_gains, save_gains
 from ftc.resources import VALIDATION_DIR
-from ftc.scenario import load_scenario, parse_scenario
+from ftc.spec.scenario import load_scenario, parse_scenario
 
 SHIPPED = sorted(p for p in VALIDATION_DIR.rglob("*.toml") if p.parent.name != "campaigns")
 
@@ -67,7 +67,7 @@ def test_gains_made_for_another_c_is_refused(tmp_path):
     path = tmp_path / "g.json"
     save_gains(paper_gains(), path)  # made for C = I4
     s = parse_scenario({"name": "p", "outputs": "partial", "controller": {"gains": str(path)}})
-    from ftc.runner import resolve_gains
+    from ftc.suite.batch import resolve_gains
 
     with pytest.raises(FTCError, match="outputs='partial'"):
         resolve_gains(s)
@@ -156,7 +156,7 @@ def test_validate_cli_writes_report_and_judges(tmp_path):
     assert not c1["passed"] and c1["threshold"] == 1e-9
     junit = (out / "junit.xml").read_text()
     assert junit.count("<testcase") == 4 and junit.count("<failure") == 1
-    from ftc.report import read_trajectory
+    from ftc.io.report import read_trajectory
 
     tr = read_trajectory(out / "on.parquet")
     assert tr["t"].shape == (6000,) and np.all(np.diff(tr["t"]) > 0)

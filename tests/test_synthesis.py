@@ -7,13 +7,13 @@ import pytest
 
 from ftc import FTCError
 from ftc.cli import main
-from ftc.gains import load_gains
-from ftc.params import Params
+from ftc.control.gains import load_gains
+from ftc.model.params import Params
+from ftc.model.ts import build_ts_model
 from ftc.synthesis import lmi
 from ftc.synthesis.certificate import certify
 from ftc.synthesis.design import design_gains, observer_split
 from ftc.synthesis.error_system import build_error_system
-from ftc.ts import build_ts_model
 
 
 @pytest.fixture(scope="module")

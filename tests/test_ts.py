@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from ftc import FTCError
-from ftc.params import Params
-from ftc.ts import (
+from ftc.model.params import Params
+from ftc.model.ts import (
     PAPER_R,
     Premise,
     build_ts_model,
@@ -35,7 +35,7 @@ PRINTED_C = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]]
 
 
 def eq123(p: Params, x: np.ndarray, u: float) -> np.ndarray:
-    """Equation (123), one state at a time, written independently of ftc.ts."""
+    """Equation (123), one state at a time, written independently of ftc.model.ts."""
     th_m, w_m, th_l, w_l = (float(v) for v in x)
     return np.array(
         [

@@ -17,8 +17,8 @@ import math
 from pathlib import Path
 
 from ftc import FTCError
-from ftc.names import safe_join
-from ftc.scheduler import CONNECT_TIMEOUT, parse_address
+from ftc.campaign.scheduler import CONNECT_TIMEOUT, parse_address
+from ftc.files.names import safe_join
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -78,7 +78,7 @@ def _fmt(v: float | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Check the campaign file, run or resume it, print the pass rates; the exit status."""
-    from ftc.campaign import load_campaign
+    from ftc.spec.campaign import load_campaign
 
     if args.workers is not None and args.scheduler:
         raise FTCError("--workers and --scheduler exclude each other (Dask decides the workers)")
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             f"parameters: {', '.join(p.name for p in camp.parameters) or 'none'}"
         )
         return 0
-    from ftc.campaign_run import run_campaign
+    from ftc.campaign.run import run_campaign
 
     res = run_campaign(
         camp,

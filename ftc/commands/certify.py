@@ -16,9 +16,9 @@ from __future__ import annotations
 import argparse
 
 from ftc import FTCError
-from ftc.gains import load_gains, write_json_atomic
-from ftc.outdir import same_file
-from ftc.params import load_params
+from ftc.control.gains import load_gains, write_json_atomic
+from ftc.files.outdir import same_file
+from ftc.model.params import load_params
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -16,8 +16,8 @@ import time
 import numpy as np
 
 from ftc import FTCError
-from ftc.gains import save_gains
-from ftc.params import load_params
+from ftc.control.gains import save_gains
+from ftc.model.params import load_params
 
 
 def _vector(text: str, name: str) -> np.ndarray:
@@ -122,9 +122,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ftc.model.ts import build_ts_model
     from ftc.synthesis.certificate import certify
     from ftc.synthesis.design import design_gains
-    from ftc.ts import build_ts_model
 
     params = load_params(args.params)
     ts = build_ts_model(params, args.outputs)

@@ -2,7 +2,7 @@
 
 Prints the recording's identity, its time range, every series with count / min / max /
 mean, the static entities (robot geometry, run information) and the text events. The file
-is decoded with rerun's own reader (:mod:`ftc.rrd_inspect`). ``--json`` prints the same as
+is decoded with rerun's own reader (:mod:`ftc.io.recording_reader`). ``--json`` prints the same as
 one JSON object. A missing, truncated or non-rrd file is a one-line error (exit status 2);
 a file without footer (an interrupted write) is one too unless ``--allow-incomplete``.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ftc.rrd_inspect import format_summary, read_recording, summarise
+from ftc.io.recording_reader import format_summary, read_recording, summarise
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -27,9 +27,9 @@ import mujoco
 import numpy as np
 
 from ftc import FTCError
-from ftc.params import DESCRIPTIONS, Params, load_params, params_from_mapping
-from ftc.plant import DEFAULT_MJCF, PlantSettings, get_x, load_model, set_x
-from ftc.ts import TSModel, build_ts_model, printed_ts_model
+from ftc.model.params import DESCRIPTIONS, Params, load_params, params_from_mapping
+from ftc.model.plant import DEFAULT_MJCF, PlantSettings, get_x, load_model, set_x
+from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 from ftc import FTCError
-from ftc.names import safe_join
-from ftc.outdir import (
+from ftc.files.names import safe_join
+from ftc.files.outdir import (
     VALIDATE_FILES,
     VALIDATE_PATTERNS,
     Owner,
@@ -23,10 +23,10 @@ from ftc.outdir import (
     validation_id,
     validation_label,
 )
-from ftc.record import write_recording
-from ftc.report import summary_table, write_junit, write_report, write_trajectory
-from ftc.scenario import Scenario
-from ftc.validation_suite import (
+from ftc.io.recording import write_recording
+from ftc.io.report import summary_table, write_junit, write_report, write_trajectory
+from ftc.spec.scenario import Scenario
+from ftc.suite.validate import (
     collect_scenarios,
     judge,
     recording_meta,
@@ -65,7 +65,7 @@ def check_writable(out: Path) -> None:
 
 def validation_owner(scenarios: list[Scenario], recordings: bool) -> Owner:
     """What a validation of ``scenarios`` writes into its output directory
-    (:func:`ftc.outdir.claim`): one run is identified by its scenario names."""
+    (:func:`ftc.files.outdir.claim`): one run is identified by its scenario names."""
     names = [s.name for s in scenarios]
     exts = (".parquet", ".rrd") if recordings else (".parquet",)
     files = (*VALIDATE_FILES, *(f"{n}{e}" for n in names for e in exts))
@@ -100,7 +100,7 @@ def _run(args: argparse.Namespace, scenarios: list[Scenario], out: Path, started
             entry["files"]["recording"] = f"{name}.rrd"
     figures = []
     if not args.no_figures:
-        from ftc.figures import paper_figures
+        from ftc.io.figures import paper_figures
 
         trajs = {r.scenario.name: r.recorded_trajectory() for r in results}
         figures = [f.name for f in paper_figures(trajs, out)]

@@ -34,15 +34,15 @@ import cvxpy as cp
 import numpy as np
 
 from ftc import FTCError
-from ftc.gains import Gains
-from ftc.params import Params, params_from_mapping
+from ftc.control.gains import Gains
+from ftc.model.params import Params, params_from_mapping
+from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.synthesis import lmi
 from ftc.synthesis.error_system import (
     ErrorSystem,
     build_error_system,
     representation_residual,
 )
-from ftc.ts import TSModel, build_ts_model, printed_ts_model
 
 #: Default bound on the Lyapunov matrix's condition number.
 KAPPA = 1e6
@@ -263,7 +263,7 @@ def certify(
     Parameters
     ----------
     ts_model
-        T-S model the loop runs on (for the paper's gains: :func:`ftc.ts.printed_ts_model`).
+        T-S model the loop runs on (for the paper's gains: :func:`ftc.model.ts.printed_ts_model`).
     gains
         Observer (7) and controller (8) gains.
     observer, derivative
@@ -348,7 +348,7 @@ def model_for_gains(gains: Gains, params: Params | None = None) -> TSModel:
     """The T-S model a gains file is certified on.
 
     ``params`` given: that plant. Otherwise the gains' own settings: ``model = "printed"``
-    (the paper's gains) gives :func:`ftc.ts.printed_ts_model`, a ``params`` table the
+    (the paper's gains) gives :func:`ftc.model.ts.printed_ts_model`, a ``params`` table the
     plant the design was made for, else Table 1. C is always the gains' C.
     """
     outputs = gains.outputs

@@ -58,10 +58,10 @@ import cvxpy as cp
 import numpy as np
 
 from ftc import FTCError
-from ftc.gains import Gains
-from ftc.params import Params
+from ftc.control.gains import Gains
+from ftc.model.params import Params
+from ftc.model.ts import TSModel
 from ftc.synthesis import lmi
-from ftc.ts import TSModel
 
 #: Default integral channel: the link angle theta_l (state 3) when it is measured.
 LINK_ANGLE = 2

@@ -2,7 +2,7 @@
 
 State ``zeta = (e_t, x_I, e_s, e_f)`` with ``e_t = x_r - x`` (tracking error, (11)),
 ``x_I`` the integral state (``x_I' = H_int e_yr``; the paper's ``x_t = int e_t`` of (12)
-collapsed to the channels that are fed back, see :mod:`ftc.gains`), ``e_s = x - xhat`` and
+collapsed to the channels that are fed back, see :mod:`ftc.control.gains`), ``e_s = x - xhat`` and
 ``e_f = f - fhat``. The loop is the reference model (5), the plant (6), the observer (7)
 and the PID-FTTC law (8) with all memberships computed from the same measured premise, so
 that ``mu_i = mu_j = mu_k``:
@@ -53,8 +53,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftc import FTCError
-from ftc.gains import Gains
-from ftc.ts import STATE_NAMES, TSModel
+from ftc.control.gains import Gains
+from ftc.model.ts import STATE_NAMES, TSModel
 
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal")

@@ -44,11 +44,11 @@ import cvxpy as cp
 import numpy as np
 
 from ftc import FTCError
-from ftc.gains import Gains
-from ftc.params import Params
+from ftc.control.gains import Gains
+from ftc.model.params import Params
+from ftc.model.ts import TSModel
 from ftc.synthesis import lmi
 from ftc.synthesis.design import default_h_int, observer_split
-from ftc.ts import TSModel
 
 #: The paper's scalars (section 4.2).
 PAPER_SCALARS = {"sigma": 2.0, "mu": 1.0, "beta": 2.0, "psi": 1.0, "Gamma": 1.0}

@@ -1,0 +1,3 @@
+"""Robustness campaigns: executors (serial, processes, Dask), the result store, the summary,
+and the end-to-end run with resume.
+"""

@@ -1,0 +1,472 @@
+"""Running campaign batches: the batch task, and serial, process-pool and Dask executors.
+
+A :class:`BatchTask` carries everything a worker needs for one batch (the scenarios, the
+resolved gains, the per-unit sample data), so a worker never reads campaign or gains files
+and never designs gains: :func:`run_task` is a pure function of its task. The engine is
+deterministic, so a batch gives bit-identical rows wherever it runs.
+
+Executors yield :class:`BatchResult` objects as batches finish, with a bounded number of
+batches in flight (memory stays flat in the number of scenarios):
+
+* :class:`SerialExecutor` runs in this process (``--workers 1``);
+* :class:`ProcessExecutor` runs on a ``concurrent.futures.ProcessPoolExecutor`` (forkserver
+  processes, one MuJoCo thread and one BLAS thread each). A worker process that dies
+  (killed, out of memory) breaks the pool; the pool is rebuilt and the batches that were in
+  flight run again (at most :data:`MAX_ATTEMPTS` times each);
+* :class:`DaskExecutor` submits each batch as a task to a Dask distributed scheduler.
+  Dask itself reruns the tasks of a lost worker; a task that still fails (``KilledWorker``
+  after the scheduler's allowed failures) is resubmitted under a new key, at most
+  :data:`MAX_ATTEMPTS` times.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import resource
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any
+
+from ftc import FTCError
+from ftc.campaign.scheduler import CONNECT_TIMEOUT
+from ftc.campaign.scheduler import connect as connect_scheduler
+from ftc.control.gains import Gains
+from ftc.sim.metrics import evaluate_criteria
+from ftc.spec.scenario import Scenario
+
+#: How often one batch may be started before the campaign gives up on it.
+MAX_ATTEMPTS = 3
+
+#: Environment that keeps each worker process on one thread (BLAS, OpenMP).
+SINGLE_THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+
+@dataclass(frozen=True)
+class UnitInfo:
+    """What a result row says about its unit besides the run's outcome."""
+
+    unit: int
+    sample: int
+    gains: str
+    seed: int
+    family: str | None
+    values: dict[str, float]
+    factors: dict[str, float]
+
+
+@dataclass(frozen=True)
+class BatchTask:
+    """One batch: scenarios (sharing dt, duration, outputs), their gains and unit data."""
+
+    batch: int
+    units: tuple[UnitInfo, ...]
+    scenarios: tuple[Scenario, ...]
+    gains: tuple[Gains, ...]
+
+
+@dataclass
+class BatchResult:
+    """The rows of one finished batch, and where and how long it ran."""
+
+    batch: int
+    rows: list[dict[str, Any]]
+    wall_s: float
+    pid: int
+    steps: int
+    rss_mb: float = 0.0  # peak resident memory of the process that ran it, so far
+
+
+def _row(
+    info: UnitInfo,
+    s: Scenario,
+    metrics: dict[str, float],
+    diverged_at: float,
+    batch: int,
+    error: str | None = None,
+) -> dict[str, Any]:
+    crit = evaluate_criteria(s.criteria, metrics, {})
+    diverged = not math.isnan(diverged_at)
+    passed = error is None and not diverged and all(c["passed"] for c in crit)
+    return {
+        "unit": info.unit,
+        "batch": batch,
+        "sample": info.sample,
+        "gains": info.gains,
+        "seed": info.seed,
+        "family": info.family,
+        "factors": info.factors,
+        "plant": s.params.to_dict(),
+        "metrics": metrics,
+        "criteria": [
+            {k: c[k] for k in ("metric", "criterion", "threshold", "value", "passed")} for c in crit
+        ],
+        "passed": passed,
+        "diverged": diverged,
+        "diverged_at": diverged_at,
+        "error": error,
+    }
+
+
+def _simulate(scenarios: list[Scenario], gains: list[Gains]) -> tuple[list[dict], list[float]]:
+    from ftc.sim.engine import run_batch
+    from ftc.suite.batch import prepare
+
+    inp, _, _ = prepare(scenarios, gains=gains)
+    out = run_batch(inp, record=False)
+    return out.metrics, [float(v) for v in out.diverged_at]
+
+
+def run_task(task: BatchTask) -> BatchResult:
+    """Run one batch and build its result rows (the function every executor calls).
+
+    A diverging run is stopped and marked by the engine; the rest of the batch goes on. If
+    the batch raises anyway (an engine error on one scenario), each scenario is run alone
+    so that only the culprit is recorded as an error row, and the campaign continues.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    scen, gains = list(task.scenarios), list(task.gains)
+    try:
+        metrics, div = _simulate(scen, gains)
+        rows = [
+            _row(i, s, m, d, task.batch)
+            for i, s, m, d in zip(task.units, scen, metrics, div, strict=True)
+        ]
+    except Exception:  # isolate the failing scenario, below
+        rows = []
+        for info, s, g in zip(task.units, scen, gains, strict=True):
+            try:
+                (m,), (d,) = _simulate([s], [g])
+                rows.append(_row(info, s, m, d, task.batch))
+            except Exception as exc:  # recorded as an error row
+                msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+                tb = traceback.extract_tb(exc.__traceback__)
+                where = f" at {tb[-1].filename}:{tb[-1].lineno}" if tb else ""
+                rows.append(_row(info, s, {}, math.nan, task.batch, error=msg + where))
+    steps = sum(s.steps for s in scen)
+    wall = time.perf_counter() - t0
+    return BatchResult(task.batch, rows, wall, os.getpid(), steps, peak_rss_mb())
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process [MiB]: ``VmHWM`` (reset by exec, unlike
+    ``ru_maxrss``, which a process started by fork + exec inherits from its parent)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+# --------------------------------------------------------------------------------------
+# Executors
+# --------------------------------------------------------------------------------------
+
+
+class Executor:
+    """Runs batch tasks and yields their results as they finish (any order)."""
+
+    #: How many workers (slots) the executor runs on.
+    slots: int = 1
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        """Run ``tasks`` (consumed lazily) and yield each result as its batch finishes."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the workers (idempotent)."""
+
+    def abort(self) -> None:
+        """Stop at once (an exception or Ctrl-C in the client): batches in flight are lost,
+        the stored ones are kept."""
+        self.close()
+
+    def describe(self) -> str:
+        """Where the batches run, for the first progress line."""
+        return type(self).__name__
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class SerialExecutor(Executor):
+    """Every batch in this process, one after the other."""
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        for t in tasks:
+            yield run_task(t)
+
+    def describe(self) -> str:
+        return "1 worker (this process)"
+
+
+#: Seconds between two checks of the client process where it cannot be waited on.
+PARENT_POLL_S = 0.5
+
+
+def _worker_init(client_pid: int | None = None) -> None:
+    """Initialise a pool worker: one thread, and exit when the client process is gone."""
+    os.environ.update(SINGLE_THREAD_ENV)
+    if client_pid is not None:
+        watch_client(client_pid)
+
+
+def watch_client(client_pid: int) -> None:
+    """Make this (worker) process exit when the process ``client_pid`` ends, however it ends
+    (a SIGKILL included), so a killed campaign leaves no worker behind.
+
+    A forkserver worker's parent is the fork server, not the client, and the fork server
+    and the resource tracker each live until every worker has closed its end of their pipes:
+    so the workers watch the client themselves, and the fork server and the tracker exit
+    after them. On Linux, ``PR_SET_PDEATHSIG`` (SIGKILL) also ends the worker with its
+    parent when that is the fork server, and a thread waits on a pidfd of the client; where
+    there is no pidfd, the thread polls every :data:`PARENT_POLL_S` seconds whether the
+    client still exists and whether this process was re-parented.
+    """
+    import signal
+    import threading
+
+    parent = os.getppid()
+    if parent != client_pid and sys.platform.startswith("linux"):
+        try:  # the fork server dies: so does this worker
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            pass
+        if os.getppid() != parent:  # it died before prctl took effect
+            os._exit(1)
+    try:
+        pidfd: int | None = os.pidfd_open(client_pid)
+    except ProcessLookupError:  # the client is already gone
+        os._exit(1)
+    except (AttributeError, OSError):  # no pidfd on this platform or kernel
+        pidfd = None
+
+    def wait_for_client() -> None:
+        if pidfd is not None:
+            import select
+
+            select.select([pidfd], [], [])  # readable once the client has exited
+            os._exit(1)
+        while True:
+            time.sleep(PARENT_POLL_S)
+            try:
+                os.kill(client_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # the pid was reused by another user's process
+                os._exit(1)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=wait_for_client, name="ftc-watch-client", daemon=True).start()
+
+
+class ProcessExecutor(Executor):
+    """Batches on a pool of worker processes (forkserver), ``window`` in flight."""
+
+    def __init__(self, workers: int, window: int | None = None) -> None:
+        self.slots = workers
+        self.window = window or 2 * workers
+        self._pool: ProcessPoolExecutor | None = None
+        self.restarts = 0
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        for k, v in SINGLE_THREAD_ENV.items():  # inherited by the forkserver and workers
+            os.environ.setdefault(k, v)
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(method)
+        if method == "forkserver":
+            ctx.set_forkserver_preload(
+                ["ftc.campaign.executors", "ftc.suite.batch", "ftc.sim.engine"]
+            )
+        return ProcessPoolExecutor(
+            self.slots, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
+        )
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        pending = iter(tasks)
+        inflight: dict[Future, BatchTask] = {}
+        attempts: dict[int, int] = {}
+        retry: list[BatchTask] = []
+        self._pool = self._pool or self._new_pool()
+
+        def fill() -> bool:
+            """Submit up to the window; False when the pool turned out to be broken."""
+            while len(inflight) < self.window:
+                t = retry.pop() if retry else next(pending, None)
+                if t is None:
+                    return True
+                attempts[t.batch] = attempts.get(t.batch, 0) + 1
+                if attempts[t.batch] > MAX_ATTEMPTS:
+                    raise FTCError(
+                        f"batch {t.batch}: its worker process died {MAX_ATTEMPTS} times (killed, "
+                        "out of memory, or failed to start); the finished batches are kept "
+                        "(--resume continues)"
+                    )
+                if self._pool is None:
+                    raise RuntimeError("ProcessExecutor.run after close() or abort()")
+                try:
+                    inflight[self._pool.submit(run_task, t)] = t
+                except BrokenProcessPool:  # a worker died before this submission
+                    retry.append(t)
+                    return False
+            return True
+
+        ok = fill()
+        while inflight or not ok:
+            broken = not ok
+            if inflight:
+                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    t = inflight.pop(fut)
+                    try:
+                        res = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        retry.append(t)
+                        continue
+                    yield res
+            if broken:  # a worker died: every batch still in flight is lost with the pool
+                retry.extend(inflight.values())
+                inflight.clear()
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+                self.restarts += 1
+            ok = fill()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def abort(self) -> None:
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list(getattr(pool, "_processes", {}).values())  # no public handle on them
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:  # our own worker processes, by handle
+            if proc.is_alive():
+                proc.terminate()
+        for proc in procs:
+            proc.join(timeout=5)
+
+    def describe(self) -> str:
+        return f"{self.slots} worker processes"
+
+
+class DaskExecutor(Executor):
+    """Batches as tasks on a Dask distributed cluster (``distributed.Client(address)``)."""
+
+    def __init__(
+        self, address: str, window: int | None = None, timeout: float = CONNECT_TIMEOUT
+    ) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise FTCError("--scheduler needs the 'distributed' package") from None
+        # syntax, a probe of the peer's Dask handshake, then the client: one deadline
+        self.client: Client | None = connect_scheduler(address, timeout)
+        self.address = address
+        info = self.client.scheduler_info()
+        threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
+        self.slots = max(1, threads)
+        self._window = window
+        self.resubmitted = 0
+        self.prefix = "ftc-campaign"
+
+    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+        from distributed import as_completed
+
+        pending = iter(tasks)
+        attempts: dict[int, int] = {}
+        by_key: dict[str, BatchTask] = {}
+        window = self._window or max(4, 2 * self.slots)
+        client = self.client
+        if client is None:
+            raise RuntimeError("DaskExecutor.run after close()")
+        ac = as_completed()
+
+        def submit(t: BatchTask) -> None:
+            attempts[t.batch] = attempts.get(t.batch, 0) + 1
+            if attempts[t.batch] > MAX_ATTEMPTS:
+                raise FTCError(
+                    f"batch {t.batch} failed on the Dask cluster {MAX_ATTEMPTS} times; the "
+                    "finished batches are kept (--resume continues)"
+                )
+            key = f"{self.prefix}-b{t.batch}-a{attempts[t.batch]}"
+            fut = client.submit(run_task, t, key=key, pure=False)
+            by_key[key] = t
+            ac.add(fut)
+
+        def fill() -> None:
+            while len(by_key) < window:
+                t = next(pending, None)
+                if t is None:
+                    return
+                submit(t)
+
+        fill()
+        for fut in ac:
+            t = by_key.pop(fut.key)
+            try:
+                res = fut.result()
+            except Exception as exc:  # KilledWorker, lost data, ...: resubmit
+                if isinstance(exc, FTCError | KeyboardInterrupt):
+                    raise
+                self.resubmitted += 1
+                fut.release()
+                submit(t)
+                continue
+            fut.release()
+            yield res
+            fill()
+
+    def close(self) -> None:
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.close()
+            self.client = None
+
+    def describe(self) -> str:
+        return f"Dask scheduler {self.address} ({self.slots} worker threads)"
+
+
+def make_executor(
+    workers: int | None, scheduler: str | None, timeout: float = CONNECT_TIMEOUT
+) -> Executor:
+    """The executor for ``--workers`` / ``--scheduler`` (``timeout``: seconds to connect to
+    the scheduler, :func:`ftc.campaign.scheduler.connect`)."""
+    if scheduler:
+        return DaskExecutor(scheduler, timeout=timeout)
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise FTCError(f"--workers={n} must be >= 1")
+    return SerialExecutor() if n == 1 else ProcessExecutor(n)
+
+
+ProgressFn = Callable[[BatchResult], None]

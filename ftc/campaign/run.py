@@ -1,0 +1,307 @@
+"""Running a campaign end to end: resolve gains, plan, execute, store, summarise.
+
+:func:`run_campaign` is what ``ftc campaign`` calls. The client (this process) resolves
+every gains set once (the certified design is designed here, on the nominal design
+model), checks Assumption 4 for each, fingerprints the campaign, opens the result store
+(resuming if asked), then hands the batches that are not complete yet to an executor and
+appends each finished batch's rows as it arrives. Tasks are built lazily, so neither the
+client nor the workers hold more than a window of batches.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from ftc import FTCError
+from ftc.campaign.executors import BatchResult, BatchTask, Executor, UnitInfo, make_executor
+from ftc.campaign.scheduler import CONNECT_TIMEOUT
+from ftc.campaign.store import ResultStore, write_table
+from ftc.control.gains import Gains
+from ftc.files.outdir import CAMPAIGN_FILES, CAMPAIGN_PATTERNS, Owner, claim
+from ftc.provenance import created, stamp
+from ftc.spec.campaign import Campaign
+
+
+def resolve_gain_sets(camp: Campaign) -> list[Gains]:
+    """The gains of every gains set, resolved once, Assumption 4 checked for each."""
+    from ftc.control.laws import LoopMatrices
+    from ftc.suite.batch import design_model, resolve_gains
+
+    out = []
+    for g, gs in enumerate(camp.gains):
+        s = camp.scenario_of(camp.sample(0), g)
+        try:
+            gains = resolve_gains(s)
+            LoopMatrices.stack(
+                [design_model(s, gains)], [gains], [s.controller.observer]
+            ).check_assumption4()
+        except FTCError as exc:
+            raise FTCError(f"gains set {gs.label!r}: {exc}") from None
+        out.append(gains)
+    return out
+
+
+def gains_digest(g: Gains) -> str:
+    """SHA-256 of the gains' matrices and settings (not the provenance: its time stamps and
+    solver timings differ between two designs of the same gains)."""
+    data = {k: v for k, v in g.to_json().items() if k != "provenance"}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def make_task(camp: Campaign, j: int, gains: list[Gains]) -> BatchTask:
+    """Batch ``j``: its scenarios (built from the seed), gains and unit data."""
+    units, scen, gl = [], [], []
+    cache: dict[int, Any] = {}
+    for u in camp.batch_units(j):
+        s, g = camp.unit(u)
+        smp = cache.get(s) or cache.setdefault(s, camp.sample(s))
+        units.append(
+            UnitInfo(u, s, camp.gains[g].label, smp.seed, smp.family, smp.values, smp.factors)
+        )
+        scen.append(camp.scenario_of(smp, g))
+        gl.append(gains[g])
+    return BatchTask(j, tuple(units), tuple(scen), tuple(gl))
+
+
+@dataclass
+class Progress:
+    """Progress on a terminal (one redrawn bar) or as plain lines (at most every
+    ``every`` seconds, and the last)."""
+
+    total: int
+    done: int = 0
+    stream: IO[str] = field(default_factory=lambda: sys.stdout)
+    tty: bool | None = None
+    every: float = 2.0
+    diverged: int = 0
+    failed: int = 0
+    _t0: float = field(default_factory=time.perf_counter)
+    _start_done: int = 0
+    _last: float = -1e9
+
+    def __post_init__(self) -> None:
+        if self.tty is None:
+            self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._start_done = self.done
+
+    def update(self, res: BatchResult, new: int) -> None:
+        """Account for a finished batch (``new`` runs stored) and report if due."""
+        self.done += new
+        self.diverged += sum(1 for r in res.rows if r["diverged"])
+        self.failed += sum(1 for r in res.rows if not r["passed"])
+        now = time.perf_counter()
+        final = self.done >= self.total
+        if not self.tty and not final and now - self._last < self.every:
+            return
+        self._last = now
+        el = now - self._t0
+        rate = (self.done - self._start_done) / el if el > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        pct = 100.0 * self.done / max(self.total, 1)
+        tail = (
+            f"{self.done}/{self.total} runs ({pct:.0f} %), {self.failed} failed, "
+            f"{self.diverged} diverged, {el:.0f} s, ETA {eta:.0f} s"
+        )
+        if self.tty:
+            width = 30
+            fill = int(width * self.done / max(self.total, 1))
+            bar = "#" * fill + "." * (width - fill)
+            self.stream.write(f"\r[{bar}] {tail}\x1b[K" + ("\n" if final else ""))
+        else:
+            self.stream.write(f"campaign: {tail}\n")
+        self.stream.flush()
+
+
+@dataclass
+class CampaignOutcome:
+    """What a finished campaign produced."""
+
+    out: Path
+    summary: dict[str, Any]
+    ran_batches: int
+    skipped_units: int
+    wall_s: float
+    #: Wall time [s] of each phase: gains (resolve/design), simulate (the batches),
+    #: summary (table, summary, plots), record (worst cases re-run and recorded).
+    phases: dict[str, float] = field(default_factory=dict)
+    #: Scenario-steps simulated in this call, and the largest worker's peak memory [MiB].
+    steps: int = 0
+    worker_rss_mb: float = 0.0
+
+
+def manifest_of(camp: Campaign, fp: str, gains: list[Gains]) -> dict[str, Any]:
+    """The ``campaign.json`` manifest (see :mod:`ftc.campaign.store`)."""
+    prov = stamp()
+    return {
+        "tool": prov["tool"],
+        "fingerprint": fp,
+        "name": camp.name,
+        "source": camp.source,
+        "created": prov["created"],
+        "samples": camp.n_samples,
+        "gains": [
+            {"label": gs.label, "name": g.name, "digest": gains_digest(g)}
+            for gs, g in zip(camp.gains, gains, strict=True)
+        ],
+        "units": camp.n_units,
+        "batch_size": camp.batch_size,
+        "batches": camp.n_batches,
+        "unit_order": "unit = sample * len(gains) + gains index; batch j = units "
+        "[j * batch_size, (j + 1) * batch_size)",
+        "versions": prov["versions"],
+        "spec": camp.spec_json(),
+    }
+
+
+def campaign_owner(camp: Campaign, fp: str) -> Owner:
+    """What a campaign writes into its output directory (:func:`ftc.files.outdir.claim`)."""
+    label = f"campaign {camp.name}, fingerprint {fp[:12]}"
+    return Owner("campaign", fp, label, CAMPAIGN_FILES, CAMPAIGN_PATTERNS)
+
+
+def run_campaign(
+    camp: Campaign,
+    out: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    connect_timeout: float = CONNECT_TIMEOUT,
+    executor: Executor | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    recordings: bool = True,
+    plots: bool = True,
+    stream: IO[str] | None = None,
+    tty: bool | None = None,
+    on_batch: Callable[[BatchResult], None] | None = None,
+) -> CampaignOutcome:
+    """Run (or resume) a campaign into ``out`` and write its summary.
+
+    Parameters
+    ----------
+    camp
+        The campaign (:func:`ftc.spec.campaign.load_campaign`).
+    out
+        Output directory (see :mod:`ftc.campaign.store` for its files).
+    workers, scheduler
+        Local worker processes (default: one per core; 1 runs in this process) or the
+        address of a Dask scheduler. Ignored when ``executor`` is given.
+    connect_timeout
+        Seconds the connection to the scheduler may take (:func:`ftc.campaign.scheduler.connect`);
+        nothing is written to ``out`` before the scheduler is confirmed.
+    resume, overwrite
+        Continue the campaign already in ``out`` / discard a previous one there.
+    recordings, plots
+        Re-run the worst cases with a recording / draw the sensitivity plots.
+    stream, tty
+        Where progress goes (stdout by default) and whether it is a terminal (detected).
+    on_batch
+        Called with every finished batch after its rows are stored (tests use it to kill
+        workers mid-campaign).
+    """
+    from ftc.campaign.summary import build_summary, plot_sensitivity, record_cases, write_summary
+
+    t0 = time.perf_counter()
+    phases: dict[str, float] = {}
+    steps, rss = 0, 0.0
+    stream = stream or sys.stdout
+    gains = resolve_gain_sets(camp)
+    phases["gains"] = time.perf_counter() - t0
+    fp = camp.fingerprint([gains_digest(g) for g in gains])
+    out = Path(out)
+    ran = 0
+    # the executor first: an unreachable scheduler fails before --out is touched
+    ex = executor or make_executor(workers, scheduler, connect_timeout)
+    try:  # then the directory: locked, and no other run's outputs in it (ftc.files.outdir)
+        outdir = claim(out, campaign_owner(camp, fp), overwrite=overwrite)
+    except BaseException:
+        ex.close()
+        raise
+    try:
+        store = ResultStore(out, fp, manifest_of(camp, fp, gains), resume, overwrite)
+    except BaseException:
+        ex.close()
+        outdir.release()
+        raise
+    with outdir:
+        with store:
+            already = len(store.done & set(range(camp.n_units)))
+            todo = [
+                j
+                for j in range(camp.n_batches)
+                if any(u not in store.done for u in camp.batch_units(j))
+            ]
+            if store.n_torn:
+                torn = out / "results.jsonl"
+                print(f"campaign: dropped a torn last line of {torn}", file=stream)
+            if already:
+                print(
+                    f"campaign: resuming, {already} of {camp.n_units} runs already stored",
+                    file=stream,
+                )
+            t_sim = time.perf_counter()
+            if not todo:
+                ex.close()
+            else:
+                print(
+                    f"campaign {camp.name}: {camp.n_units - already} runs in {len(todo)} batches "
+                    f"of <= {camp.batch_size} on {ex.describe()} -> {out}",
+                    file=stream,
+                    flush=True,
+                )
+                progress = Progress(camp.n_units, already, stream=stream, tty=tty)
+
+                def tasks() -> Iterator[BatchTask]:
+                    for j in todo:
+                        yield make_task(camp, j, gains)
+
+                try:
+                    with ex:
+                        for res in ex.run(tasks()):
+                            new = store.append(res.rows)
+                            ran += 1
+                            steps += res.steps
+                            rss = max(rss, res.rss_mb)
+                            progress.update(res, new)
+                            if on_batch is not None:
+                                on_batch(res)
+                except (KeyboardInterrupt, FTCError):
+                    n = len(store.done & set(range(camp.n_units)))
+                    print(
+                        f"\ncampaign: stopped with {n} of {camp.n_units} runs stored in {out}; "
+                        "--resume continues",
+                        file=stream,
+                        flush=True,
+                    )
+                    raise
+            phases["simulate"] = time.perf_counter() - t_sim
+            t_sum = time.perf_counter()
+            missing = camp.n_units - len(store.done & set(range(camp.n_units)))
+            if missing:
+                raise FTCError(f"{missing} runs are missing after the campaign (--resume retries)")
+            write_table(out)
+        summary, cols = build_summary(camp, out)
+        summary["fingerprint"] = fp
+        summary["files"] = {"results": "results.jsonl", "table": "results.parquet"}
+        # plots and recordings are made again: none of a previous run's may stay beside them
+        outdir.remove(CAMPAIGN_PATTERNS)
+        if plots:
+            made = plot_sensitivity(camp, cols, out / "plots")
+            summary["plots"] = [f"plots/{f}" for f in made]
+        phases["summary"] = time.perf_counter() - t_sum
+        t_rec = time.perf_counter()
+        summary["recorded"] = record_cases(camp, summary, out) if recordings else []
+        phases["record"] = time.perf_counter() - t_rec
+        summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
+        summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
+        summary["created"] = created()
+        write_summary(out / "summary.json", summary)
+        wall = time.perf_counter() - t0
+        return CampaignOutcome(out, summary, ran, already, wall, phases, steps, rss)

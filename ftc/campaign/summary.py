@@ -1,0 +1,423 @@
+"""Campaign summary: pass rates, metric statistics, sensitivity, worst cases and plots.
+
+Everything is computed from the stored rows (``results.jsonl``), so a summary can be
+rebuilt at any time from an output directory. The rows are read once into a few float
+columns (the perturbed factors and the summary metrics, 8 bytes each per run); no
+trajectory is held.
+
+Sensitivity of a metric to a parameter, per gains set, over the runs that completed:
+
+* ``pearson`` and ``spearman`` correlation of the metric with the parameter;
+* ``slope``: least-squares slope d(metric)/d(x), x the factor (relative parameters) or the
+  value (absolute ones); ``slope_10pct`` = slope x 0.1 for factors: the metric change per
+  10 % change of the parameter;
+* ``src``: standardised regression coefficient from one multiple linear regression of the
+  metric on all perturbed parameters (the parameters are drawn independently, so SRC^2 is
+  roughly the share of the metric's variance the parameter explains, linearly);
+* ``spearman_dev``: Spearman correlation with the distance from the nominal value
+  (``|factor - 1|``, or ``|value - base value|``), positive when the metric worsens on both
+  sides of nominal, which a correlation with the parameter itself does not show;
+* ``eta2``: the correlation ratio Var(E[metric | parameter]) / Var(metric) over quantile
+  bins (bias-adjusted), a first-order sensitivity index that sees any shape of dependence.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftc import FTCError
+from ftc.campaign.store import iter_rows
+from ftc.files.atomic import atomic_write, check_png
+from ftc.files.names import safe_join
+from ftc.io.report import write_report
+from ftc.spec.campaign import Campaign
+
+
+def _nan(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
+    """Per gains label: arrays of units, samples, factors, metrics, verdicts."""
+    metrics = list(dict.fromkeys([*camp.summary_metrics, camp.record.metric]))
+    names = [p.name for p in camp.parameters]
+    crit_desc: list[str] = []
+    cols: dict[str, dict[str, list]] = {
+        g.label: {
+            "unit": [],
+            "sample": [],
+            "passed": [],
+            "diverged": [],
+            "diverged_at": [],
+            "error": [],
+            "crit": [],
+            **{f"x.{n}": [] for n in names},
+            **{f"m.{m}": [] for m in metrics},
+        }
+        for g in camp.gains
+    }
+    for row in iter_rows(out):
+        c = cols.get(row["gains"])
+        if c is None:
+            continue
+        c["unit"].append(row["unit"])
+        c["sample"].append(row["sample"])
+        c["passed"].append(bool(row["passed"]))
+        c["diverged"].append(bool(row["diverged"]))
+        c["diverged_at"].append(_nan(row["diverged_at"]))
+        c["error"].append(row.get("error"))
+        crit = row.get("criteria") or []
+        if not crit_desc and crit:
+            crit_desc = [x["criterion"] for x in crit]
+        c["crit"].append([bool(x["passed"]) for x in crit])
+        for n in names:
+            p = next(p for p in camp.parameters if p.name == n)
+            key = "factors" if p.relative else "plant"
+            c[f"x.{n}"].append(_nan((row.get(key) or {}).get(n)))
+        for m in metrics:
+            c[f"m.{m}"].append(_nan((row.get("metrics") or {}).get(m)))
+    res: dict[str, dict[str, Any]] = {}
+    for label, c in cols.items():
+        d: dict[str, Any] = {
+            k: np.asarray(v, dtype=float)
+            for k, v in c.items()
+            if k.startswith(("x.", "m.")) or k == "diverged_at"
+        }
+        d["unit"] = np.asarray(c["unit"], dtype=int)
+        d["sample"] = np.asarray(c["sample"], dtype=int)
+        d["passed"] = np.asarray(c["passed"], dtype=bool)
+        d["diverged"] = np.asarray(c["diverged"], dtype=bool)
+        d["error"] = c["error"]
+        d["crit"] = np.asarray(c["crit"], dtype=bool).reshape(len(c["unit"]), -1)
+        d["crit_desc"] = crit_desc
+        res[label] = d
+    return res
+
+
+def _stats(v: np.ndarray) -> dict[str, Any]:
+    f = v[np.isfinite(v)]
+    if f.size == 0:
+        return {"n": 0, "nan": int(v.size)}
+    q = np.percentile(f, [5, 50, 95])
+    return {
+        "n": int(f.size),
+        "nan": int(v.size - f.size),
+        "mean": float(f.mean()),
+        "std": float(f.std()),
+        "min": float(f.min()),
+        "p05": float(q[0]),
+        "p50": float(q[1]),
+        "p95": float(q[2]),
+        "max": float(f.max()),
+    }
+
+
+def _rank(v: np.ndarray) -> np.ndarray:
+    from scipy.stats import rankdata
+
+    return rankdata(v)
+
+
+def correlation_ratio(x: np.ndarray, y: np.ndarray) -> float | None:
+    """First-order sensitivity index of y to x, estimated by binning: the correlation ratio
+    eta^2 = Var(E[y | x]) / Var(y) over quantile bins of x (unique values for a grid),
+    adjusted for the bias of binning noise, ``1 - (1 - eta^2) (n - 1) / (n - bins)``, clipped
+    at 0. Unlike a correlation it sees a V-shaped dependence (worse on both sides of the
+    nominal value)."""
+    n = x.size
+    uniq = np.unique(x)
+    if uniq.size <= 10:
+        labels = np.searchsorted(uniq, x)
+        nb = uniq.size
+    else:
+        nb = int(max(2, min(10, n // 10)))
+        edges = np.quantile(x, np.linspace(0, 1, nb + 1)[1:-1])
+        labels = np.searchsorted(edges, x, side="right")
+    if nb < 2 or n <= nb:
+        return None
+    total = float(((y - y.mean()) ** 2).sum())
+    if total <= 0:
+        return None
+    between = sum(
+        (labels == b).sum() * (y[labels == b].mean() - y.mean()) ** 2
+        for b in range(nb)
+        if (labels == b).any()
+    )
+    eta2 = between / total
+    return float(max(0.0, 1.0 - (1.0 - eta2) * (n - 1) / (n - nb)))
+
+
+def sensitivity(
+    x: dict[str, np.ndarray], y: np.ndarray, nominal: dict[str, float] | None = None
+) -> dict[str, dict[str, Any]]:
+    """Correlations, slopes, standardised regression coefficients and correlation ratios
+    of y on each x; ``spearman_dev``: Spearman correlation of y with ``|x - nominal|``."""
+    names = list(x)
+    nominal = nominal or {}
+    ok = np.isfinite(y)
+    for n in names:
+        ok &= np.isfinite(x[n])
+    out: dict[str, dict[str, Any]] = {}
+    n_ok = int(ok.sum())
+    yy = y[ok]
+    src: dict[str, float] = {}
+    varying = [n for n in names if n_ok >= 3 and np.ptp(x[n][ok]) > 0]
+    if varying and n_ok > len(varying) + 1 and yy.std() > 0:
+        X = np.column_stack([(x[n][ok] - x[n][ok].mean()) / x[n][ok].std() for n in varying])
+        A = np.column_stack([np.ones(n_ok), X])
+        coef, *_ = np.linalg.lstsq(A, (yy - yy.mean()) / yy.std(), rcond=None)
+        src = {n: float(c) for n, c in zip(varying, coef[1:], strict=True)}
+    for n in names:
+        entry: dict[str, Any] = {
+            "n": n_ok, "pearson": None, "spearman": None, "slope": None, "src": src.get(n),
+            "spearman_dev": None, "eta2": None,
+        }  # fmt: skip
+        if n in varying and yy.std() > 0:
+            xx = x[n][ok]
+            entry["pearson"] = float(np.corrcoef(xx, yy)[0, 1])
+            entry["spearman"] = float(np.corrcoef(_rank(xx), _rank(yy))[0, 1])
+            entry["slope"] = float(np.polyfit(xx, yy, 1)[0])
+            if n in nominal:
+                dev = np.abs(xx - nominal[n])
+                if np.ptp(dev) > 0:
+                    entry["spearman_dev"] = float(np.corrcoef(_rank(dev), _rank(yy))[0, 1])
+            entry["eta2"] = correlation_ratio(xx, yy)
+        out[n] = entry
+    return out
+
+
+def worst_units(c: dict[str, Any], metric: str, k: int) -> list[int]:
+    """Indices of the k worst runs: errors and diverged runs first (earliest first), then by
+    the metric, highest first."""
+    v = c[f"m.{metric}"]
+    bad = np.array([e is not None for e in c["error"]], dtype=bool) | c["diverged"]
+    t_div = np.where(np.isnan(c["diverged_at"]), math.inf, c["diverged_at"])
+    key = np.where(bad, -math.inf, np.where(np.isnan(v), math.inf, -v))
+    order = np.lexsort((c["unit"], np.where(bad, t_div, 0.0), key))
+    return [int(i) for i in order[:k]]
+
+
+def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, dict]]:
+    """The JSON summary (without recordings) and the columns it was built from."""
+    cols = load_columns(camp, out)
+    metric = camp.record.metric
+    pass_rate, stats, sens, worst = {}, {}, {}, {}
+    for g in camp.gains:
+        c = cols[g.label]
+        n = int(c["unit"].size)
+        npass = int(c["passed"].sum())
+        req = camp.required_pass_rate.get(g.label)
+        rate = npass / n if n else math.nan
+        pass_rate[g.label] = {
+            "runs": n,
+            "passed": npass,
+            "rate": rate,
+            "diverged": int(c["diverged"].sum()),
+            "errors": int(sum(e is not None for e in c["error"])),
+            "criteria": [
+                {
+                    "criterion": d,
+                    "passed": int(c["crit"][:, i].sum()),
+                    "rate": float(c["crit"][:, i].mean()) if n else math.nan,
+                }
+                for i, d in enumerate(c["crit_desc"])
+            ],
+            "required": req,
+            "met": None if req is None else bool(n and rate >= req),
+        }
+        stats[g.label] = {m: _stats(c[f"m.{m}"]) for m in camp.summary_metrics}
+        x = {p.name: c[f"x.{p.name}"] for p in camp.parameters}
+        nominal = {p.name: 1.0 if p.relative else getattr(camp.base.params, p.name)
+                   for p in camp.parameters}  # fmt: skip
+        sens[g.label] = (
+            {m: sensitivity(x, c[f"m.{m}"], nominal) for m in camp.summary_metrics} if x else {}
+        )
+        worst[g.label] = [
+            {
+                "unit": int(c["unit"][i]),
+                "sample": int(c["sample"][i]),
+                "value": float(c[f"m.{metric}"][i]),
+                "diverged": bool(c["diverged"][i]),
+                "diverged_at": float(c["diverged_at"][i]),
+                "error": c["error"][i],
+                "x": {p.name: float(c[f"x.{p.name}"][i]) for p in camp.parameters},
+            }
+            for i in worst_units(c, metric, camp.record.worst)
+        ]
+    summary = {
+        "campaign": camp.name,
+        "description": camp.description,
+        "source": camp.source,
+        "samples": camp.n_samples,
+        "gains": [g.label for g in camp.gains],
+        "units": camp.n_units,
+        "runs": int(sum(c["unit"].size for c in cols.values())),
+        "parameters": [p.to_json() for p in camp.parameters],
+        "pass_rate": pass_rate,
+        "passed": all(v["met"] is not False for v in pass_rate.values()),
+        "metrics": stats,
+        "sensitivity": {
+            "x": {p.name: "factor" if p.relative else "value" for p in camp.parameters},
+            **sens,
+        },
+        "worst": {"metric": metric, "order": "errors and diverged first, then highest", **worst},
+    }
+    return summary, cols
+
+
+def plot_sensitivity(camp: Campaign, cols: dict[str, dict], out: Path) -> list[str]:
+    """One PNG per summary metric: the metric against every perturbed parameter."""
+    if not camp.parameters:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    params = camp.parameters
+    ncol = min(4, len(params))
+    nrow = -(-len(params) // ncol)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for m in camp.summary_metrics:
+        fig, axes = plt.subplots(
+            nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False, constrained_layout=True
+        )
+        for ax, p in zip(axes.flat, params, strict=False):
+            for gi, g in enumerate(camp.gains):
+                c = cols[g.label]
+                x, y = c[f"x.{p.name}"], c[f"m.{m}"]
+                fin = np.isfinite(y)
+                col = colors[gi % len(colors)]
+                ax.scatter(
+                    x[fin & c["passed"]],
+                    y[fin & c["passed"]],
+                    s=8,
+                    color=col,
+                    alpha=0.7,
+                    label=g.label,
+                )
+                ax.scatter(
+                    x[fin & ~c["passed"]],
+                    y[fin & ~c["passed"]],
+                    s=14,
+                    color=col,
+                    marker="x",
+                    alpha=0.9,
+                )
+                if (~fin).any():  # diverged / no value: drawn on the top edge
+                    ax.scatter(
+                        x[~fin],
+                        np.full((~fin).sum(), 1.0),
+                        s=18,
+                        marker="v",
+                        color=col,
+                        transform=ax.get_xaxis_transform(),
+                        clip_on=False,
+                    )
+            ax.set_xlabel(f"{p.name} ({'factor' if p.relative else 'value'})")
+            ax.set_ylabel(m)
+            ax.grid(alpha=0.3)
+        for ax in list(axes.flat)[len(params) :]:
+            ax.set_visible(False)
+        axes.flat[0].legend(fontsize=7, title="x failed, v diverged", title_fontsize=6)
+        fig.suptitle(f"{camp.name}: {m} against the plant parameters")
+        path = safe_join(out, f"sensitivity_{m}.png")
+        try:
+            atomic_write(path, partial(fig.savefig, format="png", dpi=110), check_png)
+        finally:
+            plt.close(fig)
+        files.append(path.name)
+    return files
+
+
+def record_cases(
+    camp: Campaign,
+    summary: dict[str, Any],
+    out: Path,
+    log: Callable[[str], None] | None = None,
+    group: int = 8,
+) -> list[dict[str, Any]]:
+    """Re-run the worst cases (and the listed samples) with a recording, ``group`` at a
+    time: ``worst/s<sample>_<gains>.rrd`` and ``.parquet`` (trajectory table)."""
+    from ftc.io.recording import write_recording
+    from ftc.io.report import write_trajectory
+    from ftc.model.plant import PlantSettings, load_model
+    from ftc.sim.mismatch import mismatch_stats
+    from ftc.suite.batch import fault_events, run_scenarios
+
+    units: dict[int, str] = {}
+    for g in camp.gains:
+        for w in summary["worst"].get(g.label, []):
+            units.setdefault(w["unit"], "worst")
+    for s in camp.record.samples:
+        for gi in range(len(camp.gains)):
+            units.setdefault(s * len(camp.gains) + gi, "listed")
+    recorded = []
+    todo = sorted(units)
+    for start in range(0, len(todo), group):
+        chunk = todo[start : start + group]
+        scen = [camp.scenario(u) for u in chunk]
+        results = run_scenarios(scen, record=True)
+        for u, r in zip(chunk, results, strict=True):
+            sample, gi = camp.unit(u)
+            label = camp.gains[gi].label
+            stem = f"s{sample:05d}_{label}"
+            entry: dict[str, Any] = {
+                "unit": u,
+                "sample": sample,
+                "gains": label,
+                "why": units[u],
+                "metrics": r.metrics,
+            }
+            scn = r.scenario
+            try:
+                traj = r.recorded_trajectory()
+                R = r.design_model.R[0]
+                series, mm = mismatch_stats(
+                    traj, scn.params, scn.dt, R, design_params=r.design_model
+                )
+                events = list(fault_events(scn))
+                if not math.isnan(r.diverged_at):
+                    why = f" ({r.diverged_cause})" if r.diverged_cause else ""
+                    events.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
+                meta = {
+                    "scenario": scn.name,
+                    "dt": scn.dt,
+                    "params": scn.params,
+                    "design_params": scn.design_params,
+                    "R": R,
+                    "events": sorted(events),
+                    "summary": mm,
+                    "info": {
+                        "campaign": camp.name,
+                        "sample": sample,
+                        "gains": label,
+                        "seed": scn.seed,
+                    },
+                }
+                model = load_model(scn.params, PlantSettings(scn.integrator, scn.dt))
+                rrd = safe_join(out, "worst", f"{stem}.rrd")  # label: a checked name
+                write_recording(rrd, traj, meta, series, model)
+                write_trajectory(safe_join(out, "worst", f"{stem}.parquet"), traj)
+                entry["recording"] = f"worst/{stem}.rrd"
+                entry["trajectory"] = f"worst/{stem}.parquet"
+            except (FTCError, ValueError) as exc:
+                entry["recording"] = None
+                entry["recording_error"] = " ".join(str(exc).split())
+            if log:
+                log(f"recorded {stem}")
+            recorded.append(entry)
+    return recorded
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    """``summary.json``, written atomically (NaN as null)."""
+    write_report(path, summary)

@@ -1,0 +1,105 @@
+"""Outputs of ``ftc validate``: trajectory tables, report.json, JUnit XML, summary table.
+
+Every file is written to a temporary name in its directory, flushed to disk, checked and
+renamed when complete (:mod:`ftc.files.atomic`), so neither an interrupted nor a failed write
+(e.g. a full disk) leaves a half-written file under its final name.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftc.files.atomic import atomic_write, check_parquet, write_json_atomic
+from ftc.sim.trajectory import COLUMNS
+
+
+def write_trajectory(path: Path, traj: dict[str, np.ndarray]) -> None:
+    """Write a run's trajectory table as Parquet (one row per control step, float64)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table({k: np.asarray(traj[k], dtype=float) for k in COLUMNS})
+    atomic_write(
+        path,
+        lambda tmp: pq.write_table(table, tmp, compression="zstd"),
+        verify=check_parquet(table.num_rows),
+    )
+
+
+def read_trajectory(path: Path) -> dict[str, np.ndarray]:
+    """Read a trajectory table written by :func:`write_trajectory`."""
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path)
+    return {k: t.column(k).to_numpy() for k in t.column_names}
+
+
+def _clean(v: Any) -> Any:
+    """JSON-safe value: NaN and inf become None (JSON has neither)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.floating | np.integer):
+        return _clean(v.item())
+    return v
+
+
+def write_report(path: Path, report: dict[str, Any]) -> None:
+    write_json_atomic(path, _clean(report))
+
+
+def write_junit(path: Path, runs: list[dict[str, Any]]) -> None:
+    """One testsuite, one testcase per (run, criterion), plus one per run for divergence."""
+    cases = []
+    for run in runs:
+        cases.append((run["name"], "completes without divergence", not run["diverged"],
+                      f"diverged at t = {run['diverged_at']} s"))  # fmt: skip
+        for c in run["criteria"]:
+            cases.append((run["name"], c["criterion"], c["passed"],
+                          f"value {c['value']!r} vs threshold {c['threshold']!r}"))  # fmt: skip
+    failures = sum(1 for c in cases if not c[2])
+    suite = ET.Element(
+        "testsuite", name="ftc validate", tests=str(len(cases)), failures=str(failures)
+    )
+    for classname, name, ok, msg in cases:
+        tc = ET.SubElement(suite, "testcase", classname=classname, name=name)
+        if not ok:
+            ET.SubElement(tc, "failure", message=msg).text = msg
+    root = ET.Element("testsuites")
+    root.append(suite)
+    tree = ET.ElementTree(root)
+    atomic_write(
+        path,
+        lambda tmp: tree.write(tmp, encoding="utf-8", xml_declaration=True),
+        verify=ET.parse,
+    )
+
+
+def summary_table(runs: list[dict[str, Any]]) -> str:
+    """Plain-text summary: one line per criterion, grouped by run."""
+    lines = [f"{'run':<34} {'criterion':<58} {'value':>11} {'threshold':>11}  verdict"]
+    lines.append("-" * len(lines[0]))
+    for run in runs:
+        if run["diverged"]:
+            lines.append(f"{run['name']:<34} {'DIVERGED at t = ' + str(run['diverged_at']):<58}")
+        for c in run["criteria"] or [None]:
+            if c is None:
+                lines.append(f"{run['name']:<34} {'(no criteria)':<58}")
+                continue
+            lines.append(
+                f"{run['name']:<34} {c['criterion']:<58} {_fmt(c['value']):>11} "
+                f"{_fmt(c['threshold']):>11}  {'PASS' if c['passed'] else 'FAIL'}"
+            )
+    return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4g}"

@@ -1,0 +1,147 @@
+"""Actuator faults: what the motor receives given what the controller commands.
+
+Every fault component acts on ``[start, end)`` and is one of
+
+* ``paper``: the additive fault of section 4.2,
+  ``f = 1e-2 (-0.05 t + 1.5)`` on [10, 20] s and ``1e-2 (2 + sin(0.1 t))`` on [30, 45] s;
+* ``step`` / ``bias``: additive constant ``value`` [V];
+* ``ramp``: additive ``offset + slope (t - start)``;
+* ``sinusoid``: additive ``offset + amplitude sin(frequency (t - start) + phase)``;
+* ``loss``: loss of effectiveness, applied = (1 - rho) * commanded;
+* ``stuck``: applied = ``value`` (or, without ``value``, the command at onset).
+
+The actuator model is affine in the command, ``u_act = gain(t) u_f + add(t)``, except for
+stuck windows, and is evaluated for a whole batch of scenarios from precomputed arrays.
+A voltage limit (saturation), when set, clips ``u_act`` last.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ftc import FTCError
+from ftc.spec.checks import number
+
+ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
+KINDS = (*ADDITIVE, "loss", "stuck")
+
+#: Keys each kind accepts (besides type, start, end).
+KIND_KEYS: dict[str, tuple[str, ...]] = {
+    "paper": (),
+    "step": ("value",),
+    "bias": ("value",),
+    "ramp": ("slope", "offset"),
+    "sinusoid": ("amplitude", "frequency", "phase", "offset"),
+    "loss": ("rho",),
+    "stuck": ("value",),
+}
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault component; ``end = inf`` means until the end of the run."""
+
+    type: str
+    start: float = 0.0
+    end: float = float("inf")
+    values: dict[str, float] = field(default_factory=dict)
+
+    def get(self, key: str, default: float = 0.0) -> float:
+        return float(self.values.get(key, default))
+
+    @property
+    def window(self) -> tuple[float, float]:
+        """Active window; the paper fault's own windows are [10, 20] and [30, 45] s."""
+        if self.type == "paper":
+            return (max(self.start, 10.0), min(self.end, 45.0))
+        return (self.start, self.end)
+
+
+def paper_fault(t: np.ndarray) -> np.ndarray:
+    """The additive actuator fault f(t) of section 4.2 [V]."""
+    t = np.asarray(t, dtype=float)
+    f = np.zeros_like(t)
+    w1 = (t >= 10.0) & (t <= 20.0)
+    w2 = (t >= 30.0) & (t <= 45.0)
+    f[w1] = 1e-2 * (-0.05 * t[w1] + 1.5)
+    f[w2] = 1e-2 * (2.0 + np.sin(0.1 * t[w2]))
+    return f
+
+
+def parse_fault(raw: dict[str, Any], where: str) -> FaultSpec:
+    """Build a :class:`FaultSpec` from a TOML table, naming any bad key."""
+    kind = raw.get("type")
+    if kind not in KINDS:
+        raise FTCError(f"{where}.type={kind!r}: expected one of {', '.join(KINDS)}")
+    allowed = {"type", "start", "end", *KIND_KEYS[kind]}
+    for key, val in raw.items():
+        if key not in allowed:
+            raise FTCError(f"{where}: unknown key {key!r} for a {kind} fault")
+        if key != "type" and not (key == "end" and val == float("inf")):
+            number(f"{where}.{key}", val)  # finite (end may be inf), no bool, no subnormal
+    start = float(raw.get("start", 0.0))
+    end = float(raw.get("end", float("inf")))
+    if start < 0 or not end > start:
+        raise FTCError(f"{where}: window start={start} end={end} must satisfy 0 <= start < end")
+    if kind == "loss" and not 0.0 <= float(raw.get("rho", 0.0)) <= 1.0:
+        raise FTCError(f"{where}.rho={raw.get('rho')!r} must lie in [0, 1]")
+    vals = {k: float(v) for k, v in raw.items() if k not in ("type", "start", "end")}
+    return FaultSpec(type=kind, start=start, end=end, values=vals)
+
+
+@dataclass
+class ActuatorArrays:
+    """Precomputed actuator model over a run, each (B, T): ``u_act = gain u_f + add``.
+
+    ``stuck`` marks stuck samples and ``stuck_value`` their value (NaN: hold the command
+    at onset, resolved by the engine).
+    """
+
+    gain: np.ndarray
+    add: np.ndarray
+    stuck: np.ndarray
+    stuck_value: np.ndarray
+    limit: np.ndarray  # (B,), inf when unsaturated
+
+    def apply(self, k: int, u_f: np.ndarray, held: np.ndarray) -> np.ndarray:
+        """Actuator input at step ``k`` for commands ``u_f`` (B,); ``held`` is the stuck value."""
+        u = self.gain[:, k] * u_f + self.add[:, k]
+        s = self.stuck[:, k]
+        if s.any():
+            u = np.where(s, held, u)
+        return np.clip(u, -self.limit, self.limit)
+
+
+def fault_arrays(
+    faults: list[list[FaultSpec]], t: np.ndarray, limits: np.ndarray
+) -> ActuatorArrays:
+    """Evaluate every scenario's fault list on the time grid ``t`` (T,)."""
+    B, T = len(faults), t.shape[0]
+    gain = np.ones((B, T))
+    add = np.zeros((B, T))
+    stuck = np.zeros((B, T), dtype=bool)
+    stuck_value = np.full((B, T), np.nan)
+    for b, specs in enumerate(faults):
+        for spec in specs:
+            on = (t >= spec.start) & (t < spec.end)
+            tau = t - spec.start
+            if spec.type == "paper":
+                add[b] += np.where(on, paper_fault(t), 0.0)
+            elif spec.type in ("step", "bias"):
+                add[b] += np.where(on, spec.get("value"), 0.0)
+            elif spec.type == "ramp":
+                add[b] += np.where(on, spec.get("offset") + spec.get("slope") * tau, 0.0)
+            elif spec.type == "sinusoid":
+                wave = spec.get("offset") + spec.get("amplitude") * np.sin(
+                    spec.get("frequency", 1.0) * tau + spec.get("phase")
+                )
+                add[b] += np.where(on, wave, 0.0)
+            elif spec.type == "loss":
+                gain[b] *= np.where(on, 1.0 - spec.get("rho"), 1.0)
+            elif spec.type == "stuck":
+                stuck[b] |= on
+                stuck_value[b, on] = spec.values.get("value", np.nan)
+    return ActuatorArrays(gain, add, stuck, stuck_value, np.asarray(limits, dtype=float))

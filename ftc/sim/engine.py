@@ -1,0 +1,469 @@
+"""The batched closed-loop engine: MuJoCo plant + reference model + observer + PID-FTTC.
+
+One call runs a batch of scenarios together. Each control step (= one physics step):
+
+1. measure ``y = C x (+ noise)``; memberships from the measured link angle (clipped
+   outside the sector, and the time out of sector counted);
+2. observer output ``xhat = z + T2 y``, ``e_y = y - C xhat``; fault estimate by the exact
+   sum of (7) over the step, ``fhat[k] = fhat[k-1] + Gamma Phi (e_y[k] - e_y[k-1]) +
+   sigma Gamma Phi int e_y`` (no numerical derivative);
+3. control law (8) with the D term's algebraic loop solved exactly (see
+   :func:`control_law`), or ``u_f = u`` with the controller off;
+4. the actuator model (faults, saturation), the disturbance split of
+   :mod:`ftc.model.disturbance`, one MuJoCo step for the whole batch (:class:`PlantStepper`:
+   ``mujoco.batch`` on one model with per-scenario parameter fields);
+5. one RK4 step of the reference model (5) and of the observer (7) with y, u and u_f
+   held, the fault estimate coupled inside the step (``q = fhat - Gamma Phi e_y``), and
+   the integral state ``x_I += dt H_int e_yr``.
+
+Metrics accumulate online (:mod:`ftc.sim.metrics`) and the exogenous signals (input,
+disturbance, noise, actuator model) arrive in windows of :data:`CHUNK` steps
+(:class:`SignalSource`), so memory does not grow with the run unless the full trajectory
+is requested.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ftc.control.laws import LoopMatrices, matvec, rk4_affine, solve_p
+from ftc.model.disturbance import disturbance_qfrc
+from ftc.model.plant import MUJOCO_WARNINGS, X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
+from ftc.sim.actuator import ActuatorArrays
+from ftc.sim.metrics import MetricAccumulator
+from ftc.sim.trajectory import COLUMNS, STATE
+
+#: A run is stopped and marked diverged when a state leaves these bounds (or is NaN), and
+#: also on any non-finite value or MuJoCo warning (see :func:`divergence_cause`).
+ANGLE_BOUND = 100.0  # rad
+RATE_BOUND = 1.0e3  # rad/s
+COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturated actuator
+
+_XI = X_FROM_FULLPHYSICS
+_QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
+
+#: MuJoCo warnings on which it resets the simulation (mj_checkPos / Vel / Acc).
+_RESET_WARNINGS = frozenset(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+    )
+)
+
+
+@dataclass
+class SignalChunk:
+    """The exogenous signals of a batch over steps ``k0 .. k1 - 1`` (K = k1 - k0)."""
+
+    u: np.ndarray  # (B, K) nominal input
+    d: np.ndarray  # (B, K, q) disturbance
+    noise: np.ndarray | None  # (B, K, m) or None
+    actuator: ActuatorArrays  # (B, K) arrays
+
+
+class SignalSource:
+    """Exogenous signals produced window by window (consecutive windows, in order), so a
+    long run never holds (B, T) arrays. ``steps`` is the run's length T."""
+
+    steps: int
+
+    def chunk(self, k0: int, k1: int) -> SignalChunk:
+        raise NotImplementedError
+
+
+class ArraySignals(SignalSource):
+    """A :class:`SignalSource` over precomputed (B, T, ...) arrays."""
+
+    def __init__(
+        self, u: np.ndarray, d: np.ndarray, noise: np.ndarray | None, actuator: ActuatorArrays
+    ) -> None:
+        self.u, self.d, self.noise, self.actuator = u, d, noise, actuator
+        self.steps = u.shape[1]
+
+    def chunk(self, k0: int, k1: int) -> SignalChunk:
+        a = self.actuator
+        act = ActuatorArrays(a.gain[:, k0:k1], a.add[:, k0:k1], a.stuck[:, k0:k1],
+                             a.stuck_value[:, k0:k1], a.limit)  # fmt: skip
+        noise = None if self.noise is None else self.noise[:, k0:k1]
+        return SignalChunk(self.u[:, k0:k1], self.d[:, k0:k1], noise, act)
+
+
+@dataclass
+class BatchInputs:
+    """Everything the engine needs for a batch of B scenarios, as plain arrays.
+
+    The exogenous signals come either as whole-run arrays (``u``, ``d``, ``noise``,
+    ``actuator``) or, for long runs, from ``signals`` window by window (then the arrays
+    may be None); :func:`ftc.suite.batch.prepare` gives a ``signals`` source.
+    """
+
+    plant: BatchPlant
+    mats: LoopMatrices
+    R: np.ndarray  # (n, q) disturbance distribution, shared
+    Jm: np.ndarray  # (B,) plant rotor inertias (for the disturbance torques)
+    Jl: np.ndarray  # (B,)
+    u: np.ndarray | None  # (B, T) nominal input
+    d: np.ndarray | None  # (B, T, q) disturbance
+    noise: np.ndarray | None  # (B, T, m) or None
+    actuator: ActuatorArrays | None
+    controller_on: np.ndarray  # (B,) bool
+    derivative: np.ndarray  # (B,) of "model" | "ideal" | "filtered"
+    tau: np.ndarray  # (B,) derivative filter time constant
+    dt: float
+    window_start: np.ndarray  # (B,)
+    x0: np.ndarray = field(default_factory=lambda: np.zeros((1, 4)))
+    signals: SignalSource | None = None
+
+    def source(self) -> SignalSource:
+        if self.signals is not None:
+            return self.signals
+        if self.u is None or self.d is None or self.actuator is None:
+            raise ValueError("BatchInputs needs either signals or the u, d and actuator arrays")
+        return ArraySignals(self.u, self.d, self.noise, self.actuator)
+
+
+#: Steps per signal window: bounds the memory of the signals at B x CHUNK, whatever T.
+CHUNK = 1000
+
+
+class PlantStepper:
+    """One MuJoCo step of every plant of a batch, with the interface of
+    :meth:`ftc.model.plant.BatchPlant.step`, through ``mujoco.batch.Batch`` on ONE model.
+
+    The scenarios' models differ only in their parameters, so the batch runs on the first
+    model with those fields made per-simulation (``Batch.expand``, then ``set_const`` for
+    the derived constants). One model stays in the cache from step to step instead of B
+    (measured about 12 % less time per scenario-step at B = 128 than a ``rollout`` call per
+    step over B models). Every expandable model field is checked equal to the scenario's
+    own compiled model, so each scenario steps on exactly its own numbers and the
+    trajectories are bit-identical to ``BatchPlant.step`` (``tests/test_campaign.py``);
+    when a check fails the Batch runs on the models themselves (``set_models``), and
+    without ``mujoco.batch`` the :class:`~ftc.model.plant.BatchPlant` steps.
+
+    MuJoCo resets a simulation it finds unstable (a NaN, inf or huge qacc, qpos or qvel)
+    and carries on from the reset state, so the states alone can look fine. After each
+    step :attr:`unstable` is None when no simulation raised a MuJoCo warning, else a (B,)
+    mask of those that did (each Batch simulation has its own counters, ``Batch.warning``,
+    cleared here once read; the ``rollout`` fallback sees a reset in the time stamp,
+    :attr:`ftc.model.plant.BatchPlant.reset`), and :attr:`causes` the warning's text per
+    simulation.
+    """
+
+    def __init__(self, plant: BatchPlant) -> None:
+        self.plant = plant
+        self.mode = "rollout"
+        self._batch = None
+        self.unstable: np.ndarray | None = None
+        self.causes: dict[int, str] = {}
+        try:
+            from mujoco.batch import MODEL_FIELDS, Batch
+        except ImportError:
+            return
+        models = plant.models
+        try:
+            b = Batch(models[0], len(models), nthread=1)
+            self.mode = "expanded" if _expand_params(b, models, MODEL_FIELDS) else "models"
+            if self.mode == "models":
+                b = Batch(models[0], len(models), nthread=1)
+                b.set_models(models)
+        except (ValueError, TypeError, RuntimeError):
+            self.mode = "rollout"
+            return
+        self._batch = b
+        self._time, self._qpos, self._qvel = b.bind("time"), b.bind("qpos"), b.bind("qvel")
+        self._ctrl, self._qfrc = b.bind("ctrl"), b.bind("qfrc_applied")
+        # (nsim, mjNWARNING, [lastinfo, number]), live: a simulation's own warning counters
+        self._warning = b.warning
+        self._warned = self._warning[:, :, 1]
+
+    def step(
+        self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Full-physics states (B, 5) one step on under ctrl (B,) and qfrc (B, 2)."""
+        if self._batch is None:
+            out = self.plant.step(state, ctrl, qfrc)
+            reset = self.plant.reset
+            self.unstable = reset if reset.any() else None
+            if self.unstable is not None:
+                text = MUJOCO_WARNINGS[-1] if MUJOCO_WARNINGS else "unstable simulation"
+                for b in np.flatnonzero(reset):
+                    self.causes[int(b)] = f"MuJoCo reset the simulation: {text}"
+            return out
+        self._time[:] = state[:, 0]
+        self._qpos[:] = state[:, 1:3]
+        self._qvel[:] = state[:, 3:5]
+        self._ctrl[:, 0] = ctrl
+        self._qfrc[:] = 0.0 if qfrc is None else qfrc
+        self._batch.step()
+        self.unstable = self._read_warnings() if self._warned.any() else None
+        out = np.empty_like(state)
+        out[:, 0] = self._time
+        out[:, 1:3] = self._qpos
+        out[:, 3:5] = self._qvel
+        return out
+
+    def _read_warnings(self) -> np.ndarray:
+        """The simulations whose warning counters rose, their texts in :attr:`causes`;
+        the counters are cleared so that the next step's warnings are seen anew."""
+        hit = self._warned.any(axis=1)
+        for b in np.flatnonzero(hit):
+            w = int(np.flatnonzero(self._warned[b])[0])
+            text = mujoco.mju_warningText(w, int(self._warning[b, w, 0]))
+            reset = w in _RESET_WARNINGS
+            self.causes[int(b)] = ("MuJoCo reset the simulation: " if reset else "MuJoCo: ") + (
+                " ".join(str(text).split())
+            )
+        self._warning[hit] = 0
+        return hit
+
+
+def _field(model, name: str) -> np.ndarray | None:
+    obj = model.opt if name.startswith("opt.") else model
+    v = getattr(obj, name[4:] if name.startswith("opt.") else name, None)
+    return None if v is None else np.asarray(v)
+
+
+def _expand_params(b, models, fields) -> bool:
+    """Make the fields in which ``models`` differ per-simulation in Batch ``b``; True when
+    afterwards every field of every simulation equals its model's (bit for bit)."""
+    ref = models[0]
+    for name in fields:
+        v0 = _field(ref, name)
+        if v0 is None or v0.size == 0:
+            continue
+        maybe = [_field(m, name) for m in models]
+        vals = [v for v in maybe if v is not None]
+        if len(vals) != len(maybe) or any(v.shape != v0.shape for v in vals):
+            return False
+        if all(np.array_equal(v, v0) for v in vals[1:]):
+            continue
+        arr = b.expand(name)
+        for i, v in enumerate(vals):
+            arr[i] = v
+    b.set_const()
+    for name in fields:
+        v0 = _field(ref, name)
+        if v0 is None or v0.size == 0:
+            continue
+        got = b.expanded(name)
+        for i, m in enumerate(models):
+            want = _field(m, name)
+            if want is None:
+                return False
+            have = v0 if got is None else got[i]
+            if not np.array_equal(np.asarray(have).reshape(want.shape), want):
+                return False
+    return True
+
+
+@dataclass
+class BatchOutput:
+    metrics: list[dict[str, float]]
+    diverged_at: np.ndarray  # (B,), NaN when the run completed
+    trajectory: dict[str, np.ndarray] | None  # columns (B, T) when recorded
+    #: Why each run was stopped ("" when it completed), see :func:`divergence_cause`.
+    diverged_cause: list[str] = field(default_factory=list)
+
+
+def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> BatchOutput:
+    """Run the closed loop for every scenario of the batch; see the module docstring.
+
+    With ``record`` the trajectory is kept, every ``record_every``-th step (metrics are
+    always accumulated at every step).
+
+    The derivative estimate used by the D term is affine in ``v = u_f - u``:
+    ``e_yr' = rhs - gain v``. Its algebraic loop is then solved exactly,
+    ``(I + K_D gain) v = K_P e_yr + K_I x_I - K_f fhat + K_D rhs``, which is solvable iff
+    Assumption 4 holds (checked once before the run). ``rhs``/``gain`` per variant:
+
+    * ``model`` (default, causal): the T-S model at the estimated state with the fault
+      estimate, ``rhs = C (x_r' - A xhat - B (u + fhat))``, ``gain = C B``;
+    * ``ideal`` (the paper's analysis, (16)-(18); not causal): the true state, fault and
+      disturbance, ``rhs = C (x_r' - A x - B (a u + b) - R d)``, ``gain = a C B`` for the
+      actuator model ``u_act = a u_f + b`` (saturation and stuck windows ignored here);
+    * ``filtered``: a first-order filtered difference of the measured e_yr
+      (time constant ``tau``), ``gain = 0``.
+    """
+    mats, dt = inp.mats, inp.dt
+    src = inp.source()
+    B, T = inp.Jm.shape[0], src.steps
+    C = mats.C
+    m, n = C.shape
+    p = mats.B_all.shape[-1]
+    mats.check_assumption4()
+    plant = PlantStepper(inp.plant)
+
+    x0 = np.broadcast_to(inp.x0, (B, n)).astype(float)
+    state = fullphysics_from_x(x0)
+    # stacked software state [x_r; z]; the observer starts at the true state
+    # software state [x_r; z; q]: reference model, observer, and q = fhat - Gamma Phi e_y
+    w = np.concatenate([x0, x0 - matvec(mats.T2, x0 @ C.T), np.zeros((B, p))], axis=1)
+    ICT2 = np.eye(m) - C @ mats.T2  # e_y = (I - C T2) y - C z
+    GPhiC = np.empty((B, p, n))
+    Mfull = np.zeros((B, 2 * n + p, 2 * n + p))
+    xI = np.zeros((B, mats.H.shape[1]))
+    w_filt = np.zeros((B, m))
+    eyr_prev = gphi_prev = None
+    held = np.zeros(B)
+    was_stuck = np.zeros(B, dtype=bool)
+    alive = np.ones(B, dtype=bool)
+    all_alive = True
+    diverged_at = np.full(B, np.nan)
+    causes = [""] * B
+    on = inp.controller_on.astype(float)
+    use_ideal = inp.derivative == "ideal"
+    use_filtered = inp.derivative == "filtered"
+    any_special = bool(use_ideal.any() or use_filtered.any())
+    R = inp.R
+    R_pos = dt * R[[0, 2]]  # position rows of R d, realised as per-step increments
+    J = np.stack([inp.Jm, inp.Jl], axis=-1)[:, None, :]  # (B, 1, 2)
+    bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
+    eye_p = np.eye(p)
+    mu = np.empty((B, 2))
+    acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt)
+    every = max(1, int(record_every))
+    rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
+
+    # diverging runs produce inf/NaN for one step before they are frozen; that is expected
+    err_state = np.seterr(over="ignore", invalid="ignore")
+    k0 = k1 = 0
+    for k in range(T):
+        if k == k1:  # the next window of the exogenous signals
+            k0, k1 = k, min(k + CHUNK, T)
+            ch = src.chunk(k0, k1)
+            t_grid = np.arange(k0, k1) * dt
+            # the disturbance's torques and position increments, every step of the window
+            qfrc_w = disturbance_qfrc(R, ch.d, J[..., 0], J[..., 1])
+            inc_w = ch.d @ R_pos.T
+        j = k - k0
+        t = t_grid[j]
+        x = state[:, _XI]
+        y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
+        theta_l = y[:, 2]
+        xi = np.sinc(theta_l / np.pi)
+        mu[:, 0] = (np.clip(xi, mats.lo, mats.hi) - mats.lo) / (mats.hi - mats.lo)
+        mu[:, 1] = 1.0 - mu[:, 0]
+        bl = mats.blend(mu)
+
+        xr, z = w[:, :n], w[:, n : 2 * n]
+        xhat = z + matvec(mats.T2, y)
+        ey = y - xhat @ C.T
+        # fault estimate, the exact sum of (7) over the last step (see docs/closed_loop.md)
+        fhat = w[:, 2 * n :] + (matvec(gphi_prev, ey) if gphi_prev is not None else 0.0)
+        eyr = xr @ C.T - y
+        u = ch.u[:, j]
+
+        # x_r' is the first RK4 stage of the reference block
+        c_ref = bl.Bm[:, :, 0] * u[:, None]
+        xr_dot = matvec(bl.A, xr) + c_ref
+        CB = C @ bl.Bm  # (B, m, p)
+        rhs = (xr_dot - matvec(bl.A, xhat) - matvec(bl.Bm, fhat + u[:, None])) @ C.T
+        gain = CB
+        if any_special:
+            a, b_add = ch.actuator.gain[:, j], ch.actuator.add[:, j]
+            ideal = xr_dot - matvec(bl.A, x) - bl.Bm[:, :, 0] * (a * u + b_add)[:, None]
+            ideal -= ch.d[:, j] @ R.T
+            rhs = np.where(use_ideal[:, None], ideal @ C.T, rhs)
+            gain = np.where(use_ideal[:, None, None], CB * a[:, None, None], gain)
+            if eyr_prev is not None:
+                w_filt = (inp.tau[:, None] * w_filt + (eyr - eyr_prev)) / (inp.tau[:, None] + dt)
+            rhs = np.where(use_filtered[:, None], w_filt, rhs)
+            gain = np.where(use_filtered[:, None, None], 0.0, gain)
+        KD = bl.K[:, :, -m:]
+        v = solve_p(eye_p + KD @ gain, matvec(bl.K, np.concatenate([eyr, xI, fhat, rhs], axis=1)))
+        u_f = u + on * v[:, 0]
+
+        stuck_now = ch.actuator.stuck[:, j]
+        if stuck_now.any() or was_stuck.any():
+            onset = stuck_now & ~was_stuck
+            sv = ch.actuator.stuck_value[:, j]
+            held = np.where(onset, np.where(np.isnan(sv), u_f, sv), held)
+            was_stuck = stuck_now
+        u_act = ch.actuator.apply(j, np.where(alive, u_f, 0.0), held)
+
+        if rows is not None and k % every == 0:  # rows is None unless record
+            rows[:, k // every] = np.concatenate(
+                [np.full((B, 1), t), x, xr, xhat,
+                 np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
+                 mu, (np.abs(theta_l) <= np.pi / 2)[:, None]],
+                axis=1,
+            )  # fmt: skip
+        acc.add(t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l)
+
+        # a stopped run's plant gets no input (a fault would keep MuJoCo resetting it)
+        u_plant = u_act if all_alive else np.where(alive, u_act, 0.0)
+        new_state = plant.step(state, u_plant, qfrc_w[:, j])
+        new_state[:, _QPOS] += inc_w[:, j]
+
+        # [x_r; z; q] over the step with y, u, u_f held and fhat = q + Gamma Phi e_y(z):
+        # z' = N z + G u_f + L y + F fhat, q' = sigma Gamma Phi e_y(z)
+        F = bl.Cin[:, n:, -p:]
+        np.matmul(bl.GPhi, C, out=GPhiC)
+        ey_y = matvec(bl.GPhi, matvec(ICT2, y))  # Gamma Phi (I - C T2) y
+        Mfull[:, : 2 * n, : 2 * n] = bl.M
+        Mfull[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
+        Mfull[:, n : 2 * n, 2 * n :] = F
+        Mfull[:, 2 * n :, n : 2 * n] = -mats.sigma[:, None, None] * GPhiC
+        c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_f[:, None], y, ey_y], axis=1))
+        w[:, 2 * n :] = fhat - matvec(bl.GPhi, ey)  # q at the start of the step
+        c = np.concatenate([c_in, mats.sigma[:, None] * ey_y], axis=1)
+        w = rk4_affine(Mfull, c, w, dt)
+        xI = xI + dt * matvec(mats.H, eyr)
+        gphi_prev, eyr_prev = bl.GPhi, eyr
+
+        ok = (np.abs(new_state[:, _XI]) <= bound).all(axis=1) & (np.abs(u_f) <= COMMAND_BOUND)
+        # a non-finite number anywhere else: the actuator's output, the software states
+        # [x_r; z; q] (reference model, observer, fault estimate), the integral and the
+        # derivative filter (one sum each: NaN and inf survive it)
+        finite = np.isfinite(u_act + w.sum(axis=1) + xI.sum(axis=1) + w_filt.sum(axis=1))
+        ok &= finite
+        if plant.unstable is not None:  # MuJoCo warned: it reset (or clipped) the plant
+            ok &= ~plant.unstable
+        bad = ~ok & alive  # NaN fails the comparisons too
+        if bad.any():
+            diverged_at[bad] = t + dt
+            for b in np.flatnonzero(bad):
+                causes[b] = divergence_cause(int(b), plant, new_state, u_f, finite)
+            alive &= ~bad
+            all_alive = False
+            # freeze diverged runs at rest so MuJoCo never sees non-finite numbers
+            new_state[bad] = 0.0
+            for arr in (w, fhat, xI, w_filt):
+                arr[bad] = 0.0
+        state = new_state.copy()
+
+    np.seterr(**err_state)
+    traj = None
+    if rows is not None:
+        for b in np.flatnonzero(~np.isnan(diverged_at)):
+            rows[b, -(-int(round(diverged_at[b] / dt)) // every) :, 1:] = np.nan
+        traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
+    return BatchOutput(acc.results(diverged_at), diverged_at, traj, causes)
+
+
+def divergence_cause(
+    b: int, plant: PlantStepper, state: np.ndarray, u_f: np.ndarray, finite: np.ndarray
+) -> str:
+    """Why run ``b`` of a batch was stopped, in words, from its step's checks.
+
+    In order: a MuJoCo warning (an unstable simulation that MuJoCo reset), a non-finite
+    actuator input or software state, a non-finite plant state, a state beyond its bound,
+    the command ``u_f`` beyond :data:`COMMAND_BOUND`.
+    """
+    if plant.unstable is not None and plant.unstable[b]:
+        return plant.causes.get(b, "MuJoCo reset the simulation")
+    if not finite[b]:
+        return "a non-finite actuator input or controller / observer state"
+    x = state[b, _XI]
+    bounds = (ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND)
+    for name, v, lim in zip(STATE, x, bounds, strict=True):
+        if not np.isfinite(v):
+            return f"non-finite plant state {name}"
+        if abs(v) > lim:
+            return f"plant state {name} = {v:.4g} beyond +-{lim:g}"
+    return f"command u_f = {u_f[b]:.4g} V beyond +-{COMMAND_BOUND:g} V"

@@ -1,0 +1,160 @@
+"""Run metrics, accumulated online over a batch, and pass criteria.
+
+Metric names (all over the evaluation window ``t >= window_start`` unless noted):
+
+* ``track_rms.<y>`` / ``track_max.<y>``: RMS / max |y_r - y| per output (true, noise-free
+  outputs C x against the reference model's C x_r);
+* ``fault_est_rms``: RMS(f - fhat), f the effective additive fault u_act - u_f;
+  ``fault_max``: max |f| over the whole run; ``fault_est_rms_rel`` = their ratio
+  (NaN without a fault);
+* ``state_est_rms.<x>``: RMS(x - xhat) per state;
+* ``effort_rms`` / ``effort_max``: RMS / max |u_act| over the whole run;
+  ``ftc_effort_rms``: RMS(u_f - u), the controller's correction;
+* ``time_out_of_sector``: seconds with |theta_l| > pi/2 (the T-S model not exact);
+* ``track_growth.<y>``: RMS tracking error over the last fifth of the window divided by
+  that over the first fifth; ``track_growth_rate.<y>`` = ln(growth) / (time between the
+  two fifths' centres) [1/s], an estimate of a slow unstable mode's rate (drift);
+* ``diverged`` (0/1) and ``diverged_at`` [s] (NaN when the run completed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ftc.sim.trajectory import STATE
+from ftc.spec.scenario import Criterion
+
+
+class MetricAccumulator:
+    """Online sums for the metrics of a batch of runs (a few array ops per step).
+
+    Windowed errors are stacked as ``[y_r - y (m), f - fhat, x - xhat (n)]`` and
+    whole-run signals as ``[u_act, u_f - u, f]``, so each step costs two squared sums
+    and two running maxima.
+    """
+
+    def __init__(
+        self,
+        B: int,
+        C: np.ndarray,
+        window_start: np.ndarray,
+        dt: float,
+        t_end: float | None = None,
+    ) -> None:
+        self.C = C
+        self.names = [STATE[int(np.argmax(row))] for row in C]
+        self.ws = np.asarray(window_start, dtype=float)
+        self.dt = dt
+        m, n = C.shape
+        self.m, self.n = m, n
+        self.count = np.zeros(B)
+        self.win_sq = np.zeros((B, m + 1 + n))
+        self.win_max = np.zeros((B, m + 1 + n))
+        self.run_sq = np.zeros((B, 3))
+        self.run_max = np.zeros((B, 3))
+        self.total = np.zeros(B)
+        self.out_steps = np.zeros(B)
+        # growth windows: the first and the last fifth of [window_start, t_end)
+        span = ((self.ws + 1.0 if t_end is None else t_end) - self.ws) / 5.0
+        end = self.ws + 5.0 * span
+        self.first_end = self.ws + span
+        self.last_start = end - span
+        self.growth_span = end - span / 2 - (self.ws + span / 2)
+        self.first_sq = np.zeros((B, m))
+        self.last_sq = np.zeros((B, m))
+
+    def add(self, t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l) -> None:
+        """Accumulate one step (arrays with a leading batch axis)."""
+        live = alive.astype(float)
+        win = live * (t >= self.ws)
+        f = u_act - u_f
+        e = np.concatenate([(xr - x) @ self.C.T, (f - fhat[:, 0])[:, None], x - xhat], axis=1)
+        e *= win[:, None]
+        self.count += win
+        self.win_sq += e * e
+        np.maximum(self.win_max, np.abs(e), out=self.win_max)
+        r = np.stack([u_act, u_f - u, f], axis=1) * live[:, None]
+        self.total += live
+        self.run_sq += r * r
+        np.maximum(self.run_max, np.abs(r), out=self.run_max)
+        self.out_steps += live * (np.abs(theta_l) > np.pi / 2)
+        track_sq = e[:, : self.m] ** 2
+        self.first_sq += (t < self.first_end)[:, None] * track_sq
+        self.last_sq += (t >= self.last_start)[:, None] * track_sq
+
+    def results(self, diverged_at: np.ndarray) -> list[dict[str, float]]:
+        """Plain per-run metric dictionaries; NaN metrics for diverged runs."""
+        m = self.m
+        out = []
+        for b in range(self.count.shape[0]):
+            win_rms = np.sqrt(self.win_sq[b] / max(self.count[b], 1.0))
+            run_rms = np.sqrt(self.run_sq[b] / max(self.total[b], 1.0))
+            r: dict[str, float] = {}
+            for j, name in enumerate(self.names):
+                r[f"track_rms.{name}"] = float(win_rms[j])
+                r[f"track_max.{name}"] = float(self.win_max[b, j])
+                first, last = self.first_sq[b, j], self.last_sq[b, j]
+                growth = math.sqrt(last / first) if first > 0 else math.nan
+                r[f"track_growth.{name}"] = growth
+                r[f"track_growth_rate.{name}"] = (
+                    math.log(growth) / self.growth_span[b] if growth > 0 else math.nan
+                )
+            r["fault_est_rms"] = float(win_rms[m])
+            r["fault_max"] = float(self.run_max[b, 2])
+            r["fault_est_rms_rel"] = (
+                r["fault_est_rms"] / r["fault_max"] if r["fault_max"] > 0 else math.nan
+            )
+            for j, name in enumerate(STATE):
+                r[f"state_est_rms.{name}"] = float(win_rms[m + 1 + j])
+            r["effort_rms"] = float(run_rms[0])
+            r["effort_max"] = float(self.run_max[b, 0])
+            r["ftc_effort_rms"] = float(run_rms[1])
+            r["time_out_of_sector"] = float(self.out_steps[b] * self.dt)
+            dead = not math.isnan(diverged_at[b])
+            if dead:
+                r = {k: math.nan for k in r}
+            r["diverged"] = float(dead)
+            r["diverged_at"] = float(diverged_at[b])
+            out.append(r)
+        return out
+
+
+def evaluate_criteria(
+    criteria: tuple[Criterion, ...], metrics: dict[str, float], others: dict[str, dict]
+) -> list[dict]:
+    """Evaluate criteria against one run's metrics (``others``: name -> metrics of the
+    other runs, for relative criteria). Returns plain dicts with threshold, value, verdict.
+
+    A missing metric or reference run, or a NaN value, fails the criterion.
+    """
+    out = []
+    for c in criteria:
+        value = metrics.get(c.metric, math.nan)
+        if c.relative_to is None:
+            if c.threshold is None:
+                raise ValueError(f"criterion on {c.metric}: no threshold and no relative_to")
+            thr = c.threshold
+            desc = f"{c.metric} {'<=' if c.op == 'max' else '>='} {thr:g}"
+        else:
+            ref = others.get(c.relative_to, {}).get(c.metric, math.nan)
+            thr = c.factor * ref
+            desc = (
+                f"{c.metric} {'<=' if c.op == 'max' else '>='} {c.factor:g} x "
+                f"{c.metric}[{c.relative_to}]"
+            )
+        ok = not (math.isnan(value) or math.isnan(thr)) and (
+            value <= thr if c.op == "max" else value >= thr
+        )
+        out.append(
+            {
+                "metric": c.metric,
+                "criterion": desc,
+                "threshold": thr,
+                "value": value,
+                "passed": bool(ok),
+                "note": c.note,
+            }
+        )
+    return out

@@ -1,0 +1,230 @@
+"""How large a run is before it starts: steps, memory and time estimates, and the limits.
+
+``ftc validate`` keeps every scenario's trajectory (``B x T / record_every`` rows of
+:data:`ftc.sim.trajectory.COLUMNS`, float64) until its tables, recordings and figures are
+written; a campaign steps batches of ``batch_size`` runs on the workers without keeping
+trajectories (its signals come in windows of :data:`ftc.sim.engine.CHUNK` steps) and re-runs
+a few recorded cases at the end. :func:`estimate_suite` and :func:`estimate_campaign` turn
+that into an estimate of peak memory and wall time, from the per-row and per-step costs
+below (measured on the shipped scenarios: 2-core Xeon VM, numpy 2.4, mujoco 4.0); they are
+estimates, good to a factor of about two.
+
+Refused before any work (one-line :class:`ftc.FTCError`, the estimate in the message):
+
+* a run of more than :data:`MAX_STEPS` steps, or whose ``duration / dt`` is not finite;
+* a campaign of more than :data:`MAX_RUNS` runs;
+* an estimated peak memory above :data:`MEMORY_FRACTION` of the machine's memory (the
+  physical memory, or the cgroup limit when lower).
+
+A legal run estimated above :data:`NOTE_BYTES` or :data:`NOTE_SECONDS` is announced by a
+one-line note on stderr (:func:`notify`), as are the warnings found while checking input.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from ftc import FTCError
+
+if TYPE_CHECKING:
+    from ftc.spec.campaign import Campaign
+    from ftc.spec.scenario import Scenario
+
+#: Most engine steps of one run (about 1.5 days of wall time at ~130 us per step).
+MAX_STEPS = 10**9
+#: Most runs of one campaign (every sample is drawn once while the file is checked).
+MAX_RUNS = 1_000_000
+#: Share of the machine's memory a run may be estimated to use.
+MEMORY_FRACTION = 0.5
+#: A run estimated above either is announced by a note.
+NOTE_BYTES = 2**30
+NOTE_SECONDS = 60.0
+
+#: Memory of a process that has loaded ftc, numpy, MuJoCo, cvxpy and rerun.
+BASE_BYTES = 256 * 2**20
+#: Per recorded row kept until the outputs are written: the trajectory (23 float64
+#: columns) and the model-mismatch series.
+HELD_BYTES_PER_ROW = 832
+#: Per row of the run whose table (Parquet) and recording (Rerun) are being written.
+WRITE_BYTES_PER_ROW = 1024
+#: Per run in a batch, without trajectory: signal windows, MuJoCo data, engine state.
+BATCH_BYTES_PER_RUN = 256 * 2**10
+#: A campaign worker process at rest, and the client's columns per run of the summary.
+WORKER_BYTES = 96 * 2**20
+SUMMARY_BYTES_PER_RUN = 512
+#: Wall time of one engine step of a batch of B runs: STEP_SECONDS + B * STEP_SECONDS_PER_RUN.
+STEP_SECONDS = 1.3e-4
+STEP_SECONDS_PER_RUN = 8e-6
+#: Per recorded row: model-mismatch statistics, the table and the recording.
+ROW_SECONDS = 2e-5
+#: Campaigns re-run their recorded cases this many at a time (ftc.campaign.summary).
+RECORD_GROUP = 8
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Estimated peak memory [bytes] and wall time [s] of some runs."""
+
+    runs: int
+    steps: int
+    memory: float
+    seconds: float
+
+    def describe(self) -> str:
+        """``"2 runs of 3600000 steps: about 310 MiB of memory and 9 min"``."""
+        runs = f"{self.runs} run{'s' if self.runs != 1 else ''}"
+        return (
+            f"{runs} of up to {self.steps} steps: about {fmt_bytes(self.memory)} of memory "
+            f"and {fmt_seconds(self.seconds)}"
+        )
+
+
+def fmt_bytes(n: float) -> str:
+    """``1.5 GiB``, ``171 GiB``, ``335 TiB``."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if n < 1024 or unit == "EiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    raise AssertionError("unreachable")
+
+
+def fmt_seconds(s: float) -> str:
+    """``40 s``, ``9 min``, ``3.2 h``, ``12 days``, ``3e+04 years``."""
+    for unit, size in (("years", 365.25 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
+        if s >= 2 * size:
+            return f"{s / size:.3g} {unit}"
+    return f"{s:.2g} s"
+
+
+def memory_limit() -> float:
+    """:data:`MEMORY_FRACTION` of the physical memory (or of the cgroup limit, if lower)."""
+    return MEMORY_FRACTION * machine_memory()
+
+
+def machine_memory() -> float:
+    """Physical memory [bytes], or the cgroup v2 limit when lower (8 GiB if unknown)."""
+    try:
+        total = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        total = 8.0 * 2**30
+    try:
+        with open("/sys/fs/cgroup/memory.max") as fh:
+            raw = fh.read().strip()
+        if raw.isdigit():
+            total = min(total, float(raw))
+    except OSError:
+        pass
+    return total
+
+
+def run_time(steps: int, batch: int) -> float:
+    """Wall time [s] of ``steps`` engine steps of a batch of ``batch`` runs."""
+    return steps * (STEP_SECONDS + batch * STEP_SECONDS_PER_RUN)
+
+
+def recorded_rows(steps: int, record_every: int) -> int:
+    """Rows a recorded run keeps: every ``record_every``-th of ``steps``."""
+    return -(-steps // max(1, record_every))
+
+
+def steps_of(duration: float, dt: float, record_every: int = 1) -> int:
+    """The number of steps of a run, refused when not finite or above :data:`MAX_STEPS`
+    (the message gives the estimate of the run, recorded, as ``ftc validate`` runs it)."""
+    n = duration / dt
+    if not math.isfinite(n) or n >= 2**62:
+        raise FTCError(f"duration={duration!r} / dt={dt!r} is not a usable number of steps")
+    steps = max(1, int(round(n)))
+    if steps > MAX_STEPS:
+        rows = recorded_rows(steps, record_every)
+        est = Estimate(1, steps, _suite_memory([rows], 1), _suite_time([(steps, 1)], [rows]))
+        raise FTCError(
+            f"duration={duration!r} / dt={dt!r} gives {steps:.3g} steps, more than the "
+            f"{MAX_STEPS:.0e} a run may have ({est.describe()})"
+        )
+    return steps
+
+
+def _suite_memory(rows: list[int], batch: int) -> float:
+    if not rows:
+        return float(BASE_BYTES)
+    return float(
+        BASE_BYTES
+        + sum(rows) * HELD_BYTES_PER_ROW
+        + max(rows) * WRITE_BYTES_PER_ROW
+        + batch * BATCH_BYTES_PER_RUN
+    )
+
+
+def _suite_time(groups: list[tuple[int, int]], rows: list[int]) -> float:
+    return sum(run_time(t, b) for t, b in groups) + sum(rows) * ROW_SECONDS
+
+
+def estimate_suite(scenarios: Iterable[Scenario]) -> Estimate:
+    """Estimate of ``ftc validate`` on ``scenarios``, recordings and figures included.
+
+    Scenarios sharing ``(dt, steps, outputs, record_every)`` run as one batch
+    (:func:`ftc.suite.batch.run_scenarios`); every trajectory is kept until the outputs are
+    written. The design of ``"design"`` gains (a few seconds) is not counted.
+    """
+    groups: dict[tuple[float, int, str, int], int] = {}
+    rows: list[int] = []
+    for s in scenarios:
+        key = (s.dt, s.steps, s.outputs, s.record_every)
+        groups[key] = groups.get(key, 0) + 1
+        rows.append(recorded_rows(s.steps, s.record_every))
+    batch = max(groups.values(), default=0)
+    steps = max((k[1] for k in groups), default=0)
+    times = [(k[1], b) for k, b in groups.items()]
+    return Estimate(len(rows), steps, _suite_memory(rows, batch), _suite_time(times, rows))
+
+
+def estimate_campaign(camp: Campaign, workers: int | None = None) -> Estimate:
+    """Estimate of ``ftc campaign`` on ``workers`` local processes (default: one per core),
+    the re-run recorded cases included."""
+    units, steps = camp.n_units, camp.base.steps
+    batch = max(1, min(camp.batch_size, units))
+    n_batches = -(-units // batch)
+    w = max(1, min(workers or os.cpu_count() or 1, n_batches))
+    gsets = len(camp.gains)
+    recorded = min(
+        units, gsets * min(camp.record.worst, camp.n_samples) + gsets * len(camp.record.samples)
+    )
+    rows = recorded_rows(steps, camp.base.record_every)
+    group = min(RECORD_GROUP, recorded)
+    workers_bytes = w * (WORKER_BYTES + batch * BATCH_BYTES_PER_RUN)
+    memory = float(BASE_BYTES + units * SUMMARY_BYTES_PER_RUN + workers_bytes)
+    seconds = -(-n_batches // w) * run_time(steps, batch)
+    if recorded:  # re-run RECORD_GROUP at a time in the client, trajectories kept
+        memory = max(memory, _suite_memory([rows] * group, group))
+        seconds += -(-recorded // RECORD_GROUP) * run_time(steps, group)
+        seconds += recorded * rows * ROW_SECONDS
+    return Estimate(units, steps, memory, seconds)
+
+
+def check(est: Estimate, what: str) -> str | None:
+    """Refuse ``est`` above the memory limit; a note (or None) for a large legal run."""
+    limit = memory_limit()
+    if est.memory > limit:
+        raise FTCError(
+            f"{what}: {est.describe()} (estimated), more than the limit of "
+            f"{fmt_bytes(limit)} ({MEMORY_FRACTION:.0%} of this machine's "
+            f"{fmt_bytes(machine_memory())}); shorten the runs, raise dt or record_every, "
+            "or run fewer at once"
+        )
+    if est.memory > NOTE_BYTES or est.seconds > NOTE_SECONDS:
+        return f"note: {what}: {est.describe()} (estimated)"
+    return None
+
+
+def notify(lines: Iterable[str | None]) -> None:
+    """Print notes and warnings (``"note: ..."``, ``"warning: ..."``), one line each, on the
+    user's stderr (:func:`ftc.console.say`): ``ftc: note: ...``."""
+    from ftc.console import say
+
+    for line in lines:
+        if line:
+            say(f"ftc: {' '.join(line.split())}")

@@ -1,0 +1,213 @@
+"""From scenarios to engine inputs and back: resolve gains, build plants and signals, run.
+
+Scenarios that share an output matrix run together as one batch of :func:`run_batch`.
+Gains ``"design"`` are designed once per distinct (design parameters, outputs) pair by
+:func:`ftc.synthesis.design.design_gains`; ``"paper"`` are the printed gains, which run
+with the printed model they were designed on (``printed_ts_model``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ftc import FTCError
+from ftc.control.gains import Gains, load_gains, paper_gains
+from ftc.control.laws import LoopMatrices
+from ftc.model.plant import BatchPlant, PlantSettings, load_model
+from ftc.model.ts import TSModel, build_ts_model, output_matrix, printed_ts_model
+from ftc.sim.actuator import fault_arrays
+from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
+from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
+from ftc.spec.scenario import Scenario
+
+
+@dataclass
+class RunResult:
+    """One scenario's outcome: metrics, divergence time, trajectory columns (T,) or None."""
+
+    scenario: Scenario
+    gains: Gains
+    design_model: TSModel
+    metrics: dict[str, float]
+    diverged_at: float
+    trajectory: dict[str, np.ndarray] | None
+    #: Why the run was stopped ("" when it completed; :func:`ftc.sim.engine.divergence_cause`).
+    diverged_cause: str = ""
+
+    def recorded_trajectory(self) -> dict[str, np.ndarray]:
+        """The trajectory columns, which only runs made with ``record=True`` have.
+
+        Raises
+        ------
+        RuntimeError
+            When the run was made without ``record=True``.
+        """
+        if self.trajectory is None:
+            raise RuntimeError(f"{self.scenario.name}: run without record=True, no trajectory")
+        return self.trajectory
+
+
+_DESIGN_CACHE: dict[tuple, Gains] = {}
+
+
+def resolve_gains(s: Scenario) -> Gains:
+    """The gains a scenario asks for, checked against its output matrix."""
+    spec = s.controller.gains
+    if spec == "paper":
+        g = paper_gains()
+    elif spec == "design":
+        key = (s.design_params, s.outputs)
+        if key not in _DESIGN_CACHE:
+            from ftc.synthesis.design import design_gains
+
+            _DESIGN_CACHE[key] = design_gains(
+                build_ts_model(s.design_params, s.outputs), params=s.design_params
+            )
+        g = _DESIGN_CACHE[key]
+    else:
+        try:
+            g = load_gains(spec)
+        except FTCError as exc:  # the message names the gains file; say which scenario
+            raise FTCError(f"{s.source}: controller.gains: {exc}") from None
+    C = output_matrix(s.outputs)
+    if g.C.shape != C.shape or not np.array_equal(g.C, C):
+        raise FTCError(
+            f"{s.source}: controller.gains {spec!r} were made for C of shape {g.C.shape} "
+            f"but the scenario has outputs={s.outputs!r} (C of shape {C.shape})"
+        )
+    ts = design_model(s, g)
+    have = (g.N.shape[0], g.N.shape[1], g.G.shape[2])
+    want = (ts.A.shape[0], ts.A.shape[1], ts.B.shape[2])
+    if have != want:
+        raise FTCError(
+            f"{s.source}: controller.gains {spec!r} have {have[0]} vertices, {have[1]} states "
+            f"and {have[2]} input(s); the T-S model has {want[0]}, {want[1]} and {want[2]}"
+        )
+    return g
+
+
+def design_model(s: Scenario, g: Gains) -> TSModel:
+    """The T-S model the controller and observer run on: the one the gains were made for."""
+    if g.settings.get("model") == "printed":
+        return printed_ts_model(s.outputs)
+    return build_ts_model(s.design_params, s.outputs)
+
+
+class ScenarioSignals(SignalSource):
+    """The scenarios' u(t), d(t), measurement noise and actuator model, window by window.
+
+    Each window equals the same steps of the whole-run signals bit for bit (the random
+    signals are drawn in order from each scenario's generators, :func:`ftc.sim.signals.streams`),
+    so memory stays at B x window whatever the run's length.
+    """
+
+    def __init__(self, scenarios: list[Scenario], T: int, dt: float, q: int, m: int) -> None:
+        self.steps, self.dt, self.m, self.q = T, dt, m, q
+        self.scenarios = scenarios
+        self.inputs = [s.input for s in scenarios]
+        self.faults = [list(s.faults) for s in scenarios]
+        self.limits = np.array([s.voltage_limit for s in scenarios])
+        self._start()
+        self.any_noise = not all(n.zero for n in self.noise)
+
+    def _start(self) -> None:
+        """Fresh generators: the signals from step 0 (a run may be repeated)."""
+        self.dist, self.noise = [], []
+        for s in self.scenarios:
+            d_rng, n_rng = streams(s.seed)
+            self.dist.append(DisturbanceStream(s.disturbance, self.dt, self.steps, d_rng, self.q))
+            self.noise.append(NoiseStream(np.asarray(s.noise_std), n_rng))
+
+    def chunk(self, k0: int, k1: int) -> SignalChunk:
+        if k0 == 0 and self.dist and self.dist[0].position != 0:
+            self._start()
+        t = np.arange(k0, k1) * self.dt
+        u = np.stack([i.evaluate(t) for i in self.inputs])
+        d = np.stack([ds.window(k0, k1) for ds in self.dist])
+        noise = None
+        if self.any_noise:
+            wins = [ns.window(k0, k1) for ns in self.noise]
+            noise = np.stack([np.zeros((k1 - k0, self.m)) if w is None else w for w in wins])
+        return SignalChunk(u, d, noise, fault_arrays(self.faults, t, self.limits))
+
+
+def prepare(
+    scenarios: list[Scenario], gains: list[Gains] | None = None
+) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
+    """Build the batch inputs of scenarios sharing dt, duration and outputs.
+
+    ``gains`` (one per scenario) skips :func:`resolve_gains`: campaigns resolve every gains
+    set once, in the client, and ship them with the batch, so that a worker process (or a
+    Dask worker on another machine) never designs or reads gains files itself.
+    """
+    s0 = scenarios[0]
+    for s in scenarios:
+        if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
+            raise FTCError("a batch must share dt, duration and outputs")
+    if gains is None:
+        gains = [resolve_gains(s) for s in scenarios]
+    elif len(gains) != len(scenarios):
+        raise FTCError(f"{len(gains)} gains for {len(scenarios)} scenarios")
+    models = [design_model(s, g) for s, g in zip(scenarios, gains, strict=True)]
+    mats = LoopMatrices.stack(models, gains, [s.controller.observer for s in scenarios])
+    T = s0.steps
+    q = models[0].R.shape[-1]
+    plant_models = [load_model(s.params, PlantSettings(s.integrator, s.dt)) for s in scenarios]
+    inp = BatchInputs(
+        plant=BatchPlant(plant_models),
+        mats=mats,
+        R=models[0].R[0],
+        Jm=np.array([s.params.Jm for s in scenarios]),
+        Jl=np.array([s.params.Jl for s in scenarios]),
+        u=None,
+        d=None,
+        noise=None,
+        actuator=None,
+        signals=ScenarioSignals(scenarios, T, s0.dt, q, mats.C.shape[0]),
+        controller_on=np.array([s.controller.enabled for s in scenarios]),
+        derivative=np.array([s.controller.derivative for s in scenarios]),
+        tau=np.array([s.controller.derivative_tau for s in scenarios]),
+        dt=s0.dt,
+        window_start=np.array([s.window_start for s in scenarios]),
+    )
+    return inp, gains, models
+
+
+def run_scenarios(scenarios: list[Scenario], record: bool = True) -> list[RunResult]:
+    """Run scenarios, batching those that can share a batch; results in input order."""
+    groups: dict[tuple, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        groups.setdefault((s.dt, s.steps, s.outputs, s.record_every), []).append(i)
+    results: list[RunResult | None] = [None] * len(scenarios)
+    for idx in groups.values():
+        batch = [scenarios[i] for i in idx]
+        inp, gains, models = prepare(batch)
+        out = run_batch(inp, record=record, record_every=batch[0].record_every)
+        for b, i in enumerate(idx):
+            traj = None
+            if out.trajectory is not None:
+                traj = {k: v[b] for k, v in out.trajectory.items()}
+            results[i] = RunResult(
+                scenario=scenarios[i],
+                gains=gains[b],
+                design_model=models[b],
+                metrics=out.metrics[b],
+                diverged_at=float(out.diverged_at[b]),
+                trajectory=traj,
+                diverged_cause=out.diverged_cause[b] if out.diverged_cause else "",
+            )
+    return [r for r in results if r is not None]
+
+
+def fault_events(s: Scenario) -> list[tuple[float, str, str]]:
+    """Fault onset and end times of a scenario as (t, level, text) events."""
+    ev = []
+    for f in s.faults:
+        a, b = f.window
+        ev.append((a, "WARN", f"fault onset: {f.type}"))
+        if math.isfinite(b) and b < s.duration:
+            ev.append((b, "INFO", f"fault end: {f.type}"))
+    return sorted(ev)

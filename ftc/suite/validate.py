@@ -1,0 +1,235 @@
+"""``ftc validate``: load scenarios, run them on the MuJoCo plant, judge and write results.
+
+The steps are plain functions so that campaigns and tests reuse them:
+:func:`collect_scenarios` (all input checked before any work), :func:`run_suite`
+(simulate, then add model-mismatch statistics), :func:`judge` (criteria), and
+:func:`write_outputs` (tables, recordings, report.json, JUnit XML, figures).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftc import FTCError
+from ftc.files.names import printable
+from ftc.files.reading import path_kind
+from ftc.io.recording import sector_events
+from ftc.model.params import Params
+from ftc.model.plant import PlantSettings, load_model
+from ftc.model.ts import TSModel
+from ftc.provenance import stamp, viewer_requirement
+from ftc.resources import VALIDATION_DIR, shipped
+from ftc.sim.metrics import evaluate_criteria
+from ftc.sim.mismatch import mismatch_stats
+from ftc.sim.runsize import check, estimate_suite, notify
+from ftc.spec.scenario import Scenario, load_scenario
+from ftc.suite.batch import RunResult, fault_events, resolve_gains, run_scenarios
+
+DEFAULT_SUITE = VALIDATION_DIR / "paper"
+
+
+def collect_scenarios(paths: list[str]) -> list[Scenario]:
+    """Scenario files from paths (files, or directories of ``*.toml``), fully validated.
+
+    A path that does not exist but names a shipped suite or scenario (``paper``,
+    ``validation/soak``, ``soak/soak_design``) is read from the installed package
+    (:func:`ftc.resources.shipped`), so the shipped suites run from any directory.
+
+    Checked before any simulation, each error one line naming the file and the key: every
+    file (:func:`ftc.spec.scenario.load_scenario`), the names (unique) and the scenarios that
+    relative criteria refer to, the size of the whole run (refused above the memory limit,
+    :func:`ftc.sim.runsize.check`), every plant (compiled by MuJoCo) and the gains (designed or
+    read). The warnings, and a note when the run is large, are printed once all passed.
+    """
+    files: list[Path] = []
+    for raw in paths or [str(DEFAULT_SUITE)]:
+        if not raw:
+            raise FTCError("an empty scenario path: give a scenario file or a directory")
+        p = Path(raw)
+        kind = path_kind(p)
+        if kind == "missing":
+            p = shipped(raw) or p
+            kind = path_kind(p)
+        if kind == "dir":
+            found = sorted(p.glob("*.toml"))
+            if not found:
+                raise FTCError(f"no scenario files (*.toml) in {printable(p)}")
+            files.extend(found)
+        elif kind == "missing":
+            raise FTCError(f"scenario file not found: {printable(p)}")
+        else:
+            files.append(p)  # a device or FIFO is refused by the reader
+    notes: list[str] = []
+    scenarios = [load_scenario(f, notes) for f in files]
+    by_name: dict[str, Scenario] = {}
+    for s in scenarios:
+        if s.name in by_name:
+            raise FTCError(
+                f"two scenarios are named {s.name!r} ({printable(by_name[s.name].source)} and "
+                f"{printable(s.source)})"
+            )
+        by_name[s.name] = s
+    for s in scenarios:
+        for i, c in enumerate(s.criteria):
+            if c.relative_to is not None and c.relative_to not in by_name:
+                raise FTCError(
+                    f"{printable(s.source)}: criteria[{i}].relative_to={c.relative_to!r} (on "
+                    f"{c.metric}) is not among the scenarios being run"
+                )
+    big = max(scenarios, key=lambda s: s.steps // s.record_every)
+    what = printable(big.source)
+    if len(scenarios) > 1:
+        what = f"{len(scenarios)} scenarios (the largest: {what})"
+    size = check(estimate_suite(scenarios), what)
+    for s in scenarios:
+        try:
+            load_model(s.params, PlantSettings(s.integrator, s.dt))
+        except FTCError as exc:
+            raise FTCError(f"{printable(s.source)}: plant: {exc}") from None
+    for s in scenarios:
+        resolve_gains(s)  # designs and gains files checked before any simulation starts
+    notify([*notes, size])
+    return scenarios
+
+
+def recording_meta(r: RunResult, summary: dict[str, Any]) -> dict[str, Any]:
+    """Metadata for :func:`ftc.io.recording.write_recording` of one run."""
+    s = r.scenario
+    ref = design_reference(r)
+    return {
+        "scenario": s.name,
+        "dt": s.dt * s.record_every,
+        "params": s.params,
+        "design_params": ref if isinstance(ref, Params) else None,
+        "R": r.design_model.R[0],
+        "events": events_of(r),
+        "derive_sector_events": False,
+        "summary": summary,
+        "info": {
+            "description": s.description,
+            "gains": r.gains.name,
+            "observer": s.controller.observer,
+            "controller": "on" if s.controller.enabled else "off",
+            "derivative": s.controller.derivative,
+            "seed": s.seed,
+        },
+    }
+
+
+def judge(results: list[RunResult]) -> list[dict[str, Any]]:
+    """Per-run report entries with every criterion's threshold, value and verdict."""
+    by_name = {r.scenario.name: r.metrics for r in results}
+    runs = []
+    for r in results:
+        s = r.scenario
+        crit = evaluate_criteria(s.criteria, r.metrics, by_name)
+        diverged = not math.isnan(r.diverged_at)
+        runs.append(
+            {
+                "name": s.name,
+                "description": s.description,
+                "source": s.source,
+                "settings": {
+                    "duration": s.duration,
+                    "dt": s.dt,
+                    "seed": s.seed,
+                    "integrator": s.integrator,
+                    "outputs": s.outputs,
+                    "controller": vars(s.controller),
+                    "plant": s.params.to_dict(),
+                    "design_params": s.design_params.to_dict(),
+                    "window_start": s.window_start,
+                },
+                "gains": {"name": r.gains.name, "provenance": r.gains.provenance},
+                "metrics": r.metrics,
+                "criteria": crit,
+                "diverged": diverged,
+                "diverged_at": r.diverged_at,
+                "diverged_cause": r.diverged_cause or None,
+                "events": [list(e) for e in events_of(r)],
+                "passed": (not diverged) and all(c["passed"] for c in crit),
+            }
+        )
+    return runs
+
+
+def events_of(r: RunResult) -> list[tuple[float, str, str]]:
+    """Fault onset/end, divergence and sector crossings of a run, time-ordered."""
+    ev = list(fault_events(r.scenario))
+    if not math.isnan(r.diverged_at):
+        why = f" ({r.diverged_cause})" if r.diverged_cause else ""
+        ev.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
+    if r.trajectory is not None:
+        ev.extend(sector_events(r.trajectory))
+    return sorted(ev)
+
+
+def report_header(started: float) -> dict[str, Any]:
+    """Provenance of a report (:func:`ftc.provenance.stamp`), its wall time and viewer."""
+    return {
+        **stamp(),
+        "wall_time_s": round(time.perf_counter() - started, 3),
+        "viewer": viewer_requirement(),
+    }
+
+
+def run_suite(scenarios: list[Scenario]) -> tuple[list[RunResult], list[dict], list[dict]]:
+    """Simulate every scenario (recording trajectories) and add model-mismatch statistics.
+
+    Returns the results (their metrics extended with ``mismatch.*``), and per run the
+    mismatch series (for the recording) and summary (for report.json).
+    """
+    results = run_scenarios(scenarios, record=True)
+    series, summaries = [], []
+    for r in results:
+        ser, summ = run_mismatch(r)
+        r.metrics.update(flatten_mismatch(summ))
+        series.append(ser)
+        summaries.append(summ)
+    return results, series, summaries
+
+
+def design_reference(r: RunResult) -> Params | TSModel | None:
+    """The model the controller was built on, when it differs from the plant's."""
+    if r.gains.settings.get("model") == "printed":
+        return r.design_model
+    s = r.scenario
+    return s.design_params if s.design_params != s.params else None
+
+
+def run_mismatch(r: RunResult) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Model-mismatch series and summary of one run (see :mod:`ftc.sim.mismatch`)."""
+    s = r.scenario
+    if s.record_every > 1:  # the shadow model needs every step's input
+        return {}, {"skipped": f"trajectory decimated (record_every = {s.record_every})"}
+    series, summary = mismatch_stats(
+        r.recorded_trajectory(),
+        s.params,
+        s.dt,
+        r.design_model.R[0],
+        design_params=design_reference(r),
+    )
+    if not isinstance(summary, dict):  # one run's (T,) columns give one summary
+        raise TypeError(f"{s.name}: mismatch_stats gave a batch summary for one run")
+    return series, summary
+
+
+def flatten_mismatch(summary: dict[str, Any]) -> dict[str, float]:
+    """Metrics ``mismatch.[design.]{shadow,residual}_{rms,max}.<state>`` from a summary."""
+    out: dict[str, float] = {}
+    for prefix, block in (
+        ("mismatch.", summary.get("model")),
+        ("mismatch.design.", summary.get("design")),
+    ):
+        if not block:
+            continue
+        for kind in ("shadow", "residual"):
+            for stat in ("rms", "max"):
+                for state, v in (block.get(kind, {}).get(stat) or {}).items():
+                    out[f"{prefix}{kind}_{stat}.{state}"] = math.nan if v is None else float(v)
+    return out
