@@ -1,4 +1,4 @@
-"""Benchmark: robustness campaigns (issue 6), three ratios measured in one run on this machine.
+"""Benchmark: robustness campaigns, three quantities measured in one run on this machine.
 
 (a) Throughput. A campaign with every feature of the closed loop on (reference model,
     observer, PID-FTTC with the D term, the paper's fault, Gaussian disturbance,
@@ -20,7 +20,7 @@
     campaign of N runs and one of 4N runs (10 s each, batches of 32), each in a fresh
     process. Flat means the 4N numbers equal the N numbers up to noise.
 
-Run: ``/work/venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20] [--repeat-a 2]
+Run: ``.venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20] [--repeat-a 2]
 [--skip-b] [--memory-n 128]``.
 """
 

@@ -6,12 +6,12 @@ a +10 % link-mass design model, so every mismatch entity is present) and it is r
 with :func:`ftc.io.recording.write_recording`. The recording's wall time (best of ``--repeat``)
 is compared with
 
-* the reference of issue 5: stepping the MuJoCo plant 60,000 times in a plain Python loop
+* stepping the MuJoCo plant 60,000 times in a plain Python loop
   (``data.ctrl[0] = u; mujoco.mj_step``), a lower bound on any run's wall time;
 * with ``--engine``, a real closed-loop run of the simulation engine (``ftc.suite.batch``) on a
   60 s paper scenario, when that module is available.
 
-Run: ``/work/venv/bin/python bench/bench_record.py [--steps N] [--repeat R] [--engine]``.
+Run: ``.venv/bin/python bench/bench_record.py [--steps N] [--repeat R] [--engine]``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Benchmark: wall time of the default suite (`ftc validate`, 5 runs x 60 s at 1 ms).
 
-Target (issue 4): under 30 s on this machine. Prints the wall time of each phase measured
+Target: under 30 s on this machine. Prints the wall time of each phase measured
 in one run, and the engine's cost per scenario-step beside MuJoCo's own ``mj_step`` loop,
 as a ratio (the machines are shared and noisy: compare ratios, not seconds).
 

@@ -1,4 +1,4 @@
-"""Hostile input (issue 10, items 1, 4, 5): every input class fuzzed through the real CLI.
+"""Hostile input: every input class fuzzed through the real CLI.
 
 Every case is a mutation of a valid file: the shipped scenarios (``validation/paper``) and
 campaign (``validation/campaigns/smoke.toml``), a parameters file of Table 1, the printed

@@ -1,5 +1,5 @@
 """Network endpoints fail fast, a killed campaign leaves no process behind, and output
-directories are never silently mixed (issue 10, items 6-8).
+directories are never silently mixed.
 
 Real processes throughout: the CLI as a subprocess, tiny socket servers on 127.0.0.1 that
 are not Dask, a real Dask ``LocalCluster``, real MuJoCo runs.

@@ -1,7 +1,7 @@
 """The main job, end to end: ``ftc validate`` on the paper suite (section 4.2).
 
-The acceptance numbers of issue 4 are measured by the suite itself (report.json); runs (d)
-and (e) are also checked against the independent numbers of paper-errata.md (printed gains,
+The acceptance criteria of the scenario files are checked by the suite itself (report.json);
+runs (d) and (e) are also checked against the independent numbers of paper-errata.md (printed gains,
 Euler at 1 ms, ideal derivatives): RMS(f - fhat) over t > 10 s = 4.5e-3 with the printed
 observer and 4.1e-4 with the corrected one.
 """
