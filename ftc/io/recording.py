@@ -29,9 +29,9 @@ Entity paths (stable; see ``docs/recording.md`` for units and meaning)::
 
 An entity holding several series has one scalar per series in each row (a multi-instance
 ``Scalars``); the static ``SeriesLines`` names them, in the order listed. One entity per
-group costs one row id and one time stamp per row for the group instead of per series,
-which halves the recording time. Scalars are stored as float64 (read back exactly); the
-robot's rotations are stored as float32 quaternions (about 1e-7 rad).
+group costs one row id and one time stamp per row for the group instead of per series
+(``docs/recording.md`` gives the time saved). Scalars are stored as float64 (read back
+exactly); the robot's rotations are stored as float32 quaternions (about 1e-7 rad).
 
 Atomicity: rerun encodes the recording into memory (``rr.binary_stream``; closing the
 stream writes the footer); ftc then writes those bytes to a hidden temporary name in the

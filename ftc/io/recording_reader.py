@@ -34,7 +34,8 @@ from ftc.sim.runsize import BASE_BYTES, fmt_bytes, memory_limit
 
 #: Timeline that ftc recordings use (integer nanoseconds).
 TIMELINE = "time"
-#: Peak memory of decoding a recording, per byte of the file (measured: about 3).
+#: Peak memory of decoding a recording, per byte of the file, with a margin over the measured
+#: ratio (``docs/recording.md``).
 DECODE_BYTES_PER_FILE_BYTE = 4
 #: What a malformed file can make rerun's reader or the decoding below raise.
 _DECODE_ERRORS = (

@@ -138,8 +138,8 @@ class PlantStepper:
     The scenarios' models differ only in their parameters, so the batch runs on the first
     model with those fields made per-simulation (``Batch.expand``, then ``set_const`` for
     the derived constants). One model stays in the cache from step to step instead of B
-    (measured about 12 % less time per scenario-step at B = 128 than a ``rollout`` call per
-    step over B models). Every expandable model field is checked equal to the scenario's
+    (the time saved against a ``rollout`` call per step over B models is in
+    ``docs/campaigns.md``). Every expandable model field is checked equal to the scenario's
     own compiled model, so each scenario steps on exactly its own numbers and the
     trajectories are bit-identical to ``BatchPlant.step`` (``tests/test_campaign.py``);
     when a check fails the Batch runs on the models themselves (``set_models``), and

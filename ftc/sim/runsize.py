@@ -6,7 +6,7 @@ written; a campaign steps batches of ``batch_size`` runs on the workers without 
 trajectories (its signals come in windows of :data:`ftc.sim.engine.CHUNK` steps) and re-runs
 a few recorded cases at the end. :func:`estimate_suite` and :func:`estimate_campaign` turn
 that into an estimate of peak memory and wall time, from the per-row and per-step costs
-below (measured on the shipped scenarios: 2-core Xeon VM, numpy 2.4, mujoco 4.0); they are
+below (measured on the shipped scenarios; ``docs/scenarios.md`` says where); they are
 estimates, good to a factor of about two.
 
 Refused before any work (one-line :class:`ftc.FTCError`, the estimate in the message):
@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from ftc.spec.campaign import Campaign
     from ftc.spec.scenario import Scenario
 
-#: Most engine steps of one run (about 1.5 days of wall time at ~130 us per step).
+#: Most engine steps of one run (days of wall time; its estimate is in ``docs/scenarios.md``).
 MAX_STEPS = 10**9
 #: Most runs of one campaign (every sample is drawn once while the file is checked).
 MAX_RUNS = 1_000_000
