@@ -418,7 +418,7 @@ def test_sensitivity_measures() -> None:
 
 
 def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
-    """runner.prepare streams u, d, noise and the actuator model in windows of
+    """ftc.suite.batch.prepare streams u, d, noise and the actuator model in windows of
     ftc.sim.engine.CHUNK steps; the run equals one on whole-run arrays exactly."""
     from dataclasses import replace
 

@@ -9,8 +9,8 @@ An output directory holds::
     .lock             held (flock) while a campaign writes here
 
 Crash safety: rows are only ever appended. A process killed mid-write can leave a torn
-last line (no newline or not valid JSON); :meth:`ResultStore.open` detects it and cuts
-the file back to the last complete row before anything is appended. Each unit is written
+last line (no newline or not valid JSON); opening a :class:`ResultStore` detects it and
+cuts the file back to the last complete row before anything is appended. Each unit is written
 at most once: rows are keyed by unit, and a unit already present is never written again
 (so a batch that Dask ran twice, or that was re-run after a kill, adds nothing new).
 A directory holding another campaign (a different fingerprint) is refused.

@@ -8,7 +8,7 @@ One call runs a batch of scenarios together. Each control step (= one physics st
    sum of (7) over the step, ``fhat[k] = fhat[k-1] + Gamma Phi (e_y[k] - e_y[k-1]) +
    sigma Gamma Phi int e_y`` (no numerical derivative);
 3. control law (8) with the D term's algebraic loop solved exactly (see
-   :func:`control_law`), or ``u_f = u`` with the controller off;
+   :func:`run_batch`), or ``u_f = u`` with the controller off;
 4. the actuator model (faults, saturation), the disturbance split of
    :mod:`ftc.model.disturbance`, one MuJoCo step for the whole batch (:class:`PlantStepper`:
    ``mujoco.batch`` on one model with per-scenario parameter fields);
