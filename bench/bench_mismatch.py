@@ -63,10 +63,11 @@ def trajectory(open_loop: bool) -> tuple[dict[str, np.ndarray], Params, np.ndarr
         from ftc.resources import VALIDATION_DIR
         from ftc.spec.scenario import load_scenario
         from ftc.suite.batch import run_scenarios
+        from ftc.suite.gains import resolve_gains
 
         path = VALIDATION_DIR / "paper" / "c_fault_ftc_design.toml"
         s = load_scenario(path)
-        r = run_scenarios([s], record=True)[0]
+        r = run_scenarios([s], resolve_gains([s]), record=True)[0]
         return r.recorded_trajectory(), s.params, r.design_model.R[0], f"engine run of {s.name}"
     rng = np.random.default_rng(0)
     t = np.arange(STEPS) * DT

@@ -61,6 +61,7 @@ def engine_run() -> float | None:
         from ftc.resources import VALIDATION_DIR
         from ftc.spec.scenario import load_scenario
         from ftc.suite.batch import run_scenarios
+        from ftc.suite.gains import resolve_gains
     except ImportError:
         return None
     path = VALIDATION_DIR / "paper" / "d_fault_ftc_paper_printed.toml"
@@ -68,7 +69,7 @@ def engine_run() -> float | None:
         return None
     s = load_scenario(path)
     t0 = time.perf_counter()
-    run_scenarios([s], record=True)
+    run_scenarios([s], resolve_gains([s]), record=True)
     return time.perf_counter() - t0
 
 

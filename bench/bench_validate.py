@@ -20,14 +20,16 @@ from ftc.io.figures import paper_figures
 from ftc.io.recording import write_recording
 from ftc.io.report import write_trajectory
 from ftc.model.plant import load_model
+from ftc.suite.gains import resolve_gains
 from ftc.suite.validate import collect_scenarios, recording_meta, run_suite
 
 
 def main() -> None:
     t0 = time.perf_counter()
-    scenarios = collect_scenarios([])  # includes the LMI design of run c
+    scenarios = collect_scenarios([])
+    gains = resolve_gains(scenarios)  # includes the LMI design of run c
     t1 = time.perf_counter()
-    results, series, summaries = run_suite(scenarios)
+    results, series, summaries = run_suite(scenarios, gains)
     t2 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

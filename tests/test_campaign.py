@@ -246,7 +246,8 @@ def test_cli_bad_input_exits_2_with_one_line(
     assert main(["campaign", str(good), "--workers", "0"]) == 2
     capsys.readouterr()
     out = tmp_path / "never"
-    assert main(["campaign", str(good), "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)]) == 2
+    # a well-formed address that refuses: the environment, exit 4
+    assert main(["campaign", str(good), "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)]) == 4
     err = capsys.readouterr().err
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err and err.count("\n") == 1
     assert not out.exists()  # nothing written
@@ -427,6 +428,7 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
     from ftc.sim.signals import disturbance_signal, noise_signal, streams
     from ftc.spec.scenario import parse_scenario
     from ftc.suite.batch import prepare
+    from ftc.suite.gains import resolve_gains
 
     base = {"duration": 2.5, "metrics": {"window_start": 0.5}}
     scen = [
@@ -439,7 +441,7 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
         parse_scenario({**base, "name": "c", "seed": 5, "controller": {"gains": "paper"},
                         "fault": [{"type": "stuck", "start": 0.5, "value": 5.0}]}),
     ]  # fmt: skip
-    inp, _, _ = prepare(scen)
+    inp, _, _ = prepare(scen, resolve_gains(scen))
     T = scen[0].steps
     assert T > 2 * CHUNK and inp.signals is not None and inp.u is None
     t = np.arange(T) * 1e-3
@@ -455,7 +457,7 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
                                                   np.array([s.voltage_limit for s in scen])),
     )  # fmt: skip
     a = run_batch(inp, record=True)
-    inp2, _, _ = prepare(scen)
+    inp2, _, _ = prepare(scen, resolve_gains(scen))
     b = run_batch(replace(whole, plant=inp2.plant), record=True)
     assert np.isnan(a.diverged_at[:2]).all() and a.diverged_at[2] > 0.5
     for ma, mb in zip(a.metrics, b.metrics, strict=True):

@@ -20,6 +20,7 @@ from ftc.sim.actuator import FaultSpec, fault_arrays
 from ftc.sim.trajectory import STATE
 from ftc.spec.scenario import parse_scenario
 from ftc.suite.batch import run_scenarios
+from ftc.suite.gains import resolve_gains
 
 P = Params()
 R = np.array([0.02, 0.01, 0.02, 0.0])
@@ -77,7 +78,7 @@ def scenario(**kw):
 
 
 def traj_of(s):
-    (r,) = run_scenarios([s])
+    (r,) = run_scenarios([s], resolve_gains([s]))
     return r
 
 
@@ -236,7 +237,7 @@ def test_divergent_run_is_stopped_and_others_go_on(tmp_path):
     save_gains(bad, path)
     s_bad = scenario(name="bad", controller={"gains": str(path)}, duration=20.0)
     s_ok = scenario(name="ok", duration=20.0)
-    r_bad, r_ok = run_scenarios([s_bad, s_ok])
+    r_bad, r_ok = run_scenarios([s_bad, s_ok], resolve_gains([s_bad, s_ok]))
     assert not math.isnan(r_bad.diverged_at) and r_bad.metrics["diverged"] == 1.0
     assert 0 < r_bad.diverged_at < 20.0
     k = int(round(r_bad.diverged_at / 1e-3))
@@ -254,8 +255,9 @@ def test_assumption_4_violation_is_reported(tmp_path):
     )
     path = tmp_path / "a4.json"
     save_gains(bad, path)
+    s = scenario(controller={"gains": str(path)})
     with pytest.raises(FTCError, match="Assumption 4"):
-        run_scenarios([scenario(controller={"gains": str(path)})])
+        run_scenarios([s], resolve_gains([s]))
 
 
 def test_filtered_and_ideal_derivatives_run_and_track():

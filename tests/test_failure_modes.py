@@ -34,6 +34,7 @@ from ftc.model.plant import BatchPlant, fullphysics_from_x, load_model
 from ftc.sim.engine import PlantStepper, SignalChunk, run_batch
 from ftc.spec.scenario import load_scenario
 from ftc.suite.batch import prepare, run_scenarios
+from ftc.suite.gains import resolve_gains
 
 CLI = [sys.executable, "-m", "ftc.cli"]
 EXIT_OS_ERROR = 4
@@ -183,8 +184,8 @@ def test_a_diverging_run_leaves_the_others_of_its_batch_untouched(tmp_path: Path
     bad_path = scenario(tmp_path, "bad", 1.0, 1.0)
     bad_path.write_text(bad_path.read_text() + HUGE_FAULT)
     bad = load_scenario(bad_path)
-    alone = run_scenarios([ok], record=True)[0]
-    r_bad, r_ok = run_scenarios([bad, ok], record=True)
+    alone = run_scenarios([ok], resolve_gains([ok]), record=True)[0]
+    r_bad, r_ok = run_scenarios([bad, ok], resolve_gains([bad, ok]), record=True)
     assert r_bad.diverged_at == pytest.approx(0.501) and r_bad.metrics["diverged"] == 1.0
     assert math.isnan(r_ok.diverged_at) and r_ok.diverged_cause == ""
     for k, v in alone.metrics.items():  # bit for bit
@@ -204,7 +205,8 @@ def test_the_rollout_fallback_sees_the_reset_in_the_time_stamp(tmp_path: Path) -
     # the whole engine on the rollout fallback (as without mujoco.batch)
     path = scenario(tmp_path, "bad", 1.0, 1.0)
     path.write_text(path.read_text() + HUGE_FAULT)
-    inp, _, _ = prepare([load_scenario(path)])
+    scen = [load_scenario(path)]
+    inp, _, _ = prepare(scen, resolve_gains(scen))
     real_init = PlantStepper.__init__
 
     def rollout_only(self: PlantStepper, p: BatchPlant) -> None:
@@ -221,7 +223,8 @@ def test_the_rollout_fallback_sees_the_reset_in_the_time_stamp(tmp_path: Path) -
 
 
 def test_a_non_finite_actuator_input_is_a_divergence_at_its_step(tmp_path: Path) -> None:
-    inp, _, _ = prepare([load_scenario(scenario(tmp_path, "nan", 1.0, 1.0))])
+    scen = [load_scenario(scenario(tmp_path, "nan", 1.0, 1.0))]
+    inp, _, _ = prepare(scen, resolve_gains(scen))
     src = inp.source()
     chunk = src.chunk
 

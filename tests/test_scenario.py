@@ -67,10 +67,10 @@ def test_gains_made_for_another_c_is_refused(tmp_path):
     path = tmp_path / "g.json"
     save_gains(paper_gains(), path)  # made for C = I4
     s = parse_scenario({"name": "p", "outputs": "partial", "controller": {"gains": str(path)}})
-    from ftc.suite.batch import resolve_gains
+    from ftc.suite.gains import resolve_gains
 
     with pytest.raises(FTCError, match="outputs='partial'"):
-        resolve_gains(s)
+        resolve_gains([s])
 
 
 def _write(tmp_path: Path, name: str, text: str) -> Path:
@@ -117,7 +117,7 @@ def test_validate_cli_missing_file_and_gains_for_other_c(tmp_path):
         capture_output=True,
         text=True,
     )
-    assert proc.returncode == 2 and "--out" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 4 and "--out" in proc.stderr and "Traceback" not in proc.stderr
     proc = subprocess.run(
         [sys.executable, "-m", "ftc.cli", "validate", "nope.toml"], capture_output=True, text=True
     )

@@ -19,31 +19,32 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from ftc import FTCError
+from ftc import FTCError, InternalError
 from ftc.campaign.executors import BatchResult, BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign.scheduler import CONNECT_TIMEOUT
 from ftc.campaign.store import ResultStore, write_table
 from ftc.control.gains import Gains
+from ftc.control.laws import LoopMatrices
 from ftc.files.outdir import CAMPAIGN_FILES, CAMPAIGN_PATTERNS, Owner, claim
 from ftc.provenance import created, stamp
 from ftc.spec.campaign import Campaign
+from ftc.suite.batch import design_model
+from ftc.suite.gains import GainsResolver
 
 
 def resolve_gain_sets(camp: Campaign) -> list[Gains]:
     """The gains of every gains set, resolved once, Assumption 4 checked for each."""
-    from ftc.control.laws import LoopMatrices
-    from ftc.suite.batch import design_model, resolve_gains
-
+    resolve = GainsResolver()
     out = []
     for g, gs in enumerate(camp.gains):
         s = camp.scenario_of(camp.sample(0), g)
         try:
-            gains = resolve_gains(s)
+            gains = resolve(s)
             LoopMatrices.stack(
                 [design_model(s, gains)], [gains], [s.controller.observer]
             ).check_assumption4()
-        except FTCError as exc:
-            raise FTCError(f"gains set {gs.label!r}: {exc}") from None
+        except FTCError as exc:  # its kind kept: an infeasible design stays exit 3
+            raise type(exc)(f"gains set {gs.label!r}: {exc}") from None
         out.append(gains)
     return out
 
@@ -285,7 +286,9 @@ def run_campaign(
             t_sum = time.perf_counter()
             missing = camp.n_units - len(store.done & set(range(camp.n_units)))
             if missing:
-                raise FTCError(f"{missing} runs are missing after the campaign (--resume retries)")
+                raise InternalError(
+                    f"{missing} runs are missing after the campaign (--resume retries)"
+                )
             write_table(out)
         summary, cols = build_summary(camp, out)
         summary["fingerprint"] = fp
@@ -297,7 +300,7 @@ def run_campaign(
             summary["plots"] = [f"plots/{f}" for f in made]
         phases["summary"] = time.perf_counter() - t_sum
         t_rec = time.perf_counter()
-        summary["recorded"] = record_cases(camp, summary, out) if recordings else []
+        summary["recorded"] = record_cases(camp, summary, out, gains) if recordings else []
         phases["record"] = time.perf_counter() - t_rec
         summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
         summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}

@@ -33,6 +33,7 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.campaign.store import iter_rows
+from ftc.control.gains import Gains
 from ftc.files.atomic import atomic_write, check_png
 from ftc.files.names import safe_join
 from ftc.io.report import write_report
@@ -342,16 +343,20 @@ def record_cases(
     camp: Campaign,
     summary: dict[str, Any],
     out: Path,
+    gains: list[Gains],
     log: Callable[[str], None] | None = None,
     group: int = 8,
 ) -> list[dict[str, Any]]:
     """Re-run the worst cases (and the listed samples) with a recording, ``group`` at a
-    time: ``worst/s<sample>_<gains>.rrd`` and ``.parquet`` (trajectory table)."""
-    from ftc.io.recording import write_recording
-    from ftc.io.report import write_trajectory
-    from ftc.model.plant import PlantSettings, load_model
-    from ftc.sim.mismatch import mismatch_stats
-    from ftc.suite.batch import fault_events, run_scenarios
+    time: ``worst/s<sample>_<gains>.rrd`` and ``.parquet`` (trajectory table).
+
+    ``gains`` are the campaign's resolved gains sets (one per ``camp.gains``). The runs go
+    through the validation suite's own path (:func:`ftc.suite.validate.run_suite` and
+    :func:`ftc.suite.outputs.write_run_files`), so a recording of a campaign case holds
+    exactly what ``ftc validate`` would write for the same scenario.
+    """
+    from ftc.suite.outputs import write_run_files
+    from ftc.suite.validate import run_suite
 
     units: dict[int, str] = {}
     for g in camp.gains:
@@ -365,8 +370,8 @@ def record_cases(
     for start in range(0, len(todo), group):
         chunk = todo[start : start + group]
         scen = [camp.scenario(u) for u in chunk]
-        results = run_scenarios(scen, record=True)
-        for u, r in zip(chunk, results, strict=True):
+        results, series, summaries = run_suite(scen, [gains[camp.unit(u)[1]] for u in chunk])
+        for u, r, ser, summ in zip(chunk, results, series, summaries, strict=True):
             sample, gi = camp.unit(u)
             label = camp.gains[gi].label
             stem = f"s{sample:05d}_{label}"
@@ -377,38 +382,11 @@ def record_cases(
                 "why": units[u],
                 "metrics": r.metrics,
             }
-            scn = r.scenario
+            info = {"campaign": camp.name, "sample": sample, "gains set": label}
             try:
-                traj = r.recorded_trajectory()
-                R = r.design_model.R[0]
-                series, mm = mismatch_stats(
-                    traj, scn.params, scn.dt, R, design_params=r.design_model
-                )
-                events = list(fault_events(scn))
-                if not math.isnan(r.diverged_at):
-                    why = f" ({r.diverged_cause})" if r.diverged_cause else ""
-                    events.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
-                meta = {
-                    "scenario": scn.name,
-                    "dt": scn.dt,
-                    "params": scn.params,
-                    "design_params": scn.design_params,
-                    "R": R,
-                    "events": sorted(events),
-                    "summary": mm,
-                    "info": {
-                        "campaign": camp.name,
-                        "sample": sample,
-                        "gains": label,
-                        "seed": scn.seed,
-                    },
-                }
-                model = load_model(scn.params, PlantSettings(scn.integrator, scn.dt))
-                rrd = safe_join(out, "worst", f"{stem}.rrd")  # label: a checked name
-                write_recording(rrd, traj, meta, series, model)
-                write_trajectory(safe_join(out, "worst", f"{stem}.parquet"), traj)
-                entry["recording"] = f"worst/{stem}.rrd"
-                entry["trajectory"] = f"worst/{stem}.parquet"
+                files = write_run_files(r, ser, summ, out / "worst", stem, info=info)
+                entry["recording"] = f"worst/{files['recording']}"
+                entry["trajectory"] = f"worst/{files['trajectory']}"
             except (FTCError, ValueError) as exc:
                 entry["recording"] = None
                 entry["recording_error"] = " ".join(str(exc).split())

@@ -1,9 +1,8 @@
-"""From scenarios to engine inputs and back: resolve gains, build plants and signals, run.
+"""From scenarios and their gains to engine inputs and back: build plants and signals, run.
 
-Scenarios that share an output matrix run together as one batch of :func:`run_batch`.
-Gains ``"design"`` are designed once per distinct (design parameters, outputs) pair by
-:func:`ftc.synthesis.design.design_gains`; ``"paper"`` are the printed gains, which run
-with the printed model they were designed on (``printed_ts_model``).
+Scenarios that share dt, duration, outputs and decimation run together as one batch of
+:func:`ftc.sim.engine.run_batch`. The gains are handed in, one per scenario, already
+resolved (:class:`ftc.suite.gains.GainsResolver`): nothing here designs or reads gains.
 """
 
 from __future__ import annotations
@@ -13,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ftc import FTCError
-from ftc.control.gains import Gains, load_gains, paper_gains
+from ftc import InternalError
+from ftc.control.gains import Gains
 from ftc.control.laws import LoopMatrices
 from ftc.model.plant import BatchPlant, PlantSettings, load_model
-from ftc.model.ts import TSModel, build_ts_model, output_matrix, printed_ts_model
+from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.sim.actuator import fault_arrays
 from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
@@ -48,45 +47,6 @@ class RunResult:
         if self.trajectory is None:
             raise RuntimeError(f"{self.scenario.name}: run without record=True, no trajectory")
         return self.trajectory
-
-
-_DESIGN_CACHE: dict[tuple, Gains] = {}
-
-
-def resolve_gains(s: Scenario) -> Gains:
-    """The gains a scenario asks for, checked against its output matrix."""
-    spec = s.controller.gains
-    if spec == "paper":
-        g = paper_gains()
-    elif spec == "design":
-        key = (s.design_params, s.outputs)
-        if key not in _DESIGN_CACHE:
-            from ftc.synthesis.design import design_gains
-
-            _DESIGN_CACHE[key] = design_gains(
-                build_ts_model(s.design_params, s.outputs), params=s.design_params
-            )
-        g = _DESIGN_CACHE[key]
-    else:
-        try:
-            g = load_gains(spec)
-        except FTCError as exc:  # the message names the gains file; say which scenario
-            raise FTCError(f"{s.source}: controller.gains: {exc}") from None
-    C = output_matrix(s.outputs)
-    if g.C.shape != C.shape or not np.array_equal(g.C, C):
-        raise FTCError(
-            f"{s.source}: controller.gains {spec!r} were made for C of shape {g.C.shape} "
-            f"but the scenario has outputs={s.outputs!r} (C of shape {C.shape})"
-        )
-    ts = design_model(s, g)
-    have = (g.N.shape[0], g.N.shape[1], g.G.shape[2])
-    want = (ts.A.shape[0], ts.A.shape[1], ts.B.shape[2])
-    if have != want:
-        raise FTCError(
-            f"{s.source}: controller.gains {spec!r} have {have[0]} vertices, {have[1]} states "
-            f"and {have[2]} input(s); the T-S model has {want[0]}, {want[1]} and {want[2]}"
-        )
-    return g
 
 
 def design_model(s: Scenario, g: Gains) -> TSModel:
@@ -135,22 +95,20 @@ class ScenarioSignals(SignalSource):
 
 
 def prepare(
-    scenarios: list[Scenario], gains: list[Gains] | None = None
+    scenarios: list[Scenario], gains: list[Gains]
 ) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
     """Build the batch inputs of scenarios sharing dt, duration and outputs.
 
-    ``gains`` (one per scenario) skips :func:`resolve_gains`: campaigns resolve every gains
-    set once, in the client, and ship them with the batch, so that a worker process (or a
-    Dask worker on another machine) never designs or reads gains files itself.
+    ``gains`` holds one resolved gains set per scenario; campaigns resolve every gains set
+    once, in the client, and ship them with the batch, so that a worker process (or a Dask
+    worker on another machine) never designs or reads gains files itself.
     """
     s0 = scenarios[0]
     for s in scenarios:
         if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
-            raise FTCError("a batch must share dt, duration and outputs")
-    if gains is None:
-        gains = [resolve_gains(s) for s in scenarios]
-    elif len(gains) != len(scenarios):
-        raise FTCError(f"{len(gains)} gains for {len(scenarios)} scenarios")
+            raise InternalError("a batch must share dt, duration and outputs")
+    if len(gains) != len(scenarios):
+        raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     models = [design_model(s, g) for s, g in zip(scenarios, gains, strict=True)]
     mats = LoopMatrices.stack(models, gains, [s.controller.observer for s in scenarios])
     T = s0.steps
@@ -176,15 +134,22 @@ def prepare(
     return inp, gains, models
 
 
-def run_scenarios(scenarios: list[Scenario], record: bool = True) -> list[RunResult]:
-    """Run scenarios, batching those that can share a batch; results in input order."""
+def run_scenarios(
+    scenarios: list[Scenario], gains: list[Gains], record: bool = True
+) -> list[RunResult]:
+    """Run scenarios with their gains (one each), batching those that can share a batch.
+
+    Results are in input order.
+    """
+    if len(gains) != len(scenarios):
+        raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
         groups.setdefault((s.dt, s.steps, s.outputs, s.record_every), []).append(i)
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():
         batch = [scenarios[i] for i in idx]
-        inp, gains, models = prepare(batch)
+        inp, batch_gains, models = prepare(batch, [gains[i] for i in idx])
         out = run_batch(inp, record=record, record_every=batch[0].record_every)
         for b, i in enumerate(idx):
             traj = None
@@ -192,7 +157,7 @@ def run_scenarios(scenarios: list[Scenario], record: bool = True) -> list[RunRes
                 traj = {k: v[b] for k, v in out.trajectory.items()}
             results[i] = RunResult(
                 scenario=scenarios[i],
-                gains=gains[b],
+                gains=batch_gains[b],
                 design_model=models[b],
                 metrics=out.metrics[b],
                 diverged_at=float(out.diverged_at[b]),

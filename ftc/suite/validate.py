@@ -1,9 +1,10 @@
-"""``ftc validate``: load scenarios, run them on the MuJoCo plant, judge and write results.
+"""``ftc validate``: load scenarios, run them on the MuJoCo plant, judge the results.
 
 The steps are plain functions so that campaigns and tests reuse them:
-:func:`collect_scenarios` (all input checked before any work), :func:`run_suite`
-(simulate, then add model-mismatch statistics), :func:`judge` (criteria), and
-:func:`write_outputs` (tables, recordings, report.json, JUnit XML, figures).
+:func:`collect_scenarios` (all input checked before any work), then the gains resolved
+(:func:`ftc.suite.gains.resolve_gains`), :func:`run_suite` (simulate, then add
+model-mismatch statistics) and :func:`judge` (criteria); :mod:`ftc.suite.outputs` writes
+tables, recordings, report.json, JUnit XML and figures.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.control.gains import Gains
 from ftc.files.names import printable
 from ftc.files.reading import path_kind
 from ftc.io.recording import sector_events
@@ -28,7 +30,7 @@ from ftc.sim.metrics import evaluate_criteria
 from ftc.sim.mismatch import mismatch_stats
 from ftc.sim.runsize import check, estimate_suite, notify
 from ftc.spec.scenario import Scenario, load_scenario
-from ftc.suite.batch import RunResult, fault_events, resolve_gains, run_scenarios
+from ftc.suite.batch import RunResult, fault_events, run_scenarios
 
 DEFAULT_SUITE = VALIDATION_DIR / "paper"
 
@@ -91,14 +93,17 @@ def collect_scenarios(paths: list[str]) -> list[Scenario]:
             load_model(s.params, PlantSettings(s.integrator, s.dt))
         except FTCError as exc:
             raise FTCError(f"{printable(s.source)}: plant: {exc}") from None
-    for s in scenarios:
-        resolve_gains(s)  # designs and gains files checked before any simulation starts
     notify([*notes, size])
     return scenarios
 
 
-def recording_meta(r: RunResult, summary: dict[str, Any]) -> dict[str, Any]:
-    """Metadata for :func:`ftc.io.recording.write_recording` of one run."""
+def recording_meta(
+    r: RunResult, summary: dict[str, Any], info: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Metadata for :func:`ftc.io.recording.write_recording` of one run.
+
+    ``info`` adds lines to the run's information panel (a campaign's sample and gains set).
+    """
     s = r.scenario
     ref = design_reference(r)
     return {
@@ -117,6 +122,7 @@ def recording_meta(r: RunResult, summary: dict[str, Any]) -> dict[str, Any]:
             "controller": "on" if s.controller.enabled else "off",
             "derivative": s.controller.derivative,
             "seed": s.seed,
+            **(info or {}),
         },
     }
 
@@ -178,13 +184,16 @@ def report_header(started: float) -> dict[str, Any]:
     }
 
 
-def run_suite(scenarios: list[Scenario]) -> tuple[list[RunResult], list[dict], list[dict]]:
-    """Simulate every scenario (recording trajectories) and add model-mismatch statistics.
+def run_suite(
+    scenarios: list[Scenario], gains: list[Gains]
+) -> tuple[list[RunResult], list[dict], list[dict]]:
+    """Simulate every scenario with its gains (recording trajectories) and add the
+    model-mismatch statistics (:func:`run_mismatch`).
 
     Returns the results (their metrics extended with ``mismatch.*``), and per run the
     mismatch series (for the recording) and summary (for report.json).
     """
-    results = run_scenarios(scenarios, record=True)
+    results = run_scenarios(scenarios, gains, record=True)
     series, summaries = [], []
     for r in results:
         ser, summ = run_mismatch(r)
