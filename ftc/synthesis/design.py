@@ -22,14 +22,17 @@ Tracking LMI (state feedback on ``zeta_c = (e_t, x_I)``, vertex pairs ``(i, j)``
 
 with ``Acal_i = [[A'_i, 0], [H_int C, 0]]``, ``Bcal_i = [B_i Delta^-1; 0]`` and
 ``Kcal_j = [K_Pj C, K_Ij] = Y_j X^-1``. The last LMI bounds ``Kcal_j X Kcal_j^T <= rho_t``,
-hence ``|Kcal_j| <= sqrt(rho_t)``. For ``C = [I3 0]`` (``outputs="partial"``) ``X`` is
-block-diagonal between the measured coordinates and the unmeasured ones and the
-corresponding columns of ``Y_j`` are zero, so ``Kcal_j`` has a zero ``omega_l`` column
-(a structural constraint: convex, conservative).
+hence ``|Kcal_j| <= sqrt(rho_t)``. For ``C = [I3 0]`` (``outputs="partial"``) the LMI is
+the full-state one and the D term on theta_l realises the ``omega_l`` column of the state
+gain (``partial="derivative"``, the default; in the engine it feeds back the observer's
+estimate of ``omega_l``, so the state feedback is exact in the tracking block only); the
+structural alternative (``X`` block-diagonal between measured and unmeasured coordinates,
+a zero ``omega_l`` column of ``Kcal_j``) is infeasible for this robot (:func:`design_tracking`).
 
 Observer (``observer_design="matched"``, default; :func:`design_observer_matched`): first
 ``E`` so that ``N_k = T1 A_k + E C`` is as close to ``-sigma I`` as the decay rate allows
-(then ``e_y' + sigma e_y`` measures ``C G e_f`` directly, the point of (7)'s ``sigma``),
+(then ``Phi (e_y' + sigma e_y)`` measures ``Phi C G e_f`` directly, the point of (7)'s
+``sigma``: ``Phi C (N_k + sigma I)`` vanishes although ``N_k + sigma I`` does not),
 then ``Phi`` by an LMI with the paper's Lyapunov structure ``diag(Q_s, Gamma^-1)`` in which
 the estimation block is linear in ``Phi``: decay rate, a fault-channel rate
 ``He(Gamma Phi C G) >= 2 fault_bandwidth`` and the least direct disturbance gain.
@@ -240,7 +243,9 @@ def design_tracking(
     * ``partial="derivative"`` (default): the design is a full-state one and the
       unmeasured ``omega_l`` column of the state gain is realised by the D term on
       theta_l, whose model derivative is exactly ``omega_l`` (see :func:`derivative_rows`);
-      ``K_P C + K_D C A = K_state`` holds exactly at every vertex.
+      ``K_P C + K_D C A = K_state`` holds exactly at every vertex. The engine's derivative
+      uses the observer's estimate of ``omega_l``, so the loop is this state feedback in
+      the tracking block (``e_s = 0``) only; the error system certifies the coupling.
     * ``partial="structural"``: ``X`` block-diagonal and ``Y`` zero on the unmeasured
       states. This is infeasible for this robot whatever the decay rate: ``A_44 = 0`` and
       ``B_4 = 0`` make the omega_l diagonal entry of the LMI equal to ``2 alpha X_44 >= 0``.
@@ -397,9 +402,11 @@ def design_observer_matched(
     """Sigma-matched observer (``observer_design="matched"``, the default), two LMIs.
 
     1. ``E`` with ``N_k = T1 A_k + E C`` as close as the decay rate allows to ``-sigma I``
-       (then ``e_y' + sigma e_y = C G e_f + C T1 R d``: the adaptation law (7) sees the
-       fault-estimation error directly, which is the point of its ``sigma`` term and what
-       the printed ``N_i = -1.996 I`` do): ``He(P_s T1 A_k + W C) + 2 alpha P_s <= -eps I``,
+       (then in ``Phi (e_y' + sigma e_y) = Phi C ((N_k + sigma I) e_s + G e_f + T1 R d)``
+       the first term is small: the adaptation law (7) sees the fault-estimation error
+       directly, which is the point of its ``sigma`` term and what the printed
+       ``N_i = -1.996 I`` do; ``docs/design.md`` gives the sizes):
+       ``He(P_s T1 A_k + W C) + 2 alpha P_s <= -eps I``,
        ``I <= P_s <= kappa I``, minimise ``|W - P_s E*|_F`` with ``E*`` the least-squares
        solution of ``T1 A_k + E C = -sigma I``; ``E = P_s^-1 W``.
     2. ``Phi`` with the paper's Lyapunov structure ``P = diag(Q_s, Gamma^-1)`` on
