@@ -316,3 +316,14 @@ def test_growth_metric_measures_a_known_exponential():
     expect = np.sqrt(np.mean(last**2) / np.mean(first**2))
     assert r.metrics["track_growth.theta_l"] == pytest.approx(expect, rel=1e-9)
     assert r.metrics["track_growth_rate.theta_l"] == pytest.approx(math.log(expect) / 8.0)
+
+
+def test_metric_names_are_the_metrics_a_run_reports() -> None:
+    """The names the file checks accept are exactly the keys a real run reports."""
+    from ftc.model.ts import output_matrix
+    from ftc.sim.metrics import metric_names
+
+    for outputs in ("full", "partial"):
+        s = scenario(outputs=outputs, duration=1.5, controller={"gains": "design"})
+        (r,) = run_scenarios([s], resolve_gains([s]))
+        assert tuple(r.metrics) == metric_names(output_matrix(outputs))

@@ -34,11 +34,11 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
-from ftc import FTCError
+from ftc import FTCError, InternalError, OutputError
 from ftc.campaign.scheduler import CONNECT_TIMEOUT
 from ftc.campaign.scheduler import connect as connect_scheduler
 from ftc.control.gains import Gains
-from ftc.sim.metrics import evaluate_criteria
+from ftc.spec.criteria import evaluate_criteria
 from ftc.spec.scenario import Scenario
 
 #: How often one batch may be started before the campaign gives up on it.
@@ -321,8 +321,8 @@ class ProcessExecutor(Executor):
                 if t is None:
                     return True
                 attempts[t.batch] = attempts.get(t.batch, 0) + 1
-                if attempts[t.batch] > MAX_ATTEMPTS:
-                    raise FTCError(
+                if attempts[t.batch] > MAX_ATTEMPTS:  # the environment killed it: exit 4
+                    raise OutputError(
                         f"batch {t.batch}: its worker process died {MAX_ATTEMPTS} times (killed, "
                         "out of memory, or failed to start); the finished batches are kept "
                         "(--resume continues)"
@@ -388,7 +388,7 @@ class DaskExecutor(Executor):
         try:
             from distributed import Client
         except ImportError:
-            raise FTCError("--scheduler needs the 'distributed' package") from None
+            raise OutputError("--scheduler needs the 'distributed' package") from None
         # syntax, a probe of the peer's Dask handshake, then the client: one deadline
         self.client: Client | None = connect_scheduler(address, timeout)
         self.address = address
@@ -414,7 +414,7 @@ class DaskExecutor(Executor):
         def submit(t: BatchTask) -> None:
             attempts[t.batch] = attempts.get(t.batch, 0) + 1
             if attempts[t.batch] > MAX_ATTEMPTS:
-                raise FTCError(
+                raise OutputError(
                     f"batch {t.batch} failed on the Dask cluster {MAX_ATTEMPTS} times; the "
                     "finished batches are kept (--resume continues)"
                 )
@@ -436,7 +436,7 @@ class DaskExecutor(Executor):
             try:
                 res = fut.result()
             except Exception as exc:  # KilledWorker, lost data, ...: resubmit
-                if isinstance(exc, FTCError | KeyboardInterrupt):
+                if isinstance(exc, FTCError | InternalError | KeyboardInterrupt):
                     raise
                 self.resubmitted += 1
                 fut.release()

@@ -24,7 +24,33 @@ import math
 import numpy as np
 
 from ftc.sim.trajectory import STATE
-from ftc.spec.scenario import Criterion
+
+#: Metrics measured per output channel ``<kind>.<state>`` (windowed tracking error).
+PER_OUTPUT = ("track_rms", "track_max", "track_growth", "track_growth_rate")
+
+
+def output_names(C: np.ndarray) -> list[str]:
+    """The state each row of the output matrix ``C`` measures (its largest entry)."""
+    return [STATE[int(np.argmax(row))] for row in C]
+
+
+def metric_names(C: np.ndarray) -> tuple[str, ...]:
+    """Every metric a run with output matrix ``C`` reports, in the order of
+    :meth:`MetricAccumulator.results`."""
+    per_output = [f"{kind}.{name}" for name in output_names(C) for kind in PER_OUTPUT]
+    return (
+        *per_output,
+        "fault_est_rms",
+        "fault_max",
+        "fault_est_rms_rel",
+        *(f"state_est_rms.{name}" for name in STATE),
+        "effort_rms",
+        "effort_max",
+        "ftc_effort_rms",
+        "time_out_of_sector",
+        "diverged",
+        "diverged_at",
+    )
 
 
 class MetricAccumulator:
@@ -44,7 +70,7 @@ class MetricAccumulator:
         t_end: float | None = None,
     ) -> None:
         self.C = C
-        self.names = [STATE[int(np.argmax(row))] for row in C]
+        self.names = output_names(C)
         self.ws = np.asarray(window_start, dtype=float)
         self.dt = dt
         m, n = C.shape
@@ -119,42 +145,3 @@ class MetricAccumulator:
             r["diverged_at"] = float(diverged_at[b])
             out.append(r)
         return out
-
-
-def evaluate_criteria(
-    criteria: tuple[Criterion, ...], metrics: dict[str, float], others: dict[str, dict]
-) -> list[dict]:
-    """Evaluate criteria against one run's metrics (``others``: name -> metrics of the
-    other runs, for relative criteria). Returns plain dicts with threshold, value, verdict.
-
-    A missing metric or reference run, or a NaN value, fails the criterion.
-    """
-    out = []
-    for c in criteria:
-        value = metrics.get(c.metric, math.nan)
-        if c.relative_to is None:
-            if c.threshold is None:
-                raise ValueError(f"criterion on {c.metric}: no threshold and no relative_to")
-            thr = c.threshold
-            desc = f"{c.metric} {'<=' if c.op == 'max' else '>='} {thr:g}"
-        else:
-            ref = others.get(c.relative_to, {}).get(c.metric, math.nan)
-            thr = c.factor * ref
-            desc = (
-                f"{c.metric} {'<=' if c.op == 'max' else '>='} {c.factor:g} x "
-                f"{c.metric}[{c.relative_to}]"
-            )
-        ok = not (math.isnan(value) or math.isnan(thr)) and (
-            value <= thr if c.op == "max" else value >= thr
-        )
-        out.append(
-            {
-                "metric": c.metric,
-                "criterion": desc,
-                "threshold": thr,
-                "value": value,
-                "passed": bool(ok),
-                "note": c.note,
-            }
-        )
-    return out

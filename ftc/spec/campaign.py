@@ -40,14 +40,8 @@ from ftc.resources import shipped
 from ftc.sim.actuator import FaultSpec, parse_fault
 from ftc.sim.runsize import MAX_RUNS, check, estimate_campaign, notify
 from ftc.spec.checks import number, table, text
-from ftc.spec.scenario import (
-    Criterion,
-    Scenario,
-    _criterion,
-    check_fault,
-    check_metric,
-    parse_scenario,
-)
+from ftc.spec.criteria import Criterion, parse_criterion
+from ftc.spec.scenario import Scenario, check_fault, check_metric, parse_scenario
 
 TOP_KEYS = {
     "name",
@@ -612,7 +606,7 @@ def parse_campaign(
     if "criteria" in data:
         if not isinstance(data["criteria"], list):
             raise FTCError("criteria must be an array of tables ([[criteria]])")
-        criteria = tuple(_criterion(i, c) for i, c in enumerate(data["criteria"]))
+        criteria = tuple(parse_criterion(i, c) for i, c in enumerate(data["criteria"]))
         where = "criteria"
     else:
         criteria, where = base.criteria, "base criteria"

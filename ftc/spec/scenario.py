@@ -22,28 +22,17 @@ from ftc.control.gains import check_gains_file
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
+from ftc.model.ts import output_matrix
 from ftc.sim.actuator import FaultSpec, parse_fault
+from ftc.sim.metrics import metric_names as engine_metric_names
 from ftc.sim.runsize import steps_of
 from ftc.sim.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
 from ftc.sim.trajectory import STATE
 from ftc.spec.checks import choice, number, table, text
+from ftc.spec.criteria import Criterion, parse_criterion
 
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal", "filtered")
-METRIC_OPS = ("max", "min")
-
-
-@dataclass(frozen=True)
-class Criterion:
-    """A pass criterion: ``metric <= max`` or ``metric >= min``; with ``relative_to`` the
-    threshold is ``factor * (the same metric of that scenario)``."""
-
-    metric: str
-    op: str
-    threshold: float | None = None
-    relative_to: str | None = None
-    factor: float = 1.0
-    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -256,7 +245,7 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
     crit = data.get("criteria", [])
     if not isinstance(crit, list):
         raise FTCError("criteria must be an array of tables ([[criteria]])")
-    kw["criteria"] = tuple(_criterion(i, c) for i, c in enumerate(crit))
+    kw["criteria"] = tuple(parse_criterion(i, c) for i, c in enumerate(crit))
     why = "record_every > 1 skips the model-mismatch statistics"
     for i, cr in enumerate(kw["criteria"]):
         check_metric(
@@ -272,14 +261,11 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
 
 @functools.cache
 def metric_names(outputs: str) -> tuple[str, ...]:
-    """Every metric name the engine reports for ``outputs`` (``ftc.sim.metrics``)."""
-    import numpy as np
+    """Every metric name the engine reports for ``outputs``.
 
-    from ftc.model.ts import output_matrix
-    from ftc.sim.metrics import MetricAccumulator
-
-    acc = MetricAccumulator(1, output_matrix(outputs), np.zeros(1), 1e-3)
-    return tuple(acc.results(np.array([math.nan]))[0])
+    From :func:`ftc.sim.metrics.metric_names`, which knows the engine's metrics.
+    """
+    return engine_metric_names(output_matrix(outputs))
 
 
 #: The model-mismatch metrics ``ftc validate`` adds when ``record_every`` is 1
@@ -407,26 +393,6 @@ def check_input(inp: dict[str, Any], duration: float, dt: float, notes: list[str
             f"input.start={inp.get('start')!r} lies outside the run (duration={duration}): "
             "the step never happens"
         )
-
-
-def _criterion(i: int, raw: Any) -> Criterion:
-    where = f"criteria[{i}]"
-    c = table(where, raw, {"metric", "max", "min", "relative_to", "note"})
-    if not isinstance(c.get("metric"), str):
-        raise FTCError(f"{where}.metric must be a metric name")
-    ops = [k for k in METRIC_OPS if k in c]
-    rel = c.get("relative_to")
-    if rel is not None and not isinstance(rel, str):
-        raise FTCError(f"{where}.relative_to must be a scenario name")
-    if len(ops) != 1:
-        raise FTCError(f"{where}: give exactly one of 'max' or 'min'")
-    op = ops[0]
-    note = text(f"{where}.note", c.get("note", ""))
-    if rel is None:
-        thr = float(number(f"{where}.{op}", c[op]))
-        return Criterion(c["metric"], op, threshold=thr, note=note)
-    factor = float(number(f"{where}.{op}", c[op], positive=True))
-    return Criterion(c["metric"], op, relative_to=rel, factor=factor, note=note)
 
 
 def load_scenario(path: str | Path, notes: list[str] | None = None) -> Scenario:

@@ -26,9 +26,9 @@ from ftc.model.plant import PlantSettings, load_model
 from ftc.model.ts import TSModel
 from ftc.provenance import stamp, viewer_requirement
 from ftc.resources import VALIDATION_DIR, shipped
-from ftc.sim.metrics import evaluate_criteria
 from ftc.sim.mismatch import mismatch_stats
 from ftc.sim.runsize import check, estimate_suite, notify
+from ftc.spec.criteria import evaluate_criteria
 from ftc.spec.scenario import Scenario, load_scenario
 from ftc.suite.batch import RunResult, fault_events, run_scenarios
 
