@@ -13,14 +13,14 @@ docs: a string after an assignment or a ``#:`` comment before one) are parsed wi
   package (``os.replace``, ``numpy.ndarray``), and last anywhere in ``ftc`` (any module's
   top level). An attribute of a class may also be a field or an instance attribute
   (annotated, or assigned as ``self.name`` in the class's code).
-* no docstring refers to an issue number: it means nothing to a reader of the repository;
-  the sentence should say the thing itself.
+* no docstring (of ``ftc/``, ``bench/`` or ``tests/``) refers to an issue number: it means
+  nothing to a reader of the repository; the sentence should say the thing itself.
 
 Paths of repository files named in those docstrings, in the docstrings and comments of
 ``bench/`` and ``tests/``, and in ``docs/*.md`` and the README files (a ``.py``, ``.md``,
 ``.toml`` or ``.xml`` file under ``ftc``, ``bench``, ``tests``, ``docs``, ``validation`` or
 ``mjcf``) must exist, and so must the dotted ``ftc.`` names the Markdown files give in
-backquotes.
+backquotes or import in their code (``from ftc.x import a, b``).
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ PKG = REPO / "ftc"
 ROLE = re.compile(r":(?:py:)?(func|class|meth|mod|data|attr|exc|obj):`([^`]+)`")
 LITERAL = re.compile(r"``(ftc(?:\.[A-Za-z_]\w*)+)")
 MD_NAME = re.compile(r"(?<![`\w])`(ftc(?:\.[A-Za-z_]\w*)+)")
+MD_IMPORT = re.compile(r"^\s*from (ftc(?:\.\w+)*) import ([\w, ]+)$", re.MULTILINE)
 ISSUE = re.compile(r"\bissue \d+", re.IGNORECASE)
 #: A repository path: a top-level directory of the repository, then a file name with a suffix.
 PATH = re.compile(
@@ -314,9 +315,12 @@ def test_paths_named_in_docstrings_and_docs_exist() -> None:
 )
 def test_ftc_names_in_markdown_resolve(md: Path) -> None:
     text = md.read_text(encoding="utf-8")
+    named = [(m.start(), m.group(1)) for m in MD_NAME.finditer(text)]
+    for m in MD_IMPORT.finditer(text):  # "from ftc.x import a, b" in code blocks
+        named += [(m.start(), f"{m.group(1)}.{a.strip()}") for a in m.group(2).split(",")]
     bad = [
-        f"{md.relative_to(REPO)}:{text.count(chr(10), 0, m.start()) + 1}: {m.group(1)}"
-        for m in MD_NAME.finditer(text)
-        if not _resolve_absolute(m.group(1))
+        f"{md.relative_to(REPO)}:{text.count(chr(10), 0, at) + 1}: {name}"
+        for at, name in named
+        if not _resolve_absolute(name)
     ]
     assert not bad, "names that do not exist:\n" + "\n".join(bad)
