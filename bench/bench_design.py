@@ -1,6 +1,6 @@
 """Wall time of ``design_gains`` plus ``certify`` (target: under 2 s together).
 
-Run: ``/work/venv/bin/python bench/bench_design.py [--repeat 3]``. A script, not a timed
+Run: ``.venv/bin/python bench/bench_design.py [--repeat 3]``. A script, not a timed
 test. Reports the import time of cvxpy separately (paid once per process), then for each
 case the best and median of the repeats.
 """
