@@ -8,7 +8,7 @@ With ``--json`` it prints one JSON object::
 vertex 1 being xi at its upper bound, as in the paper. Without it, a readable summary:
 the parameters, the premise and its sector, every vertex (A_i, B_i, R_i and the open-loop
 eigenvalues of A_i), C, and a check of the MuJoCo plant compiled from the same
-parameters (its linearisation at rest against vertex 1).
+parameters (its linearisation at rest against vertex 1, :mod:`ftc.model.linearise`).
 
 Parameters come from Table 1, then ``--params FILE`` (TOML), then ``--set NAME=VALUE``
 (each value is read as a TOML number, so ``nan`` and ``inf`` are rejected exactly as in
@@ -23,12 +23,12 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from ftc import FTCError
+from ftc.model.linearise import REST_VERTEX, linearise_at_rest, vertex_mismatch
 from ftc.model.params import DESCRIPTIONS, Params, load_params, params_from_mapping
-from ftc.model.plant import DEFAULT_MJCF, PlantSettings, get_x, load_model, set_x
+from ftc.model.plant import DEFAULT_MJCF, PlantSettings, load_model
 from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 
 
@@ -138,40 +138,6 @@ def model_payload(params: Params, ts: TSModel) -> dict[str, Any]:
     }
 
 
-def mujoco_linearisation(model: mujoco.MjModel, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time (A, B) of the plant at rest, by central differences of ``qacc``.
-
-    Parameters
-    ----------
-    model
-        Compiled plant (x = [qpos0, qvel0, qpos1, qvel1], one actuator).
-    eps
-        Perturbation of each state component and of the control.
-
-    Returns
-    -------
-    A, B
-        Jacobians (4, 4) and (4, 1) of x' at x = 0, u = 0.
-    """
-    data = mujoco.MjData(model)
-
-    def xdot(x: np.ndarray, u: float) -> np.ndarray:
-        mujoco.mj_resetData(model, data)
-        set_x(data, x)
-        data.ctrl[0] = u
-        mujoco.mj_forward(model, data)
-        v = get_x(data)
-        return np.array([v[1], data.qacc[0], v[3], data.qacc[1]])
-
-    A = np.empty((4, 4))
-    for j in range(4):
-        dx = np.zeros(4)
-        dx[j] = eps
-        A[:, j] = (xdot(dx, 0.0) - xdot(-dx, 0.0)) / (2 * eps)
-    B = ((xdot(np.zeros(4), eps) - xdot(np.zeros(4), -eps)) / (2 * eps)).reshape(4, 1)
-    return A, B
-
-
 def _fmt(v: float) -> str:
     return f"{v: .5g}"
 
@@ -205,8 +171,7 @@ def summary(params: Params, ts: TSModel, source: str, plant_check: str) -> str:
     for name, value in params.to_dict().items():
         mark = "" if value == default[name] else f"   (Table 1: {default[name]:g})"
         lines.append(f"  {name:<5} {value:<12.6g} {DESCRIPTIONS[name]}{mark}")
-    j_com = params.Jl - params.m * params.h**2
-    lines.append(f"  m*g*h = {params.mgh:.6g} N m,  J_l - m*h^2 = {j_com:.6g} kg m^2")
+    lines.append(f"  m*g*h = {params.mgh:.6g} N m,  J_l - m*h^2 = {params.Jl_com:.6g} kg m^2")
     a, b = ts.premise.sector
     lines.append(
         f"premise: xi = {ts.premise.name} on x{ts.premise.index + 1} in [{a:.6g}, {b:.6g}]"
@@ -250,11 +215,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(model_payload(params, ts)))
         return 0
-    A, B = mujoco_linearisation(model)
-    err = max(np.abs(A - ts.A[0]).max(), np.abs(B - ts.B[0]).max())
+    err = vertex_mismatch(linearise_at_rest(model), ts)[REST_VERTEX]
     plant_check = (
         f"MuJoCo plant {mjcf} (same parameters): its linearisation at rest differs from "
-        f"(A_1, B_1) above by at most {err:.2g}"
+        f"(A_{REST_VERTEX + 1}, B_{REST_VERTEX + 1}) above by at most {err:.2g}"
     )
     print(summary(params, ts, source, plant_check))
     return 0

@@ -68,6 +68,16 @@ class Params:
         """Gravity torque coefficient m*g*h [N m]."""
         return self.m * self.g * self.h
 
+    @property
+    def Jl_com(self) -> float:
+        """Link inertia about its centre of mass, ``Jl - m h^2`` [kg m^2].
+
+        ``Jl`` is about the joint axis (it divides the link equation of (123)); the MJCF
+        inertial is about the centre of mass, hence the parallel-axis theorem
+        (``docs/model.md``, section 3).
+        """
+        return self.Jl - self.m * self.h**2
+
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
 
