@@ -263,6 +263,25 @@ def test_references_in_docstrings_resolve() -> None:
     assert not bad, "docstrings name what does not exist:\n" + "\n".join(sorted(set(bad)))
 
 
+def test_ftc_names_in_bench_and_tests_resolve() -> None:
+    """The ``ftc.`` names that benchmarks and tests give in docstrings and comments exist."""
+    dotted = re.compile(r"(?<![\w./])(ftc(?:\.[A-Za-z_]\w*)+)")
+    bad: list[str] = []
+    for root in (REPO / "bench", REPO / "tests"):
+        for path in _py_files(root):
+            if path == Path(__file__).resolve():  # its examples are placeholders
+                continue
+            text = _comments_and_docstrings(path)
+            names = [m.group(1) for m in dotted.finditer(text)]
+            names += [_role_target(m.group(2)) for m in ROLE.finditer(text)]
+            bad += [
+                f"{path.relative_to(REPO)}: {n}"
+                for n in names
+                if n.startswith("ftc.") and not _resolve_absolute(n)
+            ]
+    assert not bad, "names that do not exist:\n" + "\n".join(sorted(set(bad)))
+
+
 def test_no_issue_numbers_in_docstrings() -> None:
     docs = list(ftc_docs())
     for root in (REPO / "bench", REPO / "tests"):
