@@ -7,6 +7,20 @@ flexible joint robot, run against a MuJoCo model of that robot.
 
 __version__ = "0.1.0"
 
+# the kinds of error, each with its exit status (ftc.errors); FTCError itself is bad input
+from ftc.errors import (
+    DesignError,
+    FTCError,
+    InputError,
+    InternalError,
+    OutputError,
+)
 
-class FTCError(Exception):
-    """A user-facing error: the CLI prints its message on one line and exits non-zero."""
+__all__ = [
+    "DesignError",
+    "FTCError",
+    "InputError",
+    "InternalError",
+    "OutputError",
+    "__version__",
+]
