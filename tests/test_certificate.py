@@ -92,7 +92,7 @@ def test_cli_certify_paper(capsys, tmp_path):
     out = tmp_path / "v.json"
     rc = main(["certify", "paper", "--observer", "printed", "--export", str(out)])
     text = capsys.readouterr().out
-    assert rc == 1
+    assert rc == 3  # not certified (ftc.errors.EXIT_DESIGN)
     assert "not certified" in text and "+1.4807e-04" in text
     assert out.exists()
 

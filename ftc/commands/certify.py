@@ -4,7 +4,8 @@
 printed model). The command builds the error system of every vertex combination (i, j, k),
 prints each one's slowest eigenvalue, searches a common quadratic Lyapunov matrix with the
 largest decay rate (Clarabel, then re-checked in numpy) and prints the verdict. Exit status
-0 only when certified, 1 when not certified, 2 on a user error.
+0 only when certified, 3 when not certified (the paper's printed gains: an eigenvalue of
++1.48e-4 1/s), 2 on bad input, 4 when ``--export`` cannot be written (``ftc.errors``).
 
 ``--export FILE`` writes ``{"state_order": [...], "index_base": 0, "vertices": [{"index":
 [i, j, k], "A": [[..]]}, ...], "P": [[..]] | null, "certificate": {...}}``; indices are
@@ -17,6 +18,7 @@ import argparse
 
 from ftc import FTCError
 from ftc.control.gains import load_gains, write_json_atomic
+from ftc.errors import EXIT_DESIGN, EXIT_OK
 from ftc.files.outdir import same_file
 from ftc.model.params import load_params
 
@@ -89,4 +91,4 @@ def run(args: argparse.Namespace) -> int:
     if args.export:
         write_json_atomic(args.export, export_payload(cert))
         print(f"vertex matrices written to {args.export}")
-    return 0 if cert.certified else 1
+    return EXIT_OK if cert.certified else EXIT_DESIGN

@@ -3,9 +3,11 @@
 ``--method lmi`` (default) is the separated design of :mod:`ftc.synthesis.design`;
 ``--method paper`` is Theorem 1 reconstructed (:mod:`ftc.synthesis.theorem1`). Either
 result goes through the same certificate as ``ftc certify``; the certificate's summary is
-stored in the gains file's provenance. Exit status 0 when the design is certified with the
-requested decay rates, 1 when it was computed but is not certified (the file is still
-written, so that it can be inspected), 2 on a user error or an infeasible LMI.
+stored in the gains file's provenance. Exit status (``ftc.errors``) 0 when the design is
+certified with the requested decay rates; 3 when an LMI is infeasible or fails its numpy
+re-check (nothing written), or when the design was computed but is not certified (the file
+is still written, so that it can be inspected); 2 on bad input; 4 when ``--out`` cannot be
+written.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.control.gains import save_gains
+from ftc.errors import EXIT_DESIGN, EXIT_OK
 from ftc.model.params import load_params
 
 
@@ -175,4 +178,4 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         save_gains(gains, args.out)
         print(f"gains written to {args.out}")
-    return 0 if ok else 1
+    return EXIT_OK if ok else EXIT_DESIGN

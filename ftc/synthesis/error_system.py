@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ftc import FTCError
+from ftc import DesignError, FTCError
 from ftc.control.gains import Gains
 from ftc.model.ts import STATE_NAMES, TSModel
 
@@ -159,8 +159,8 @@ def _check(ts: TSModel, gains: Gains, observer: str, derivative: str) -> None:
 def _delta_inv(K_D: np.ndarray, C: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``(I_p + K_D C B)^-1``; Assumption 4 in its p x p form."""
     D = np.eye(K_D.shape[0]) + K_D @ C @ B
-    if abs(np.linalg.det(D)) < 1e-9:
-        raise FTCError(
+    if abs(np.linalg.det(D)) < 1e-9:  # the gains cannot be certified: exit 3
+        raise DesignError(
             "Assumption 4 fails: I + K_D C B is singular, the D term's algebraic loop has "
             "no solution"
         )
@@ -221,7 +221,7 @@ def vertex_blocks(
     else:  # the paper's (18): Delta_ij = I_n + B_i K_Dj C
         D = np.eye(n) + B_i @ KD @ C
         if abs(np.linalg.det(D)) < 1e-9:
-            raise FTCError("Assumption 4 fails: I + B_i K_Dj C is singular")
+            raise DesignError("Assumption 4 fails: I + B_i K_Dj C is singular")
         Dinv = np.linalg.inv(D)
         A[et, et] = Dinv @ (A_i - B_i @ KP @ C)
         A[et, xi_] = -Dinv @ B_i @ KI

@@ -9,9 +9,10 @@ Solver hygiene (see ``docs/design.md``, "Solver hygiene"):
   silently constrains only its symmetric part.
 * Strict inequalities ``M < 0`` become ``M <= -eps I`` with ``eps`` scaled to the data
   (:func:`margin`), and the Lyapunov variable's scale is bounded (``I <= P <= kappa I``).
-* A solver failure or an infeasible problem becomes :class:`ftc.FTCError` naming the LMI and
-  what to relax (:func:`solve`); every solution is re-checked in numpy by the caller
-  (:func:`max_eig_sym`, :func:`asymmetry`).
+* A solver failure or an infeasible problem becomes :class:`ftc.DesignError` (exit 3)
+  naming the LMI and what to relax (:func:`solve`); every solution is re-checked in numpy by
+  the caller (:func:`max_eig_sym`, :func:`asymmetry`), and a failed re-check is a
+  :class:`ftc.DesignError` too.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from ftc import FTCError
+from ftc import DesignError, InternalError
 from ftc.provenance import stamp
 
 #: The conic solver used for every LMI.
@@ -69,12 +70,15 @@ def solved(v: cp.Expression) -> np.ndarray:
 
     Raises
     ------
-    FTCError
-        When it has no value, i.e. its problem was not solved.
+    InternalError
+        When it has no value, i.e. its problem was not solved (:func:`solve` returned, so
+        this is a bug).
     """
     val = v.value
     if val is None:
-        raise FTCError(f"LMI variable of shape {v.shape} has no value: its problem was not solved")
+        raise InternalError(
+            f"LMI variable of shape {v.shape} has no value: its problem was not solved"
+        )
     return val
 
 
@@ -141,7 +145,7 @@ def try_solve(problem: cp.Problem) -> SolveInfo:
 
 
 def solve(problem: cp.Problem, what: str, relax: str) -> SolveInfo:
-    """Solve with Clarabel and turn a failure into a one-line FTCError.
+    """Solve with Clarabel and turn a failure into a one-line :class:`ftc.DesignError`.
 
     ``optimal`` and ``optimal_inaccurate`` are returned (the latter happens when the
     optimum sits on a bound of the Lyapunov variable's scale); the caller must re-check the
@@ -165,7 +169,7 @@ def solve(problem: cp.Problem, what: str, relax: str) -> SolveInfo:
         verdict = "could not be solved (Clarabel reported a numerical failure)"
     else:
         verdict = f"was not solved to optimality (status {info.status})"
-    raise FTCError(f"{what} {verdict}; {relax}")
+    raise DesignError(f"{what} {verdict}; {relax}")
 
 
 def provenance_stamp() -> dict[str, object]:
