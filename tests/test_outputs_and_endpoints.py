@@ -21,7 +21,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from ftc import FTCError
+from ftc import FTCError, OutputError
 from ftc.campaign.scheduler import parse_address
 from ftc.cli import main
 from ftc.control.gains import paper_gains, save_gains
@@ -140,11 +140,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _assert_fails_fast(tmp_path: Path, address: str, fragment: str) -> float:
+def _assert_fails_fast(tmp_path: Path, address: str, fragment: str, code: int = 4) -> float:
+    """A malformed address is bad input (exit 2), a well-formed one that does not work is
+    the environment (exit 4)."""
     out = tmp_path / "out"
     r, elapsed = ftc("campaign", str(campaign_file(tmp_path)), "--scheduler", address,
                      "--connect-timeout", str(TIMEOUT), "--out", str(out))  # fmt: skip
-    assert r.returncode == 2, r.stderr
+    assert r.returncode == code, r.stderr
     assert r.stderr.startswith("ftc campaign: error: ") and r.stderr.count("\n") == 1, r.stderr
     assert fragment in r.stderr
     assert elapsed < TIMEOUT + MARGIN
@@ -153,19 +155,21 @@ def _assert_fails_fast(tmp_path: Path, address: str, fragment: str) -> float:
 
 
 @pytest.mark.parametrize(
-    "address, fragment",
+    "address, fragment, code",
     [
-        ("not an address", "is not a scheduler address"),
-        ("tcp://host:99999", "not in 1-65535"),
-        ("tcp://", "no host and port"),
-        ("tcp://127.0.0.1:0", "not in 1-65535"),
-        ("http://127.0.0.1:8786", "scheme 'http' is not supported"),
-        ("tcp://no_such:host:1", "is not a host name"),
-        ("tcp://nosuchhost.invalid:8786", "unknown host"),
+        ("not an address", "is not a scheduler address", 2),
+        ("tcp://host:99999", "not in 1-65535", 2),
+        ("tcp://", "no host and port", 2),
+        ("tcp://127.0.0.1:0", "not in 1-65535", 2),
+        ("http://127.0.0.1:8786", "scheme 'http' is not supported", 2),
+        ("tcp://no_such:host:1", "is not a host name", 2),
+        ("tcp://nosuchhost.invalid:8786", "unknown host", 4),  # well-formed: the resolver
     ],
 )
-def test_malformed_scheduler_address(tmp_path: Path, address: str, fragment: str) -> None:
-    _assert_fails_fast(tmp_path, address, fragment)
+def test_malformed_scheduler_address(
+    tmp_path: Path, address: str, fragment: str, code: int
+) -> None:
+    _assert_fails_fast(tmp_path, address, fragment, code)
 
 
 def test_refused_scheduler_address(tmp_path: Path) -> None:
@@ -207,12 +211,12 @@ def test_dask_peers_that_are_not_usable_schedulers(tmp_path: Path) -> None:
     kw = {"dashboard_address": None, "host": "127.0.0.1", "processes": False, "protocol": "tcp"}
     with distributed.LocalCluster(n_workers=0, **kw) as c:
         t0 = time.monotonic()
-        with pytest.raises(FTCError, match="the scheduler has no workers"):
+        with pytest.raises(OutputError, match="the scheduler has no workers"):
             run_campaign(camp, out, scheduler=c.scheduler_address, connect_timeout=1.0)
         assert time.monotonic() - t0 < 1.0 + MARGIN
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, **kw) as c:
         worker = next(iter(c.scheduler_info["workers"]))
-        with pytest.raises(FTCError, match="not usable as a Dask scheduler"):
+        with pytest.raises(OutputError, match="not usable as a Dask scheduler"):
             run_campaign(camp, out, scheduler=worker, connect_timeout=TIMEOUT)
     assert not out.exists()
 
@@ -329,10 +333,10 @@ def test_concurrent_runs_into_one_directory(tmp_path: Path) -> None:
             time.sleep(0.02)
         assert p.poll() is None
         r, elapsed = ftc(*cmd[3:])
-        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+        assert r.returncode == 4 and r.stderr.count("\n") == 1, r.stderr  # the environment
         assert f"is in use by another ftc run (pid {p.pid}" in r.stderr
         v, _ = ftc("validate", str(scenario_file(tmp_path, "v")), "--out", str(out))
-        assert v.returncode == 2 and "is in use by another ftc run" in v.stderr, v.stderr
+        assert v.returncode == 4 and "is in use by another ftc run" in v.stderr, v.stderr
         assert p.poll() is None  # the first run goes on
     finally:
         p.kill()

@@ -1,7 +1,9 @@
 """A Dask scheduler address, checked before anything relies on it.
 
-``ftc campaign --scheduler ADDRESS`` fails fast and on one line (:class:`ftc.FTCError`)
-when the address is malformed, refuses, does not speak Dask, or never answers:
+``ftc campaign --scheduler ADDRESS`` fails fast and on one line when the address is
+malformed (bad input, :class:`ftc.FTCError`, exit 2), or when a well-formed address does
+not resolve, refuses, does not speak Dask, is not a scheduler, has no worker or never
+answers (the environment, :class:`ftc.OutputError`, exit 4; see :mod:`ftc.errors`):
 
 1. :func:`parse_address` checks the syntax: ``tcp://HOST:PORT`` or ``tls://HOST:PORT``
    (a bare ``HOST:PORT`` means ``tcp://``, as in Dask), ``HOST`` a name, an IPv4 address
@@ -32,7 +34,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from ftc import FTCError
+from ftc import FTCError, OutputError
 
 #: Seconds the whole connection (probe, client, first worker) may take by default.
 CONNECT_TIMEOUT = 10.0
@@ -140,7 +142,7 @@ def _ssl_context() -> Any:
 
     ctx = Security().get_connection_args("client").get("ssl_context")
     if ctx is None:
-        raise FTCError(
+        raise OutputError(
             "--scheduler tls://...: no TLS client configuration (set distributed.comm.tls.ca-file "
             "and .client.cert/.key in the Dask configuration)"
         )
@@ -157,7 +159,7 @@ def probe(addr: Address, timeout: float = CONNECT_TIMEOUT) -> dict[str, Any]:
 
     Raises
     ------
-    FTCError
+    OutputError
         When the name does not resolve, the connection is refused, the peer closes the
         connection, sends something that is not a Dask handshake, or sends nothing within
         ``timeout``.
@@ -213,16 +215,16 @@ def probe(addr: Address, timeout: float = CONNECT_TIMEOUT) -> dict[str, Any]:
         return state["result"]
     exc = state.get("error")
     if exc is None or isinstance(exc, TimeoutError):
-        raise FTCError(
+        raise OutputError(
             f"--scheduler {addr}: no answer within {timeout:g} s ({state['stage']}): "
             "not a Dask scheduler, or unreachable (--connect-timeout)"
         )
     where = f"cannot reach the Dask scheduler at {addr}"
     if isinstance(exc, socket.gaierror):
-        raise FTCError(f"{where}: unknown host ({exc.strerror})")
+        raise OutputError(f"{where}: unknown host ({exc.strerror})")
     if isinstance(exc, ValueError):
-        raise FTCError(f"--scheduler {addr}: not a Dask scheduler: the peer {exc}")
-    raise FTCError(f"{where}: {exc.strerror or type(exc).__name__}")
+        raise OutputError(f"--scheduler {addr}: not a Dask scheduler: the peer {exc}")
+    raise OutputError(f"{where}: {exc.strerror or type(exc).__name__}")
 
 
 def _peek(sock: socket.socket) -> bytes:
@@ -248,14 +250,16 @@ def connect(address: str, timeout: float = CONNECT_TIMEOUT) -> Any:
     Raises
     ------
     FTCError
-        On a malformed address, a refused or silent connection, a peer that is not a Dask
-        scheduler, or a scheduler without workers after ``timeout`` seconds.
+        On a malformed address (bad input: exit 2).
+    OutputError
+        On a refused or silent connection, a peer that is not a Dask scheduler, or a
+        scheduler without workers after ``timeout`` seconds (the environment: exit 4).
     """
     addr = parse_address(address)
     try:
         from distributed import Client
     except ImportError:
-        raise FTCError("--scheduler needs the 'distributed' package") from None
+        raise OutputError("--scheduler needs the 'distributed' package") from None
     deadline = time.monotonic() + timeout
     probe(addr, timeout)
     left = max(1.0, deadline - time.monotonic())
@@ -263,16 +267,18 @@ def connect(address: str, timeout: float = CONNECT_TIMEOUT) -> Any:
         client = Client(str(addr), timeout=left)
     except Exception as exc:  # the peer spoke Dask but not as a scheduler, or went away
         msg = " ".join(f"{type(exc).__name__}: {exc}".split())
-        raise FTCError(f"--scheduler {addr}: not usable as a Dask scheduler ({msg})") from None
+        raise OutputError(f"--scheduler {addr}: not usable as a Dask scheduler ({msg})") from None
     try:
         info = client.scheduler_info()
         if info.get("type") != "Scheduler":
-            raise FTCError(f"--scheduler {addr}: a Dask {info.get('type', '?')}, not a scheduler")
+            raise OutputError(
+                f"--scheduler {addr}: a Dask {info.get('type', '?')}, not a scheduler"
+            )
         if not info.get("workers"):
             try:
                 client.wait_for_workers(1, timeout=max(0.5, deadline - time.monotonic()))
             except TimeoutError:
-                raise FTCError(
+                raise OutputError(
                     f"--scheduler {addr}: the scheduler has no workers (waited {timeout:g} s)"
                 ) from None
     except BaseException:

@@ -27,7 +27,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from ftc import FTCError
+from ftc import FTCError, OutputError
 from ftc.files.atomic import atomic_write, check_parquet, write_bytes_atomic
 from ftc.io.report import _clean
 
@@ -80,7 +80,7 @@ class ResultStore:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self._lock.close()
-            raise FTCError(f"another campaign is writing to {self.out}") from None
+            raise OutputError(f"another campaign is writing to {self.out}") from None
         try:
             self._open(manifest, resume, overwrite)
         except BaseException:

@@ -6,8 +6,12 @@ Results are appended to ``DIR/results.jsonl`` as batches finish; ``--resume`` co
 interrupted campaign. At the end: ``results.parquet``, ``summary.json`` (pass rates, worst
 cases, sensitivity), ``plots/*.png`` and recordings of the worst cases in ``worst/``.
 
-Exit status: 0 when the campaign completed and every required pass rate was met (or none
-was set), 1 when one was not met, 2 on bad input (reported before any simulation).
+Exit status (``ftc.errors``): 0 when the campaign completed and every required pass rate
+was met (or none was set), 1 when one was not met, 2 on bad input (a malformed
+``--scheduler`` address included; reported before any simulation), 3 when a gains set's
+design is infeasible, 4 when an output cannot be written, ``--out`` is in use or a
+well-formed ``--scheduler`` address does not answer as a Dask scheduler, 130 when
+interrupted.
 """
 
 from __future__ import annotations

@@ -1,9 +1,11 @@
 """``ftc validate [SCENARIO ...] [--out DIR]``: run validation scenarios on the MuJoCo plant.
 
 With no scenario it runs the paper suite ``validation/paper`` (cases a-e of section 4.2).
-Exit status 0 only when every criterion of every run passes; 1 when one fails; 2 on bad
-input (reported before any simulation starts); 4 when an output cannot be written (disk
-full; nothing truncated is left under a final name); 130 when interrupted. A closed stdout
+Exit status (``ftc.errors``) 0 only when every criterion of every run passes; 1 when one
+fails; 2 on bad input (reported before any simulation starts); 3 when a scenario's
+``gains = "design"`` cannot be designed; 4 when an output cannot be written (disk full;
+nothing truncated is left under a final name) or ``--out`` is in use by another run; 130
+when interrupted. A closed stdout
 (``| head -1``) changes neither the work nor the exit status.
 """
 

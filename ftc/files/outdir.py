@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
-from ftc import FTCError
+from ftc import FTCError, OutputError
 
 LOCK = ".ftc.lock"
 MANIFEST = ".ftc-outputs.json"
@@ -194,7 +194,7 @@ def _lock(path: Path) -> IO[str]:
     try:
         fh = open(lock_path, "a+")  # held for the run
     except OSError as exc:
-        raise FTCError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
+        raise OutputError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -202,7 +202,7 @@ def _lock(path: Path) -> IO[str]:
         holder = fh.read().split()
         fh.close()
         who = f"pid {holder[0]}, " if holder and holder[0].isdigit() else ""
-        raise FTCError(
+        raise OutputError(
             f"--out {path} is in use by another ftc run ({who}lock {lock_path}); wait for it "
             "to finish or choose another --out"
         ) from None
@@ -256,8 +256,10 @@ def claim(
     Raises
     ------
     FTCError
-        ``path`` is not a directory or cannot be written, another run holds its lock, or
-        it holds the outputs of a different run and ``overwrite`` is not set.
+        ``path`` is not a directory, or it holds the outputs of a different run and
+        ``overwrite`` is not set (bad input: exit 2).
+    OutputError
+        ``path`` cannot be written, or another run holds its lock (exit 4).
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
@@ -265,7 +267,7 @@ def claim(
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise FTCError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
+        raise OutputError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
     lock = _lock(path)
     try:
         prev = owner_of(path)
