@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ftc import FTCError
+from ftc import FTCError, InternalError
 from ftc.control.gains import Gains
 from ftc.model.ts import TSModel
 
@@ -84,7 +84,7 @@ class LoopMatrices:
         for g, m in zip(gains, models, strict=True):
             same = g.C.shape == C.shape and np.array_equal(g.C, C) and np.array_equal(m.C, C)
             if not same:
-                raise FTCError("a batch must share one output matrix C")
+                raise InternalError("a batch must share one output matrix C")
         packs, shapes = [], {}
         for g, mdl, obs in zip(gains, models, observers, strict=True):
             F = g.G if obs == "corrected" else mdl.B
