@@ -470,20 +470,19 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
         assert all(ma[k] == mc[k] or (math.isnan(ma[k]) and math.isnan(mc[k])) for k in ma)
 
 
-def test_plant_stepper_on_one_model_equals_rollout_over_many() -> None:
+def test_batch_on_one_model_equals_rollout_over_many() -> None:
     """The engine steps a batch on one MuJoCo model with per-simulation parameter fields;
     each scenario's trajectory equals a rollout over its own compiled model, bit for bit."""
     from ftc.model.plant import BatchPlant, PlantSettings, fullphysics_from_x, load_model
-    from ftc.sim.engine import PlantStepper
 
     rng = np.random.default_rng(2)
     names = ("Jm", "Jl", "h", "m", "k", "Bv", "Ktau", "g")
     params = [Params().scaled({n: float(rng.uniform(0.8, 1.2)) for n in names}) for _ in range(6)]
     models = [load_model(p, PlantSettings("RK4" if i % 3 else "Euler")) for i, p in
               enumerate(params)]  # fmt: skip
-    plant = BatchPlant(models)
-    stepper = PlantStepper(BatchPlant(models))
-    assert stepper.mode == "expanded"
+    plant = BatchPlant(models, method="rollout")
+    stepper = BatchPlant(models)
+    assert stepper.mode == "expanded" and plant.mode == "rollout"
     a = b = fullphysics_from_x(rng.normal(0.0, 0.3, (6, 4)))
     for _ in range(300):
         u, q = rng.normal(0, 0.5, 6), rng.normal(0, 1e-3, (6, 2))

@@ -31,7 +31,7 @@ import pytest
 from ftc.io.recording import stale_temporaries
 from ftc.io.recording_reader import read_recording
 from ftc.model.plant import BatchPlant, fullphysics_from_x, load_model
-from ftc.sim.engine import PlantStepper, SignalChunk, run_batch
+from ftc.sim.engine import SignalChunk, run_batch
 from ftc.spec.scenario import load_scenario
 from ftc.suite.batch import prepare, run_scenarios
 from ftc.suite.gains import resolve_gains
@@ -196,7 +196,7 @@ def test_a_diverging_run_leaves_the_others_of_its_batch_untouched(tmp_path: Path
 
 def test_the_rollout_fallback_sees_the_reset_in_the_time_stamp(tmp_path: Path) -> None:
     m = load_model()
-    plant = BatchPlant([m, m])
+    plant = BatchPlant([m, m], method="rollout")
     state = fullphysics_from_x(np.zeros((2, 4)), t=0.25)
     new = plant.step(state, np.array([0.1, 1e9]))
     assert plant.reset.tolist() == [False, True]
@@ -207,17 +207,8 @@ def test_the_rollout_fallback_sees_the_reset_in_the_time_stamp(tmp_path: Path) -
     path.write_text(path.read_text() + HUGE_FAULT)
     scen = [load_scenario(path)]
     inp, _, _ = prepare(scen, resolve_gains(scen))
-    real_init = PlantStepper.__init__
-
-    def rollout_only(self: PlantStepper, p: BatchPlant) -> None:
-        real_init(self, p)
-        self._batch, self.mode = None, "rollout"
-
-    try:
-        PlantStepper.__init__ = rollout_only  # type: ignore[method-assign]
-        out = run_batch(inp)
-    finally:
-        PlantStepper.__init__ = real_init  # type: ignore[method-assign]
+    inp.plant = BatchPlant(inp.plant.models, method="rollout")
+    out = run_batch(inp)
     assert out.diverged_at[0] == pytest.approx(0.501)
     assert "MuJoCo reset the simulation" in out.diverged_cause[0]
 

@@ -241,15 +241,17 @@ def test_state_mapping() -> None:
     assert np.array_equal(full[X_FROM_FULLPHYSICS], x)
 
 
+@pytest.mark.parametrize("method", ["batch", "rollout"])
 @pytest.mark.parametrize("nthread", [1, 2])
-def test_batch_plant_equals_mj_step_per_scenario(nthread: int) -> None:
+def test_batch_plant_equals_mj_step_per_scenario(nthread: int, method: str) -> None:
     rng = np.random.default_rng(5)
     params = [Params(), Params().scaled({"m": 1.2}), Params().scaled({"k": 0.5})]
     models = [load_model(p) for p in params]
     x0 = rng.uniform(-0.5, 0.5, size=(3, 4))
     ctrl = rng.uniform(-1, 1, size=(20, 3))
     qfrc = rng.uniform(-1e-3, 1e-3, size=(20, 3, 2))
-    plant = BatchPlant(models, nthread=nthread)
+    plant = BatchPlant(models, nthread=nthread, method=method)
+    assert (plant.mode == "rollout") == (method == "rollout")
     state = fullphysics_from_x(x0)
     for k in range(20):
         state = plant.step(state, ctrl[k], qfrc[k] if k < 10 else None)

@@ -14,12 +14,13 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from ftc import FTCError
+from ftc import FTCError, InternalError
 from ftc.model.params import Params
 from ftc.resources import default_mjcf
 
@@ -197,26 +198,48 @@ def warnings_raised(data: mujoco.MjData) -> dict[str, int]:
 
 
 class BatchPlant:
-    """A batch of MuJoCo plants (one model per scenario, possibly different) stepped together.
+    """A batch of MuJoCo plants (one model per scenario, possibly different) stepped together:
+    the one way ftc steps the plant.
 
     Each :meth:`step` advances every scenario by one time step with its own control voltage
-    and applied generalised forces, through ``mujoco.rollout`` (multi-threaded, no Python
-    loop over scenarios).
+    and applied generalised forces, with no Python loop over scenarios. Two methods:
 
-    ``rollout`` clears a data's warning counters for each scenario, so they cannot say
-    which scenario MuJoCo reset; the time stamp can: a reset sets ``time`` to 0 before the
-    step, so the step ends at ``dt`` instead of ``t + dt`` (bit-exact otherwise, checked
-    for every integrator). :attr:`reset` holds that per scenario after each step (a reset
-    on the very first step, at t = 0, is seen one step later).
+    ``"batch"`` (the default when ``mujoco.batch`` is there)
+        ``mujoco.batch.Batch`` on ONE model: the scenarios' models differ only in their
+        parameters, so the batch runs on the first model with those fields made
+        per-simulation (``Batch.expand``, then ``set_const`` for the derived constants),
+        and one model stays in the cache from step to step instead of B. Every expandable
+        model field is checked equal to the scenario's own compiled model, so each scenario
+        steps on exactly its own numbers, bit-identical to the rollout
+        (``tests/test_campaign.py``); when a check fails the Batch runs on the models
+        themselves (``set_models``). :attr:`mode` says which (``"expanded"``, ``"models"``).
+    ``"rollout"``
+        ``mujoco.rollout`` over the B models (``nthread`` threads); :attr:`mode` is
+        ``"rollout"``. Also the fallback when a Batch cannot be built.
+
+    MuJoCo resets a simulation it finds unstable (a NaN, inf or huge qacc, qpos or qvel)
+    and carries on from the reset state, so the states alone can look fine. After each step
+    :attr:`unstable` is None when no simulation raised a MuJoCo warning, else a (B,) mask of
+    those that did, with the warning's text per simulation in :attr:`causes`. In a Batch
+    each simulation has its own counters (``Batch.warning``, cleared here once read);
+    ``rollout`` clears a data's counters for each scenario, so there the time stamp tells:
+    a reset sets ``time`` to 0 before the step, so the step ends at ``dt`` instead of
+    ``t + dt`` (bit-exact otherwise, checked for every integrator; a reset on the very
+    first step, at t = 0, is seen one step later). :attr:`reset` is that mask for both
+    methods.
     """
 
-    def __init__(self, models: list[mujoco.MjModel], nthread: int | None = None) -> None:
+    def __init__(
+        self, models: list[mujoco.MjModel], nthread: int | None = None, method: str = "batch"
+    ) -> None:
         if not models:
-            raise FTCError("a batch needs at least one model")
+            raise InternalError("a batch needs at least one model")
+        if method not in ("batch", "rollout"):
+            raise InternalError(f"method={method!r}: expected 'batch' or 'rollout'")
         self.models = list(models)
         self.nbatch = len(self.models)
-        # One thread by default: per-step rollout calls pay more for thread hand-off than
-        # they gain (measured in bench/); campaigns parallelise across processes instead.
+        # One thread by default: per-step calls pay more for thread hand-off than they gain
+        # (bench/); campaigns parallelise across processes instead.
         nthread = max(1, nthread if nthread is not None else 1)
         self.datas = [mujoco.MjData(self.models[0]) for _ in range(nthread)]
         self._roller = mj_rollout.Rollout(nthread=nthread) if nthread > 1 else None
@@ -225,7 +248,38 @@ class BatchPlant:
         self.timestep = np.array([m.opt.timestep for m in self.models])
         #: (B,) True where MuJoCo reset the simulation during the last step.
         self.reset = np.zeros(self.nbatch, dtype=bool)
+        #: None when no simulation warned during the last step, else the (B,) mask.
+        self.unstable: np.ndarray | None = None
+        #: Simulation index -> the text of the MuJoCo warning that made it unstable.
+        self.causes: dict[int, str] = {}
+        self.mode = "rollout"
+        self._batch: Any = None
         capture_mujoco_warnings()
+        if method == "batch":
+            self._start_batch(nthread)
+
+    def _start_batch(self, nthread: int) -> None:
+        """Step through ``mujoco.batch.Batch`` when it exists and accepts these models."""
+        try:
+            from mujoco.batch import MODEL_FIELDS, Batch
+        except ImportError:
+            return
+        models = self.models
+        try:
+            b = Batch(models[0], len(models), nthread=nthread)
+            self.mode = "expanded" if _expand_params(b, models, MODEL_FIELDS) else "models"
+            if self.mode == "models":
+                b = Batch(models[0], len(models), nthread=nthread)
+                b.set_models(models)
+        except (ValueError, TypeError, RuntimeError):
+            self.mode = "rollout"
+            return
+        self._batch = b
+        self._time, self._qpos, self._qvel = b.bind("time"), b.bind("qpos"), b.bind("qvel")
+        self._bctrl, self._qfrc = b.bind("ctrl"), b.bind("qfrc_applied")
+        # (nsim, mjNWARNING, [lastinfo, number]), live: a simulation's own warning counters
+        self._warning = b.warning
+        self._warned = self._warning[:, :, 1]
 
     def step(
         self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None = None
@@ -237,7 +291,26 @@ class BatchPlant:
         """
         state = np.ascontiguousarray(state, dtype=float)
         if state.shape != (self.nbatch, 5):
-            raise FTCError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
+            raise InternalError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
+        if self._batch is None:
+            return self._step_rollout(state, ctrl, qfrc)
+        self._time[:] = state[:, 0]
+        self._qpos[:] = state[:, 1:3]
+        self._qvel[:] = state[:, 3:5]
+        self._bctrl[:, 0] = ctrl
+        self._qfrc[:] = 0.0 if qfrc is None else qfrc
+        self._batch.step()
+        self.unstable = self._read_warnings() if self._warned.any() else None
+        self.reset = self.unstable if self.unstable is not None else np.zeros(self.nbatch, bool)
+        out = np.empty_like(state)
+        out[:, 0] = self._time
+        out[:, 1:3] = self._qpos
+        out[:, 3:5] = self._qvel
+        return out
+
+    def _step_rollout(
+        self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None
+    ) -> np.ndarray:
         self._ctrl[:, 0, 0] = ctrl
         self._ctrl[:, 0, 1:] = 0.0 if qfrc is None else qfrc
         kwargs = dict(control_spec=CONTROL_SPEC, nstep=1, state=self._state, skip_checks=True)
@@ -246,4 +319,74 @@ class BatchPlant:
         else:
             mj_rollout.rollout(self.models, self.datas, state, self._ctrl, **kwargs)
         self.reset = self._state[:, 0, 0] != state[:, 0] + self.timestep
+        self.unstable = self.reset if self.reset.any() else None
+        if self.unstable is not None:
+            text = MUJOCO_WARNINGS[-1] if MUJOCO_WARNINGS else "unstable simulation"
+            for b in np.flatnonzero(self.reset):
+                self.causes[int(b)] = f"MuJoCo reset the simulation: {text}"
         return self._state[:, 0, :].copy()
+
+    def _read_warnings(self) -> np.ndarray:
+        """The simulations whose warning counters rose, their texts in :attr:`causes`;
+        the counters are cleared so that the next step's warnings are seen anew."""
+        hit = self._warned.any(axis=1)
+        for b in np.flatnonzero(hit):
+            w = int(np.flatnonzero(self._warned[b])[0])
+            text = mujoco.mju_warningText(w, int(self._warning[b, w, 0]))
+            reset = w in _RESET_WARNINGS
+            self.causes[int(b)] = ("MuJoCo reset the simulation: " if reset else "MuJoCo: ") + (
+                " ".join(str(text).split())
+            )
+        self._warning[hit] = 0
+        return hit
+
+
+#: MuJoCo warnings on which it resets the simulation (mj_checkPos / Vel / Acc).
+_RESET_WARNINGS = frozenset(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+    )
+)
+
+
+
+def _field(model: mujoco.MjModel, name: str) -> np.ndarray | None:
+    obj = model.opt if name.startswith("opt.") else model
+    v = getattr(obj, name[4:] if name.startswith("opt.") else name, None)
+    return None if v is None else np.asarray(v)
+
+
+def _expand_params(b: Any, models: list[mujoco.MjModel], fields: Any) -> bool:
+    """Make the fields in which ``models`` differ per-simulation in Batch ``b``; True when
+    afterwards every field of every simulation equals its model's (bit for bit)."""
+    ref = models[0]
+    for name in fields:
+        v0 = _field(ref, name)
+        if v0 is None or v0.size == 0:
+            continue
+        maybe = [_field(m, name) for m in models]
+        vals = [v for v in maybe if v is not None]
+        if len(vals) != len(maybe) or any(v.shape != v0.shape for v in vals):
+            return False
+        if all(np.array_equal(v, v0) for v in vals[1:]):
+            continue
+        arr = b.expand(name)
+        for i, v in enumerate(vals):
+            arr[i] = v
+    b.set_const()
+    for name in fields:
+        v0 = _field(ref, name)
+        if v0 is None or v0.size == 0:
+            continue
+        got = b.expanded(name)
+        for i, m in enumerate(models):
+            want = _field(m, name)
+            if want is None:
+                return False
+            have = v0 if got is None else got[i]
+            if not np.array_equal(np.asarray(have).reshape(want.shape), want):
+                return False
+    return True

@@ -10,8 +10,9 @@ One call runs a batch of scenarios together. Each control step (= one physics st
 3. control law (8) with the D term's algebraic loop solved exactly (see
    :func:`run_batch`), or ``u_f = u`` with the controller off;
 4. the actuator model (faults, saturation), the disturbance split of
-   :mod:`ftc.model.disturbance`, one MuJoCo step for the whole batch (:class:`PlantStepper`:
-   ``mujoco.batch`` on one model with per-scenario parameter fields);
+   :mod:`ftc.model.disturbance`, one MuJoCo step for the whole batch
+   (:class:`ftc.model.plant.BatchPlant`: ``mujoco.batch`` on one model with per-scenario
+   parameter fields);
 5. one RK4 step of the reference model (5) and of the observer (7) with y, u and u_f
    held, the fault estimate coupled inside the step (``q = fhat - Gamma Phi e_y``), and
    the integral state ``x_I += dt H_int e_yr``.
@@ -26,12 +27,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from ftc.control.laws import LoopMatrices, matvec, rk4_affine, solve_p
 from ftc.model.disturbance import disturbance_qfrc
-from ftc.model.plant import MUJOCO_WARNINGS, X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
+from ftc.model.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
 from ftc.sim.actuator import ActuatorArrays
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.trajectory import COLUMNS, STATE
@@ -44,17 +44,6 @@ COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturate
 
 _XI = X_FROM_FULLPHYSICS
 _QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
-
-#: MuJoCo warnings on which it resets the simulation (mj_checkPos / Vel / Acc).
-_RESET_WARNINGS = frozenset(
-    int(w)
-    for w in (
-        mujoco.mjtWarning.mjWARN_BADQPOS,
-        mujoco.mjtWarning.mjWARN_BADQVEL,
-        mujoco.mjtWarning.mjWARN_BADQACC,
-    )
-)
-
 
 @dataclass
 class SignalChunk:
@@ -131,136 +120,6 @@ class BatchInputs:
 CHUNK = 1000
 
 
-class PlantStepper:
-    """One MuJoCo step of every plant of a batch, with the interface of
-    :meth:`ftc.model.plant.BatchPlant.step`, through ``mujoco.batch.Batch`` on ONE model.
-
-    The scenarios' models differ only in their parameters, so the batch runs on the first
-    model with those fields made per-simulation (``Batch.expand``, then ``set_const`` for
-    the derived constants). One model stays in the cache from step to step instead of B
-    (the time saved against a ``rollout`` call per step over B models is in
-    ``docs/campaigns.md``). Every expandable model field is checked equal to the scenario's
-    own compiled model, so each scenario steps on exactly its own numbers and the
-    trajectories are bit-identical to ``BatchPlant.step`` (``tests/test_campaign.py``);
-    when a check fails the Batch runs on the models themselves (``set_models``), and
-    without ``mujoco.batch`` the :class:`~ftc.model.plant.BatchPlant` steps.
-
-    MuJoCo resets a simulation it finds unstable (a NaN, inf or huge qacc, qpos or qvel)
-    and carries on from the reset state, so the states alone can look fine. After each
-    step :attr:`unstable` is None when no simulation raised a MuJoCo warning, else a (B,)
-    mask of those that did (each Batch simulation has its own counters, ``Batch.warning``,
-    cleared here once read; the ``rollout`` fallback sees a reset in the time stamp,
-    :attr:`ftc.model.plant.BatchPlant.reset`), and :attr:`causes` the warning's text per
-    simulation.
-    """
-
-    def __init__(self, plant: BatchPlant) -> None:
-        self.plant = plant
-        self.mode = "rollout"
-        self._batch = None
-        self.unstable: np.ndarray | None = None
-        self.causes: dict[int, str] = {}
-        try:
-            from mujoco.batch import MODEL_FIELDS, Batch
-        except ImportError:
-            return
-        models = plant.models
-        try:
-            b = Batch(models[0], len(models), nthread=1)
-            self.mode = "expanded" if _expand_params(b, models, MODEL_FIELDS) else "models"
-            if self.mode == "models":
-                b = Batch(models[0], len(models), nthread=1)
-                b.set_models(models)
-        except (ValueError, TypeError, RuntimeError):
-            self.mode = "rollout"
-            return
-        self._batch = b
-        self._time, self._qpos, self._qvel = b.bind("time"), b.bind("qpos"), b.bind("qvel")
-        self._ctrl, self._qfrc = b.bind("ctrl"), b.bind("qfrc_applied")
-        # (nsim, mjNWARNING, [lastinfo, number]), live: a simulation's own warning counters
-        self._warning = b.warning
-        self._warned = self._warning[:, :, 1]
-
-    def step(
-        self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Full-physics states (B, 5) one step on under ctrl (B,) and qfrc (B, 2)."""
-        if self._batch is None:
-            out = self.plant.step(state, ctrl, qfrc)
-            reset = self.plant.reset
-            self.unstable = reset if reset.any() else None
-            if self.unstable is not None:
-                text = MUJOCO_WARNINGS[-1] if MUJOCO_WARNINGS else "unstable simulation"
-                for b in np.flatnonzero(reset):
-                    self.causes[int(b)] = f"MuJoCo reset the simulation: {text}"
-            return out
-        self._time[:] = state[:, 0]
-        self._qpos[:] = state[:, 1:3]
-        self._qvel[:] = state[:, 3:5]
-        self._ctrl[:, 0] = ctrl
-        self._qfrc[:] = 0.0 if qfrc is None else qfrc
-        self._batch.step()
-        self.unstable = self._read_warnings() if self._warned.any() else None
-        out = np.empty_like(state)
-        out[:, 0] = self._time
-        out[:, 1:3] = self._qpos
-        out[:, 3:5] = self._qvel
-        return out
-
-    def _read_warnings(self) -> np.ndarray:
-        """The simulations whose warning counters rose, their texts in :attr:`causes`;
-        the counters are cleared so that the next step's warnings are seen anew."""
-        hit = self._warned.any(axis=1)
-        for b in np.flatnonzero(hit):
-            w = int(np.flatnonzero(self._warned[b])[0])
-            text = mujoco.mju_warningText(w, int(self._warning[b, w, 0]))
-            reset = w in _RESET_WARNINGS
-            self.causes[int(b)] = ("MuJoCo reset the simulation: " if reset else "MuJoCo: ") + (
-                " ".join(str(text).split())
-            )
-        self._warning[hit] = 0
-        return hit
-
-
-def _field(model, name: str) -> np.ndarray | None:
-    obj = model.opt if name.startswith("opt.") else model
-    v = getattr(obj, name[4:] if name.startswith("opt.") else name, None)
-    return None if v is None else np.asarray(v)
-
-
-def _expand_params(b, models, fields) -> bool:
-    """Make the fields in which ``models`` differ per-simulation in Batch ``b``; True when
-    afterwards every field of every simulation equals its model's (bit for bit)."""
-    ref = models[0]
-    for name in fields:
-        v0 = _field(ref, name)
-        if v0 is None or v0.size == 0:
-            continue
-        maybe = [_field(m, name) for m in models]
-        vals = [v for v in maybe if v is not None]
-        if len(vals) != len(maybe) or any(v.shape != v0.shape for v in vals):
-            return False
-        if all(np.array_equal(v, v0) for v in vals[1:]):
-            continue
-        arr = b.expand(name)
-        for i, v in enumerate(vals):
-            arr[i] = v
-    b.set_const()
-    for name in fields:
-        v0 = _field(ref, name)
-        if v0 is None or v0.size == 0:
-            continue
-        got = b.expanded(name)
-        for i, m in enumerate(models):
-            want = _field(m, name)
-            if want is None:
-                return False
-            have = v0 if got is None else got[i]
-            if not np.array_equal(np.asarray(have).reshape(want.shape), want):
-                return False
-    return True
-
-
 @dataclass
 class BatchOutput:
     metrics: list[dict[str, float]]
@@ -296,7 +155,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     m, n = C.shape
     p = mats.B_all.shape[-1]
     mats.check_assumption4()
-    plant = PlantStepper(inp.plant)
+    plant = inp.plant
 
     x0 = np.broadcast_to(inp.x0, (B, n)).astype(float)
     state = fullphysics_from_x(x0)
@@ -447,7 +306,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
 
 
 def divergence_cause(
-    b: int, plant: PlantStepper, state: np.ndarray, u_f: np.ndarray, finite: np.ndarray
+    b: int, plant: BatchPlant, state: np.ndarray, u_f: np.ndarray, finite: np.ndarray
 ) -> str:
     """Why run ``b`` of a batch was stopped, in words, from its step's checks.
 
