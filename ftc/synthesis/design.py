@@ -65,6 +65,7 @@ from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
 from ftc.synthesis import lmi
+from ftc.synthesis.assemble import assemble_gains, gain_sizes, observer_matrices
 
 #: Default integral channel: the link angle theta_l (state 3) when it is measured.
 LINK_ANGLE = 2
@@ -551,7 +552,7 @@ def design_gains(
         the LMI and what to relax.
     """
     t0 = time.perf_counter()
-    A, B, C = ts_model.A, ts_model.B, ts_model.C
+    B, C = ts_model.B, ts_model.C
     h, n, p = B.shape
     m = C.shape[0]
     for label, val in (("decay_tracking", decay_tracking), ("decay_observer", decay_observer)):
@@ -592,19 +593,11 @@ def design_gains(
         E = np.stack([G[k] @ Gm @ Phi - Ltop for k in range(h)])
     else:
         raise FTCError(f"observer_design={observer_design!r}: expected 'matched' or 'eta'")
-    N = np.stack([T1 @ A[k] + E[k] @ C for k in range(h)])
-    L = np.stack([N[k] @ T2 - E[k] for k in range(h)])
+    observer = observer_matrices(ts_model, T1, T2, E)
     wall = time.perf_counter() - t0
 
     KP, KI, KDs = trk["KP"], trk["KI"], trk["KD"]
-    gains_abs = {
-        "KP": float(np.abs(KP).max()),
-        "KI": float(np.abs(KI).max()),
-        "KD": float(np.abs(KDs).max()),
-        "L": float(np.abs(L).max()),
-        "N": float(np.abs(N).max()),
-        "Phi": float(np.abs(Phi).max()),
-    }
+    gains_abs = gain_sizes(KP=KP, KI=KI, KD=KDs, L=observer.L, N=observer.N, Phi=Phi)
     worst_gain = max(gains_abs, key=gains_abs.__getitem__)
     if gains_abs[worst_gain] > max_gain:
         raise FTCError(
@@ -651,22 +644,18 @@ def design_gains(
         "lmi_max_eig": {"tracking": trk["lmi_max_eig"], "observer": obs["lmi_max_eig"]},
         "design_decay": {"tracking": decay_tracking * fac, "observer": decay_observer * fac},
         "max_abs_gain": gains_abs,
-        **lmi.provenance_stamp(),
     }
-    return Gains(
-        C=C.copy(),
-        T1=T1,
-        T2=T2,
-        N=N,
-        L=L,
-        G=G,
+    return assemble_gains(
+        ts_model,
+        T1,
+        T2,
+        observer,
         Phi=np.stack([Phi] * h),
         Gamma=Gm,
-        sigma=float(sigma),
+        sigma=sigma,
         KP=KP,
         KI=KI,
         KD=KDs,
-        Kf=np.stack([np.eye(p)] * h),
         H_int=H,
         name=name,
         settings=settings,

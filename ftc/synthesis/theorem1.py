@@ -48,6 +48,7 @@ from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
 from ftc.synthesis import lmi
+from ftc.synthesis.assemble import assemble_gains, gain_sizes, observer_matrices
 from ftc.synthesis.design import default_h_int, observer_split
 
 #: The paper's scalars (section 4.2).
@@ -192,9 +193,7 @@ def design_theorem1(
     KP = np.stack([Kc[:, :n] @ Cinv for Kc in Kcal])
     KI = np.stack([Kc[:, n:] for Kc in Kcal])
     E = np.stack([Sk.value @ np.linalg.inv(C @ X3v) for Sk in S])
-    N = np.stack([T1 @ A[k] + E[k] @ C for k in range(h)])
-    L = np.stack([N[k] @ T2 - E[k] for k in range(h)])
-    G = np.stack([T1 @ B[k] for k in range(h)])
+    obs = observer_matrices(ts_model, T1, T2, E)
     Phiv = np.stack([lmi.solved(ph) for ph in Phi])
     wall = time.perf_counter() - t0
     if isinstance(params, Params):
@@ -219,13 +218,7 @@ def design_theorem1(
     }
     if params is not None:
         settings["params"] = dict(params)
-    gabs = {
-        "KP": float(np.abs(KP).max()),
-        "KI": float(np.abs(KI).max()),
-        "L": float(np.abs(L).max()),
-        "N": float(np.abs(N).max()),
-        "Phi": float(np.abs(Phiv).max()),
-    }
+    gabs = gain_sizes(KP=KP, KI=KI, L=obs.L, N=obs.N, Phi=Phiv)
     provenance = {
         "method": "paper (Theorem 1 reconstructed)",
         "status": info.status,
@@ -233,22 +226,18 @@ def design_theorem1(
         "lmi_max_eig": worst,
         "lmi_margin": float(t_margin.value),
         "max_abs_gain": gabs,
-        **lmi.provenance_stamp(),
     }
-    return Gains(
-        C=C.copy(),
-        T1=T1,
-        T2=T2,
-        N=N,
-        L=L,
-        G=G,
+    return assemble_gains(
+        ts_model,
+        T1,
+        T2,
+        obs,
         Phi=Phiv,
         Gamma=np.array([[Gamma]]) if p == 1 else Gamma * np.eye(p),
-        sigma=float(sigma),
+        sigma=sigma,
         KP=KP,
         KI=KI,
         KD=np.zeros((h, p, m)),
-        Kf=np.stack([np.eye(p)] * h),
         H_int=H,
         name=name,
         settings=settings,
