@@ -29,7 +29,7 @@ from typing import Any
 
 from ftc import FTCError, OutputError
 from ftc.files.atomic import atomic_write, check_parquet, write_bytes_atomic
-from ftc.io.report import _clean
+from ftc.io.report import json_safe
 
 MANIFEST = "campaign.json"
 RESULTS = "results.jsonl"
@@ -41,7 +41,7 @@ OUTPUTS = (MANIFEST, RESULTS, TABLE, "summary.json")
 
 def dumps_row(row: dict[str, Any]) -> str:
     """One row as a single JSON line (NaN and inf as null; floats round-trip exactly)."""
-    return json.dumps(_clean(row), separators=(",", ":"), allow_nan=False)
+    return json.dumps(json_safe(row), separators=(",", ":"), allow_nan=False)
 
 
 class ResultStore:
@@ -114,7 +114,7 @@ class ResultStore:
             stray = [p.name for p in self.out.iterdir() if p.name in (RESULTS, TABLE)]
             if stray:
                 raise FTCError(f"--out {self.out} holds {stray[0]} without a {MANIFEST}")
-            write_bytes_atomic(mpath, json.dumps(_clean(manifest), indent=2).encode())
+            write_bytes_atomic(mpath, json.dumps(json_safe(manifest), indent=2).encode())
         self.done: set[int] = set()
         self.n_torn = 0
         path = self.out / RESULTS

@@ -39,21 +39,26 @@ def read_trajectory(path: Path) -> dict[str, np.ndarray]:
     return {k: t.column(k).to_numpy() for k in t.column_names}
 
 
-def _clean(v: Any) -> Any:
-    """JSON-safe value: NaN and inf become None (JSON has neither)."""
+def json_safe(v: Any) -> Any:
+    """JSON-safe copy of a value: NaN and inf become None (JSON has neither).
+
+    Dicts, lists and tuples are copied recursively (tuples become lists) and numpy scalars
+    become Python numbers; anything else is returned as it is. Used for ``report.json`` and
+    for the campaign's manifest and result rows (:mod:`ftc.campaign.store`).
+    """
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
+        return {k: json_safe(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
+        return [json_safe(x) for x in v]
     if isinstance(v, np.floating | np.integer):
-        return _clean(v.item())
+        return json_safe(v.item())
     return v
 
 
 def write_report(path: Path, report: dict[str, Any]) -> None:
-    write_json_atomic(path, _clean(report))
+    write_json_atomic(path, json_safe(report))
 
 
 def write_junit(path: Path, runs: list[dict[str, Any]]) -> None:
