@@ -73,8 +73,9 @@ class LoopMatrices:
     sigma: np.ndarray  # (B,)
     packed: np.ndarray  # (B, h, K)
     shapes: dict[str, tuple[int, ...]]
-    lo: float
-    hi: float
+    #: The design model of the batch's first scenario: its premise and sector (shared by
+    #: the batch) give the memberships (:meth:`ftc.model.ts.TSModel.memberships_from_xi`).
+    model: TSModel
     KD_all: np.ndarray  # (B, h, p, m), for the Assumption 4 check
     B_all: np.ndarray  # (B, h, n, p)
 
@@ -85,6 +86,8 @@ class LoopMatrices:
             same = g.C.shape == C.shape and np.array_equal(g.C, C) and np.array_equal(m.C, C)
             if not same:
                 raise InternalError("a batch must share one output matrix C")
+            if (m.premise, m.lo, m.hi) != (models[0].premise, models[0].lo, models[0].hi):
+                raise InternalError("a batch must share one premise and sector")
         packs, shapes = [], {}
         for g, mdl, obs in zip(gains, models, observers, strict=True):
             F = g.G if obs == "corrected" else mdl.B
@@ -101,8 +104,7 @@ class LoopMatrices:
             sigma=np.array([g.sigma for g in gains]),
             packed=np.stack(packs),
             shapes=shapes,
-            lo=models[0].lo,
-            hi=models[0].hi,
+            model=models[0],
             KD_all=np.stack([g.KD for g in gains]),
             B_all=np.stack([m.B for m in models]),
         )

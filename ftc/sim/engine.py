@@ -183,7 +183,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     J = np.stack([inp.Jm, inp.Jl], axis=-1)[:, None, :]  # (B, 1, 2)
     bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
     eye_p = np.eye(p)
-    mu = np.empty((B, 2))
+    premise, memberships = mats.model.premise.fn, mats.model.memberships_from_xi
     acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt)
     every = max(1, int(record_every))
     rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
@@ -204,9 +204,8 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         x = state[:, _XI]
         y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
         theta_l = y[:, 2]
-        xi = np.sinc(theta_l / np.pi)
-        mu[:, 0] = (np.clip(xi, mats.lo, mats.hi) - mats.lo) / (mats.hi - mats.lo)
-        mu[:, 1] = 1.0 - mu[:, 0]
+        xi = premise(theta_l)
+        mu = memberships(xi)
         bl = mats.blend(mu)
 
         xr, z = w[:, :n], w[:, n : 2 * n]
