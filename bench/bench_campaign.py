@@ -41,12 +41,12 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from ftc.campaign.run import run_campaign
+from ftc.config.campaign import Campaign, parse_campaign
 from ftc.model.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
 from ftc.model.ts import PAPER_R
 from ftc.resources import VALIDATION_DIR
 from ftc.sim.actuator import fault_arrays
 from ftc.sim.signals import DisturbanceStream, streams
-from ftc.spec.campaign import Campaign, parse_campaign
 
 ROBUSTNESS = VALIDATION_DIR / "campaigns" / "robustness.toml"
 FTC = Path(sys.executable).with_name("ftc")

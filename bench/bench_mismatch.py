@@ -60,8 +60,8 @@ def best(fn: Callable[[], object], repeat: int) -> float:
 def trajectory(open_loop: bool) -> tuple[dict[str, np.ndarray], Params, np.ndarray, str]:
     """The benchmark's 60 s run: trajectory table, plant parameters, R, description."""
     if not open_loop:
+        from ftc.config.scenario import load_scenario
         from ftc.resources import VALIDATION_DIR
-        from ftc.spec.scenario import load_scenario
         from ftc.suite.batch import run_scenarios
         from ftc.suite.gains import resolve_gains
 

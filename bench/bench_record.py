@@ -58,8 +58,8 @@ def mujoco_loop(steps: int, u: np.ndarray) -> None:
 def engine_run() -> float | None:
     """Wall time of one 60 s closed-loop engine run, or None when unavailable."""
     try:
+        from ftc.config.scenario import load_scenario
         from ftc.resources import VALIDATION_DIR
-        from ftc.spec.scenario import load_scenario
         from ftc.suite.batch import run_scenarios
         from ftc.suite.gains import resolve_gains
     except ImportError:

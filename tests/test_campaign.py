@@ -23,9 +23,9 @@ from ftc import FTCError
 from ftc.campaign.run import Progress, run_campaign
 from ftc.campaign.store import RESULTS, iter_rows
 from ftc.cli import main
+from ftc.config.campaign import load_campaign, parse_campaign
 from ftc.model.params import Params
 from ftc.resources import VALIDATION_DIR
-from ftc.spec.campaign import load_campaign, parse_campaign
 
 CAMPAIGNS = VALIDATION_DIR / "campaigns"
 FTC = Path(sys.executable).with_name("ftc")
@@ -423,10 +423,10 @@ def test_signal_windows_equal_whole_run_arrays_bit_for_bit() -> None:
     ftc.sim.engine.CHUNK steps; the run equals one on whole-run arrays exactly."""
     from dataclasses import replace
 
+    from ftc.config.scenario import parse_scenario
     from ftc.sim.actuator import fault_arrays
     from ftc.sim.engine import CHUNK, run_batch
     from ftc.sim.signals import disturbance_signal, noise_signal, streams
-    from ftc.spec.scenario import parse_scenario
     from ftc.suite.batch import prepare
     from ftc.suite.gains import resolve_gains
 

@@ -19,7 +19,7 @@ from test_campaign import quiet_run, rows_by_unit, tiny_campaign
 
 from ftc.campaign.executors import BatchResult
 from ftc.campaign.store import RESULTS
-from ftc.spec.campaign import load_campaign
+from ftc.config.campaign import load_campaign
 
 #: 12 samples x 2 gains sets in batches of 2: 12 batches, so a kill lands mid-way.
 SAMPLES, BATCH = 12, 2

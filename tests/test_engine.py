@@ -14,11 +14,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ftc import FTCError
+from ftc.config.scenario import parse_scenario
 from ftc.control.gains import paper_gains, save_gains
 from ftc.model.params import Params
 from ftc.sim.actuator import FaultSpec, fault_arrays
 from ftc.sim.trajectory import STATE
-from ftc.spec.scenario import parse_scenario
 from ftc.suite.batch import run_scenarios
 from ftc.suite.gains import resolve_gains
 

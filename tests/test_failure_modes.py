@@ -28,11 +28,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from ftc.config.scenario import load_scenario
 from ftc.io.recording import stale_temporaries
 from ftc.io.recording_reader import read_recording
 from ftc.model.plant import BatchPlant, fullphysics_from_x, load_model
 from ftc.sim.engine import SignalChunk, run_batch
-from ftc.spec.scenario import load_scenario
 from ftc.suite.batch import prepare, run_scenarios
 from ftc.suite.gains import resolve_gains
 

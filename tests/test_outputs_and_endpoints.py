@@ -204,7 +204,7 @@ def test_dask_peers_that_are_not_usable_schedulers(tmp_path: Path) -> None:
     """A worker's address, and a scheduler without workers: one-line errors, in time."""
     distributed = pytest.importorskip("distributed")
     from ftc.campaign.run import run_campaign
-    from ftc.spec.campaign import load_campaign
+    from ftc.config.campaign import load_campaign
 
     camp = load_campaign(campaign_file(tmp_path))
     out = tmp_path / "out"

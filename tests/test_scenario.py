@@ -13,9 +13,9 @@ import pytest
 
 from ftc import FTCError
 from ftc.cli import main
+from ftc.config.scenario import load_scenario, parse_scenario
 from ftc.control.gains import paper_gains, save_gains
 from ftc.resources import VALIDATION_DIR
-from ftc.spec.scenario import load_scenario, parse_scenario
 
 SHIPPED = sorted(p for p in VALIDATION_DIR.rglob("*.toml") if p.parent.name != "campaigns")
 

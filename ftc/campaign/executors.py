@@ -37,9 +37,9 @@ from typing import Any
 from ftc import FTCError, InternalError, OutputError
 from ftc.campaign.scheduler import CONNECT_TIMEOUT
 from ftc.campaign.scheduler import connect as connect_scheduler
+from ftc.config.criteria import evaluate_criteria
+from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
-from ftc.spec.criteria import evaluate_criteria
-from ftc.spec.scenario import Scenario
 
 #: How often one batch may be started before the campaign gives up on it.
 MAX_ATTEMPTS = 3

@@ -23,11 +23,11 @@ from ftc import FTCError, InternalError
 from ftc.campaign.executors import BatchResult, BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign.scheduler import CONNECT_TIMEOUT
 from ftc.campaign.store import ResultStore, write_table
+from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains
 from ftc.control.laws import LoopMatrices
 from ftc.files.outdir import CAMPAIGN_FILES, CAMPAIGN_PATTERNS, Owner, claim
 from ftc.provenance import created, stamp
-from ftc.spec.campaign import Campaign
 from ftc.suite.batch import design_model
 from ftc.suite.gains import GainsResolver
 
@@ -188,7 +188,7 @@ def run_campaign(
     Parameters
     ----------
     camp
-        The campaign (:func:`ftc.spec.campaign.load_campaign`).
+        The campaign (:func:`ftc.config.campaign.load_campaign`).
     out
         Output directory (see :mod:`ftc.campaign.store` for its files).
     workers, scheduler

@@ -33,11 +33,11 @@ import numpy as np
 
 from ftc import FTCError
 from ftc.campaign.store import iter_rows
+from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains
 from ftc.files.atomic import atomic_write, check_png
 from ftc.files.names import safe_join
 from ftc.io.report import write_report
-from ftc.spec.campaign import Campaign
 
 
 def _nan(v: Any) -> float:

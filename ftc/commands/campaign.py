@@ -82,7 +82,7 @@ def _fmt(v: float | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Check the campaign file, run or resume it, print the pass rates; the exit status."""
-    from ftc.spec.campaign import load_campaign
+    from ftc.config.campaign import load_campaign
 
     if args.workers is not None and args.scheduler:
         raise FTCError("--workers and --scheduler exclude each other (Dask decides the workers)")

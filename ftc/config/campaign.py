@@ -25,6 +25,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -32,16 +33,30 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.config.checks import number, table, text
+from ftc.config.criteria import Criterion, parse_criterion
+from ftc.config.scenario import Scenario, check_fault, check_metric, parse_scenario
 from ftc.control.gains import check_gains_file
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params
 from ftc.resources import shipped
 from ftc.sim.actuator import FaultSpec, parse_fault
-from ftc.sim.runsize import MAX_RUNS, check, estimate_campaign, notify
-from ftc.spec.checks import number, table, text
-from ftc.spec.criteria import Criterion, parse_criterion
-from ftc.spec.scenario import Scenario, check_fault, check_metric, parse_scenario
+from ftc.sim.runsize import (
+    BASE_BYTES,
+    BATCH_BYTES_PER_RUN,
+    MAX_RUNS,
+    RECORD_GROUP,
+    ROW_SECONDS,
+    SUMMARY_BYTES_PER_RUN,
+    WORKER_BYTES,
+    Estimate,
+    check,
+    notify,
+    recorded_rows,
+    run_time,
+    suite_memory,
+)
 
 TOP_KEYS = {
     "name",
@@ -459,7 +474,7 @@ def _fault_family(i: int, raw: Any, base: Scenario, notes: list[str]) -> FaultFa
 
 def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:
     """One gains set: a name (``design``, ``paper``), a gains file, or a table."""
-    from ftc.spec.scenario import DERIVATIVES, OBSERVERS
+    from ftc.config.scenario import DERIVATIVES, OBSERVERS
 
     where = f"gains[{i}]"
     if isinstance(raw, str):
@@ -539,7 +554,7 @@ def parse_campaign(
     drawn once, so a bad draw is reported too).
 
     Its size is checked before the samples are drawn (:data:`ftc.sim.runsize.MAX_RUNS` runs,
-    the memory estimate of :func:`ftc.sim.runsize.estimate_campaign` on ``workers`` processes);
+    the memory estimate of :func:`estimate_campaign` on ``workers`` processes);
     the warnings and a note on a large campaign are in :attr:`Campaign.notes`.
     """
     notes: list[str] = []
@@ -695,3 +710,26 @@ def load_campaign(path: str | Path, workers: int | None = None) -> Campaign:
         raise FTCError(f"{printable(p)}: {exc}") from None
     notify(camp.notes)
     return camp
+
+
+def estimate_campaign(camp: Campaign, workers: int | None = None) -> Estimate:
+    """Estimate of ``ftc campaign`` on ``workers`` local processes (default: one per core),
+    the re-run recorded cases included."""
+    units, steps = camp.n_units, camp.base.steps
+    batch = max(1, min(camp.batch_size, units))
+    n_batches = -(-units // batch)
+    w = max(1, min(workers or os.cpu_count() or 1, n_batches))
+    gsets = len(camp.gains)
+    recorded = min(
+        units, gsets * min(camp.record.worst, camp.n_samples) + gsets * len(camp.record.samples)
+    )
+    rows = recorded_rows(steps, camp.base.record_every)
+    group = min(RECORD_GROUP, recorded)
+    workers_bytes = w * (WORKER_BYTES + batch * BATCH_BYTES_PER_RUN)
+    memory = float(BASE_BYTES + units * SUMMARY_BYTES_PER_RUN + workers_bytes)
+    seconds = -(-n_batches // w) * run_time(steps, batch)
+    if recorded:  # re-run RECORD_GROUP at a time in the client, trajectories kept
+        memory = max(memory, suite_memory([rows] * group, group))
+        seconds += -(-recorded // RECORD_GROUP) * run_time(steps, group)
+        seconds += recorded * rows * ROW_SECONDS
+    return Estimate(units, steps, memory, seconds)

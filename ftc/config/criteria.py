@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ftc import FTCError
-from ftc.spec.checks import number, table, text
+from ftc.config.checks import number, table, text
 
 __all__ = ["METRIC_OPS", "Criterion", "evaluate_criteria", "parse_criterion"]
 

@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from ftc import FTCError
+from ftc.config.checks import choice, number, table, text
+from ftc.config.criteria import Criterion, parse_criterion
 from ftc.control.gains import check_gains_file
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
@@ -28,8 +30,6 @@ from ftc.sim.metrics import metric_names as engine_metric_names
 from ftc.sim.runsize import steps_of
 from ftc.sim.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
 from ftc.sim.trajectory import STATE
-from ftc.spec.checks import choice, number, table, text
-from ftc.spec.criteria import Criterion, parse_criterion
 
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal", "filtered")

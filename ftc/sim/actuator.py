@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
-from ftc.spec.checks import number
+from ftc.config.checks import number
 
 ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
 KINDS = (*ADDITIVE, "loss", "stuck")

@@ -26,13 +26,8 @@ import math
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from ftc import FTCError
-
-if TYPE_CHECKING:
-    from ftc.spec.campaign import Campaign
-    from ftc.spec.scenario import Scenario
 
 #: Most engine steps of one run (days of wall time; its estimate is in ``docs/scenarios.md``).
 MAX_STEPS = 10**9
@@ -140,7 +135,7 @@ def steps_of(duration: float, dt: float, record_every: int = 1) -> int:
     steps = max(1, int(round(n)))
     if steps > MAX_STEPS:
         rows = recorded_rows(steps, record_every)
-        est = Estimate(1, steps, _suite_memory([rows], 1), _suite_time([(steps, 1)], [rows]))
+        est = Estimate(1, steps, suite_memory([rows], 1), suite_time([(steps, 1)], [rows]))
         raise FTCError(
             f"duration={duration!r} / dt={dt!r} gives {steps:.3g} steps, more than the "
             f"{MAX_STEPS:.0e} a run may have ({est.describe()})"
@@ -148,7 +143,7 @@ def steps_of(duration: float, dt: float, record_every: int = 1) -> int:
     return steps
 
 
-def _suite_memory(rows: list[int], batch: int) -> float:
+def suite_memory(rows: list[int], batch: int) -> float:
     if not rows:
         return float(BASE_BYTES)
     return float(
@@ -159,50 +154,8 @@ def _suite_memory(rows: list[int], batch: int) -> float:
     )
 
 
-def _suite_time(groups: list[tuple[int, int]], rows: list[int]) -> float:
+def suite_time(groups: list[tuple[int, int]], rows: list[int]) -> float:
     return sum(run_time(t, b) for t, b in groups) + sum(rows) * ROW_SECONDS
-
-
-def estimate_suite(scenarios: Iterable[Scenario]) -> Estimate:
-    """Estimate of ``ftc validate`` on ``scenarios``, recordings and figures included.
-
-    Scenarios sharing ``(dt, steps, outputs, record_every)`` run as one batch
-    (:func:`ftc.suite.batch.run_scenarios`); every trajectory is kept until the outputs are
-    written. The design of ``"design"`` gains (a few seconds) is not counted.
-    """
-    groups: dict[tuple[float, int, str, int], int] = {}
-    rows: list[int] = []
-    for s in scenarios:
-        key = (s.dt, s.steps, s.outputs, s.record_every)
-        groups[key] = groups.get(key, 0) + 1
-        rows.append(recorded_rows(s.steps, s.record_every))
-    batch = max(groups.values(), default=0)
-    steps = max((k[1] for k in groups), default=0)
-    times = [(k[1], b) for k, b in groups.items()]
-    return Estimate(len(rows), steps, _suite_memory(rows, batch), _suite_time(times, rows))
-
-
-def estimate_campaign(camp: Campaign, workers: int | None = None) -> Estimate:
-    """Estimate of ``ftc campaign`` on ``workers`` local processes (default: one per core),
-    the re-run recorded cases included."""
-    units, steps = camp.n_units, camp.base.steps
-    batch = max(1, min(camp.batch_size, units))
-    n_batches = -(-units // batch)
-    w = max(1, min(workers or os.cpu_count() or 1, n_batches))
-    gsets = len(camp.gains)
-    recorded = min(
-        units, gsets * min(camp.record.worst, camp.n_samples) + gsets * len(camp.record.samples)
-    )
-    rows = recorded_rows(steps, camp.base.record_every)
-    group = min(RECORD_GROUP, recorded)
-    workers_bytes = w * (WORKER_BYTES + batch * BATCH_BYTES_PER_RUN)
-    memory = float(BASE_BYTES + units * SUMMARY_BYTES_PER_RUN + workers_bytes)
-    seconds = -(-n_batches // w) * run_time(steps, batch)
-    if recorded:  # re-run RECORD_GROUP at a time in the client, trajectories kept
-        memory = max(memory, _suite_memory([rows] * group, group))
-        seconds += -(-recorded // RECORD_GROUP) * run_time(steps, group)
-        seconds += recorded * rows * ROW_SECONDS
-    return Estimate(units, steps, memory, seconds)
 
 
 def check(est: Estimate, what: str) -> str | None:

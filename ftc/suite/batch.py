@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftc import InternalError
+from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
 from ftc.control.laws import LoopMatrices
 from ftc.model.plant import BatchPlant, PlantSettings, load_model
@@ -20,7 +21,6 @@ from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.sim.actuator import fault_arrays
 from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
-from ftc.spec.scenario import Scenario
 
 
 @dataclass

@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 
 from ftc import FTCError
+from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains, load_gains, paper_gains
 from ftc.model.params import Params
 from ftc.model.ts import build_ts_model, output_matrix
-from ftc.spec.scenario import Scenario
 from ftc.suite.batch import design_model
 from ftc.synthesis.design import design_gains
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError, OutputError
+from ftc.config.scenario import Scenario
 from ftc.files.names import safe_join
 from ftc.files.outdir import (
     VALIDATE_FILES,
@@ -27,7 +28,6 @@ from ftc.files.outdir import (
 )
 from ftc.io.recording import write_recording
 from ftc.io.report import write_junit, write_report, write_trajectory
-from ftc.spec.scenario import Scenario
 from ftc.suite.batch import RunResult
 from ftc.suite.validate import recording_meta, report_header
 

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ftc import FTCError
+from ftc.config.criteria import evaluate_criteria
+from ftc.config.scenario import Scenario, load_scenario
 from ftc.control.gains import Gains
 from ftc.files.names import printable
 from ftc.files.reading import path_kind
@@ -27,9 +30,14 @@ from ftc.model.ts import TSModel
 from ftc.provenance import stamp, viewer_requirement
 from ftc.resources import VALIDATION_DIR, shipped
 from ftc.sim.mismatch import mismatch_stats
-from ftc.sim.runsize import check, estimate_suite, notify
-from ftc.spec.criteria import evaluate_criteria
-from ftc.spec.scenario import Scenario, load_scenario
+from ftc.sim.runsize import (
+    Estimate,
+    check,
+    notify,
+    recorded_rows,
+    suite_memory,
+    suite_time,
+)
 from ftc.suite.batch import RunResult, fault_events, run_scenarios
 
 DEFAULT_SUITE = VALIDATION_DIR / "paper"
@@ -43,7 +51,7 @@ def collect_scenarios(paths: list[str]) -> list[Scenario]:
     (:func:`ftc.resources.shipped`), so the shipped suites run from any directory.
 
     Checked before any simulation, each error one line naming the file and the key: every
-    file (:func:`ftc.spec.scenario.load_scenario`), the names (unique) and the scenarios that
+    file (:func:`ftc.config.scenario.load_scenario`), the names (unique) and the scenarios that
     relative criteria refer to, the size of the whole run (refused above the memory limit,
     :func:`ftc.sim.runsize.check`), every plant (compiled by MuJoCo) and the gains (designed or
     read). The warnings, and a note when the run is large, are printed once all passed.
@@ -242,3 +250,22 @@ def flatten_mismatch(summary: dict[str, Any]) -> dict[str, float]:
                 for state, v in (block.get(kind, {}).get(stat) or {}).items():
                     out[f"{prefix}{kind}_{stat}.{state}"] = math.nan if v is None else float(v)
     return out
+
+
+def estimate_suite(scenarios: Iterable[Scenario]) -> Estimate:
+    """Estimate of ``ftc validate`` on ``scenarios``, recordings and figures included.
+
+    Scenarios sharing ``(dt, steps, outputs, record_every)`` run as one batch
+    (:func:`ftc.suite.batch.run_scenarios`); every trajectory is kept until the outputs are
+    written. The design of ``"design"`` gains (a few seconds) is not counted.
+    """
+    groups: dict[tuple[float, int, str, int], int] = {}
+    rows: list[int] = []
+    for s in scenarios:
+        key = (s.dt, s.steps, s.outputs, s.record_every)
+        groups[key] = groups.get(key, 0) + 1
+        rows.append(recorded_rows(s.steps, s.record_every))
+    batch = max(groups.values(), default=0)
+    steps = max((k[1] for k in groups), default=0)
+    times = [(k[1], b) for k, b in groups.items()]
+    return Estimate(len(rows), steps, suite_memory(rows, batch), suite_time(times, rows))
