@@ -14,6 +14,10 @@ cuts the file back to the last complete row before anything is appended. Each un
 at most once: rows are keyed by unit, and a unit already present is never written again
 (so a batch that Dask ran twice, or that was re-run after a kill, adds nothing new).
 A directory holding another campaign (a different fingerprint) is refused.
+
+Each file has one reader here: :func:`read_rows` for ``results.jsonl`` (the store, the
+summary's :func:`iter_rows` and the table all go through it) and :func:`load_manifest` for
+``campaign.json`` (also what :func:`ftc.files.outdir.owner_of` recognises a campaign by).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import json
 import math
 import os
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +57,7 @@ class ResultStore:
     out
         Output directory (created).
     fingerprint
-        The campaign's fingerprint (:meth:`ftc.spec.campaign.Campaign.fingerprint`).
+        The campaign's fingerprint (:meth:`ftc.config.campaign.Campaign.fingerprint`).
     manifest
         JSON-ready manifest written as ``campaign.json`` when the directory is new.
     resume
@@ -93,13 +98,10 @@ class ResultStore:
             for name in OUTPUTS:
                 (self.out / name).unlink(missing_ok=True)
         if mpath.exists():
-            try:
-                old = json.loads(mpath.read_text())
-                old_fp = old["fingerprint"]
-            except (OSError, ValueError, KeyError, TypeError):
-                raise FTCError(
-                    f"{mpath} is not a campaign manifest; choose another --out"
-                ) from None
+            old = load_manifest(mpath)
+            if old is None:
+                raise FTCError(f"{mpath} is not a campaign manifest; choose another --out")
+            old_fp = old["fingerprint"]
             if old_fp != self.fingerprint:
                 raise FTCError(
                     f"--out {self.out} holds a different campaign ({old.get('name', '?')}, "
@@ -119,8 +121,12 @@ class ResultStore:
         self.n_torn = 0
         path = self.out / RESULTS
         if path.exists():
-            good, self.n_torn = _scan(path, self.done)
+            good = 0
+            for stored in read_rows(path, strict=True):
+                self.done.add(stored.unit)
+                good = stored.offset + stored.size
             if good < path.stat().st_size:
+                self.n_torn = 1
                 with path.open("r+b") as fh:  # cut a torn last line before appending
                     fh.truncate(good)
         self._fh = path.open("ab", buffering=0)  # rows go straight to the descriptor
@@ -173,63 +179,122 @@ class ResultStore:
         self.close()
 
 
-def _scan(path: Path, done: set[int]) -> tuple[int, int]:
-    """Units of the complete rows of ``path`` into ``done``; returns (bytes of complete
-    rows, number of torn lines dropped). Only the last line may be torn."""
-    good = 0
-    torn = 0
+@dataclass(frozen=True)
+class StoredRow:
+    """One complete row of ``results.jsonl`` and where it is in the file.
+
+    Attributes
+    ----------
+    offset, size
+        Byte offset of the line and its length, newline included.
+    unit
+        The row's unit (``int(row["unit"])``).
+    row
+        The row as parsed.
+    """
+
+    offset: int
+    size: int
+    unit: int
+    row: dict[str, Any]
+
+
+def read_rows(path: Path, strict: bool = False) -> Iterator[StoredRow]:
+    """The complete rows of a results file (``results.jsonl``), in file order.
+
+    The one reader of the file. Every complete row is given, a unit stored twice included;
+    reading stops at the first line that is not a complete row: one without its newline
+    (torn by a kill mid-write) or not a JSON object with an integer ``unit``. Only the last
+    line may be such a line (rows are only appended, see the module docstring).
+
+    Parameters
+    ----------
+    path
+        The results file.
+    strict
+        Check that nothing but whitespace follows the line reading stopped at.
+
+    Yields
+    ------
+    StoredRow
+        Each complete row with its byte offset and size; the bytes of complete rows end at
+        the last one's ``offset + size``.
+
+    Raises
+    ------
+    FTCError
+        With ``strict``, when a line that is not a result row is followed by more rows
+        (the file is corrupted, not torn).
+    """
     with path.open("rb") as fh:
-        data = fh.read()
-    pos = 0
-    lineno = 0
-    while pos < len(data):
-        end = data.find(b"\n", pos)
-        lineno += 1
-        line = data[pos:] if end < 0 else data[pos:end]
-        try:
-            row = json.loads(line)
-            u = int(row["unit"])
-        except (ValueError, KeyError, TypeError):
-            row = None
-        if end < 0 or row is None:
-            if end >= 0 and data[end + 1 :].strip():
-                raise FTCError(f"{path}: line {lineno} is not a result row (file corrupted)")
-            torn += 1
-            break
-        done.add(u)
-        pos = end + 1
-        good = pos
-    return good, torn
+        pos = 0
+        for lineno, raw in enumerate(fh, start=1):
+            stored = _complete_row(raw, pos)
+            if stored is None:
+                if strict and any(chunk.strip() for chunk in iter(lambda: fh.read(1 << 20), b"")):
+                    raise FTCError(f"{path}: line {lineno} is not a result row (file corrupted)")
+                return
+            yield stored
+            pos += len(raw)
+
+
+def _complete_row(raw: bytes, offset: int) -> StoredRow | None:
+    """The row on the line ``raw`` (newline included) at ``offset``, or None when the line
+    is torn (no newline) or not a JSON object with an integer ``unit``."""
+    if not raw.endswith(b"\n"):
+        return None
+    try:
+        row = json.loads(raw)
+        unit = int(row["unit"])
+    except (ValueError, KeyError, TypeError):
+        return None
+    return StoredRow(offset, len(raw), unit, row)
 
 
 def iter_rows(out: Path) -> Iterator[dict[str, Any]]:
     """The complete rows of ``out/results.jsonl``, first occurrence of each unit, in file
-    order (a torn last line is skipped)."""
+    order (a torn last line is skipped; :func:`read_rows`)."""
     path = Path(out) / RESULTS
     if not path.exists():
         return
     seen: set[int] = set()
-    with path.open("rb") as fh:
-        for raw in fh:
-            if not raw.endswith(b"\n"):
-                return
-            try:
-                row = json.loads(raw)
-                u = int(row["unit"])
-            except (ValueError, KeyError, TypeError):
-                return
-            if u not in seen:
-                seen.add(u)
-                yield row
+    for stored in read_rows(path):
+        if stored.unit not in seen:
+            seen.add(stored.unit)
+            yield stored.row
+
+
+def load_manifest(path: Path) -> dict[str, Any] | None:
+    """The campaign manifest in the file ``path`` (``campaign.json``), the one reader of it.
+
+    Returns
+    -------
+    dict or None
+        The manifest, a JSON object with a ``fingerprint``; None when the file cannot be
+        read or is not such an object.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and "fingerprint" in data else None
 
 
 def read_manifest(out: Path) -> dict[str, Any]:
-    """The manifest of the campaign in ``out``."""
+    """The manifest of the campaign in ``out`` (:func:`load_manifest`).
+
+    Raises
+    ------
+    FTCError
+        When ``out`` holds no manifest, or one that is not a campaign manifest.
+    """
     path = Path(out) / MANIFEST
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FTCError(f"{out} holds no campaign ({MANIFEST} missing)") from None
+    if not path.exists():
+        raise FTCError(f"{out} holds no campaign ({MANIFEST} missing)")
+    manifest = load_manifest(path)
+    if manifest is None:
+        raise FTCError(f"{path} is not a campaign manifest")
+    return manifest
 
 
 _INT = ("unit", "batch", "sample", "seed")
@@ -254,20 +319,10 @@ def _index(path: Path) -> tuple[dict[int, tuple[int, int]], list[str]]:
     the flattened column names (in first-seen order). One pass, rows not kept."""
     where: dict[int, tuple[int, int]] = {}
     names: dict[str, None] = dict.fromkeys(_BASE)
-    pos = 0
-    with path.open("rb") as fh:
-        for raw in fh:
-            if not raw.endswith(b"\n"):
-                break
-            try:
-                row = json.loads(raw)
-                u = int(row["unit"])
-            except (ValueError, KeyError, TypeError):
-                break
-            if u not in where:
-                where[u] = (pos, len(raw))
-                names.update(dict.fromkeys(_flat(row)))
-            pos += len(raw)
+    for stored in read_rows(path):
+        if stored.unit not in where:
+            where[stored.unit] = (stored.offset, stored.size)
+            names.update(dict.fromkeys(_flat(stored.row)))
     return where, list(names)
 
 

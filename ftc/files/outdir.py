@@ -33,6 +33,8 @@ from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
 from ftc import FTCError, OutputError
+from ftc.campaign.store import MANIFEST as CAMPAIGN_MANIFEST
+from ftc.campaign.store import load_manifest
 
 LOCK = ".ftc.lock"
 MANIFEST = ".ftc-outputs.json"
@@ -122,9 +124,9 @@ def owner_of(path: Path) -> Owner | None:
             pats = tuple(p for p in map(_relative, m.get("patterns") or []) if p)
             return Owner(m["command"], str(m.get("run")), str(m.get("label", "?")), files, pats)
         return Owner(None, None, f"an unreadable {MANIFEST}", *_known(path))
-    if (path / "campaign.json").exists():
-        m = _read_json(path / "campaign.json")
-        if isinstance(m, dict) and "fingerprint" in m:
+    if (path / CAMPAIGN_MANIFEST).exists():
+        m = load_manifest(path / CAMPAIGN_MANIFEST)
+        if m is not None:
             label = f"campaign {m.get('name', '?')}, fingerprint {str(m['fingerprint'])[:12]}"
             fp = str(m["fingerprint"])
             return Owner("campaign", fp, label, CAMPAIGN_FILES, CAMPAIGN_PATTERNS)
