@@ -6,6 +6,7 @@
   numpy.
 * :mod:`ftc.synthesis.design`: :func:`design_gains`, the certified LMI design.
 * :mod:`ftc.synthesis.theorem1`: Theorem 1 reconstructed (``--method paper``).
+* :mod:`ftc.synthesis.assemble`: the gains file from the solved matrices, for both designs.
 
 Import the submodules directly; this package imports nothing heavy at import time.
 """
