@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ftc import FTCError
+from ftc import DesignError, FTCError
 from ftc.cli import main
 from ftc.control.gains import load_gains
 from ftc.model.params import Params
@@ -106,7 +106,7 @@ def test_partial_design_uses_the_d_term_on_theta_l(partial):
 
 
 def test_partial_structural_is_infeasible_with_reason():
-    with pytest.raises(FTCError, match="infeasible for every decay rate.*A\\[4,4\\] = 0"):
+    with pytest.raises(DesignError, match="infeasible for every decay rate.*A\\[4,4\\] = 0"):
         design_gains(build_ts_model(outputs="partial"), partial="structural")
 
 
@@ -129,14 +129,14 @@ def test_user_kd_certified():
 
 
 def test_impossible_decay_fails_cleanly(capsys):
-    with pytest.raises(FTCError, match="tracking LMI .* infeasible; lower --decay-tracking"):
+    with pytest.raises(DesignError, match="tracking LMI .* infeasible; lower --decay-tracking"):
         design_gains(build_ts_model(), decay_tracking=50.0)
-    with pytest.raises(FTCError, match="observer LMI 2 .* infeasible; lower --fault-bandwidth"):
+    with pytest.raises(DesignError, match="observer LMI 2 .* infeasible; lower --fault-bandwidth"):
         design_gains(build_ts_model(), decay_observer=50.0)
     # the eta design reaches any observer rate with C = I4, but not with bounded gains
-    with pytest.raises(FTCError, match="the design needs .* > max_gain"):
+    with pytest.raises(DesignError, match="the design needs .* > max_gain"):
         design_gains(build_ts_model(), decay_observer=50.0, observer_design="eta")
-    assert main(["design", "--decay-tracking", "50"]) == 2
+    assert main(["design", "--decay-tracking", "50"]) == 3  # infeasible: EXIT_DESIGN
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("ftc design: error: tracking LMI")
 

@@ -60,7 +60,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from ftc import FTCError
+from ftc import DesignError, FTCError, InternalError
 from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
@@ -94,7 +94,7 @@ def observer_split(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     T = np.linalg.pinv(np.vstack([np.eye(n), C]))
     T1, T2 = T[:, :n], T[:, n:]
     if not np.allclose(T1 + T2 @ C, np.eye(n), atol=1e-12):
-        raise FTCError("(23) fails: [I; C]^+ does not give T1 + T2 C = I")
+        raise InternalError("(23) fails: [I; C]^+ does not give T1 + T2 C = I")
     return T1, T2
 
 
@@ -215,7 +215,7 @@ def state_feedback_lmi(
         for j in range(h)
     )
     if worst >= 0 or lmi.min_eig_sym(Xv) <= 0:
-        raise FTCError(
+        raise DesignError(
             f"{what} was reported solved but fails the numpy re-check (max eig "
             f"{worst:.2e}); {relax}"
         )
@@ -265,7 +265,7 @@ def design_tracking(
             for u in unmeas:
                 pairs = zip(Acal, Bcal, strict=True)
                 if all(a[u, u] == 0 and np.all(b[u] == 0) for a, b in pairs):
-                    raise FTCError(
+                    raise DesignError(
                         f"{head}, structural constraint) is infeasible for every decay rate: "
                         f"state {u + 1} is unmeasured, has no self-damping (A[{u + 1},{u + 1}]"
                         f" = 0) and no input (B[{u + 1}] = 0), so with X block-diagonal the "
@@ -290,7 +290,7 @@ def design_tracking(
         rows = derivative_rows(ts)
         CA = C @ A[0]
         if rows.size == 0 or np.linalg.matrix_rank(CA[np.ix_(rows, unmeas)]) < unmeas.size:
-            raise FTCError(
+            raise DesignError(
                 "partial-output design: the unmeasured states are not reached by the model "
                 "derivative of any output; use --outputs full"
             )
@@ -328,7 +328,7 @@ def design_tracking(
             ref = (Acal[i] - Bcal[i] @ Kcal[j])[:n]
             err = max(err, float(np.abs(top - ref).max() / max(1.0, np.abs(ref).max())))
     if err > 1e-9:
-        raise FTCError(f"{head}): gain recovery failed (error {err:.1e}); use --outputs full")
+        raise DesignError(f"{head}): gain recovery failed (error {err:.1e}); use --outputs full")
     res.update({"KP": KP, "KI": KI, "KD": KDs})
     return res
 
@@ -371,7 +371,7 @@ def design_observer_eta(
         for k in range(h)
     )
     if worst >= 0 or lmi.min_eig_sym(Pv) <= 0:
-        raise FTCError(
+        raise DesignError(
             f"{what} was reported solved but fails the numpy re-check (max eig {worst:.2e}); "
             "lower --decay-observer"
         )
@@ -439,7 +439,7 @@ def design_observer_matched(
     N = [T1 @ A[k] + E @ C for k in range(h)]
     worst1 = max(lmi.max_eig_sym(Psv @ N[k] + N[k].T @ Psv + 2 * decay * Psv) for k in range(h))
     if worst1 >= 0:
-        raise FTCError(f"{what1} fails the numpy re-check (max eig {worst1:.2e})")
+        raise DesignError(f"{what1} fails the numpy re-check (max eig {worst1:.2e})")
     # 2. Phi
     Gi = np.linalg.inv(Gamma)
     Rw = noise_weights(ts)
@@ -479,7 +479,7 @@ def design_observer_matched(
         )
         worst2 = max(worst2, lmi.max_eig_sym(Pv @ Aest + Aest.T @ Pv + 2 * decay * Pv))
     if worst2 >= 0 or lmi.min_eig_sym(Qv) <= 0:
-        raise FTCError(f"{what2} fails the numpy re-check (max eig {worst2:.2e})")
+        raise DesignError(f"{what2} fails the numpy re-check (max eig {worst2:.2e})")
     return {
         "E": E,
         "Phi": Phiv,
@@ -548,8 +548,10 @@ def design_gains(
     Raises
     ------
     FTCError
-        If an LMI is infeasible or its solution fails the numpy re-check; the message names
-        the LMI and what to relax.
+        On a bad argument (bad input: exit 2).
+    DesignError
+        If an LMI is infeasible or its solution fails the numpy re-check, or the design
+        needs a gain above ``max_gain``; the message names the LMI and what to relax.
     """
     t0 = time.perf_counter()
     B, C = ts_model.B, ts_model.C
@@ -600,7 +602,7 @@ def design_gains(
     gains_abs = gain_sizes(KP=KP, KI=KI, KD=KDs, L=observer.L, N=observer.N, Phi=Phi)
     worst_gain = max(gains_abs, key=gains_abs.__getitem__)
     if gains_abs[worst_gain] > max_gain:
-        raise FTCError(
+        raise DesignError(
             f"the design needs |{worst_gain}| up to {gains_abs[worst_gain]:.3g} > max_gain "
             f"{max_gain:g}; lower the decay rates or raise max_gain"
         )

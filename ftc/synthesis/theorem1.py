@@ -43,7 +43,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from ftc import FTCError
+from ftc import DesignError, FTCError
 from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
@@ -93,7 +93,9 @@ def design_theorem1(
     Raises
     ------
     FTCError
-        C is not square, or the LMI is infeasible (the message says so plainly).
+        C is not square, or a bad argument (bad input: exit 2).
+    DesignError
+        The LMI is infeasible or fails the numpy re-check (the message says so plainly).
     """
     t0 = time.perf_counter()
     A, B, C = ts_model.A, ts_model.B, ts_model.C
@@ -175,9 +177,9 @@ def design_theorem1(
     )
     info = lmi.solve(prob, what, "Theorem 1 is infeasible as reconstructed; use --method lmi")
     if t_margin.value is None:
-        raise FTCError(f"{what}: the solver returned no margin; use --method lmi")
+        raise DesignError(f"{what}: the solver returned no margin; use --method lmi")
     if t_margin.value < eps:
-        raise FTCError(
+        raise DesignError(
             f"{what} is infeasible: best margin {t_margin.value:.2e} < {eps:.1e}; use --method lmi"
         )
 
@@ -187,7 +189,7 @@ def design_theorem1(
     # numpy re-check of the LMI at the solution, every vertex triple
     worst = max(lmi.max_eig_sym(lmi.solved(b)) for b in bigs)
     if worst > -0.5 * eps or lmi.min_eig_sym(Xcv) <= 0 or lmi.min_eig_sym(X3v) <= 0:
-        raise FTCError(f"{what} was reported solved but fails the numpy re-check")
+        raise DesignError(f"{what} was reported solved but fails the numpy re-check")
     Kcal = [Yj.value @ np.linalg.inv(Xcv) for Yj in Y]
     Cinv = np.linalg.inv(C)
     KP = np.stack([Kc[:, :n] @ Cinv for Kc in Kcal])
