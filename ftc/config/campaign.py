@@ -35,13 +35,13 @@ import numpy as np
 from ftc import FTCError
 from ftc.config.checks import number, table, text
 from ftc.config.criteria import Criterion, parse_criterion
-from ftc.config.scenario import Scenario, check_fault, check_metric, parse_scenario
+from ftc.config.scenario import Scenario, check_fault, check_metric, parse_fault, parse_scenario
 from ftc.control.gains import check_gains_file
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params
 from ftc.resources import shipped
-from ftc.sim.actuator import FaultSpec, parse_fault
+from ftc.sim.actuator import FaultSpec
 from ftc.sim.runsize import (
     BASE_BYTES,
     BATCH_BYTES_PER_RUN,

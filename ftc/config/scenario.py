@@ -25,7 +25,7 @@ from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
 from ftc.model.ts import output_matrix
-from ftc.sim.actuator import FaultSpec, parse_fault
+from ftc.sim.actuator import KIND_KEYS, KINDS, FaultSpec
 from ftc.sim.metrics import metric_names as engine_metric_names
 from ftc.sim.runsize import steps_of
 from ftc.sim.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
@@ -393,6 +393,27 @@ def check_input(inp: dict[str, Any], duration: float, dt: float, notes: list[str
             f"input.start={inp.get('start')!r} lies outside the run (duration={duration}): "
             "the step never happens"
         )
+
+
+def parse_fault(raw: dict[str, Any], where: str) -> FaultSpec:
+    """Build a :class:`ftc.sim.actuator.FaultSpec` from a TOML table, naming any bad key."""
+    kind = raw.get("type")
+    if kind not in KINDS:
+        raise FTCError(f"{where}.type={kind!r}: expected one of {', '.join(KINDS)}")
+    allowed = {"type", "start", "end", *KIND_KEYS[kind]}
+    for key, val in raw.items():
+        if key not in allowed:
+            raise FTCError(f"{where}: unknown key {key!r} for a {kind} fault")
+        if key != "type" and not (key == "end" and val == float("inf")):
+            number(f"{where}.{key}", val)  # finite (end may be inf), no bool, no subnormal
+    start = float(raw.get("start", 0.0))
+    end = float(raw.get("end", float("inf")))
+    if start < 0 or not end > start:
+        raise FTCError(f"{where}: window start={start} end={end} must satisfy 0 <= start < end")
+    if kind == "loss" and not 0.0 <= float(raw.get("rho", 0.0)) <= 1.0:
+        raise FTCError(f"{where}.rho={raw.get('rho')!r} must lie in [0, 1]")
+    vals = {k: float(v) for k, v in raw.items() if k not in ("type", "start", "end")}
+    return FaultSpec(type=kind, start=start, end=end, values=vals)
 
 
 def load_scenario(path: str | Path, notes: list[str] | None = None) -> Scenario:

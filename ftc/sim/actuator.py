@@ -18,12 +18,8 @@ A voltage limit (saturation), when set, clips ``u_act`` last.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
-
-from ftc import FTCError
-from ftc.config.checks import number
 
 ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
 KINDS = (*ADDITIVE, "loss", "stuck")
@@ -69,27 +65,6 @@ def paper_fault(t: np.ndarray) -> np.ndarray:
     f[w1] = 1e-2 * (-0.05 * t[w1] + 1.5)
     f[w2] = 1e-2 * (2.0 + np.sin(0.1 * t[w2]))
     return f
-
-
-def parse_fault(raw: dict[str, Any], where: str) -> FaultSpec:
-    """Build a :class:`FaultSpec` from a TOML table, naming any bad key."""
-    kind = raw.get("type")
-    if kind not in KINDS:
-        raise FTCError(f"{where}.type={kind!r}: expected one of {', '.join(KINDS)}")
-    allowed = {"type", "start", "end", *KIND_KEYS[kind]}
-    for key, val in raw.items():
-        if key not in allowed:
-            raise FTCError(f"{where}: unknown key {key!r} for a {kind} fault")
-        if key != "type" and not (key == "end" and val == float("inf")):
-            number(f"{where}.{key}", val)  # finite (end may be inf), no bool, no subnormal
-    start = float(raw.get("start", 0.0))
-    end = float(raw.get("end", float("inf")))
-    if start < 0 or not end > start:
-        raise FTCError(f"{where}: window start={start} end={end} must satisfy 0 <= start < end")
-    if kind == "loss" and not 0.0 <= float(raw.get("rho", 0.0)) <= 1.0:
-        raise FTCError(f"{where}.rho={raw.get('rho')!r} must lie in [0, 1]")
-    vals = {k: float(v) for k, v in raw.items() if k not in ("type", "start", "end")}
-    return FaultSpec(type=kind, start=start, end=end, values=vals)
 
 
 @dataclass
