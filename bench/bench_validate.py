@@ -21,7 +21,8 @@ from ftc.io.recording import write_recording
 from ftc.io.report import write_trajectory
 from ftc.model.plant import load_model
 from ftc.suite.gains import resolve_gains
-from ftc.suite.validate import collect_scenarios, recording_meta, run_suite
+from ftc.suite.outputs import recording_meta
+from ftc.suite.validate import collect_scenarios, run_suite
 
 
 def main() -> None:

@@ -28,10 +28,19 @@ from ftc.files.outdir import (
 )
 from ftc.io.recording import write_recording
 from ftc.io.report import write_junit, write_report, write_trajectory
+from ftc.model.params import Params
+from ftc.provenance import stamp, viewer_requirement
 from ftc.suite.batch import RunResult
-from ftc.suite.validate import recording_meta, report_header
+from ftc.suite.validate import design_reference, events_of
 
-__all__ = ["check_writable", "validation_owner", "write_run_files", "write_validation"]
+__all__ = [
+    "check_writable",
+    "recording_meta",
+    "report_header",
+    "validation_owner",
+    "write_run_files",
+    "write_validation",
+]
 
 
 def check_writable(out: Path) -> None:
@@ -57,6 +66,45 @@ def validation_owner(scenarios: list[Scenario], recordings: bool) -> Owner:
     return Owner(
         "validate", validation_id(names), validation_label(names), files, VALIDATE_PATTERNS
     )
+
+
+def recording_meta(
+    r: RunResult, summary: dict[str, Any], info: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Metadata for :func:`ftc.io.recording.write_recording` of one run.
+
+    ``info`` adds lines to the run's information panel (a campaign's sample and gains set).
+    """
+    s = r.scenario
+    ref = design_reference(r)
+    return {
+        "scenario": s.name,
+        "dt": s.dt * s.record_every,
+        "params": s.params,
+        "design_params": ref if isinstance(ref, Params) else None,
+        "R": r.design_model.R[0],
+        "events": events_of(r),
+        "derive_sector_events": False,
+        "summary": summary,
+        "info": {
+            "description": s.description,
+            "gains": r.gains.name,
+            "observer": s.controller.observer,
+            "controller": "on" if s.controller.enabled else "off",
+            "derivative": s.controller.derivative,
+            "seed": s.seed,
+            **(info or {}),
+        },
+    }
+
+
+def report_header(started: float) -> dict[str, Any]:
+    """Provenance of a report (:func:`ftc.provenance.stamp`), its wall time and viewer."""
+    return {
+        **stamp(),
+        "wall_time_s": round(time.perf_counter() - started, 3),
+        "viewer": viewer_requirement(),
+    }
 
 
 def write_run_files(

@@ -10,7 +10,6 @@ tables, recordings, report.json, JUnit XML and figures.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,6 @@ from ftc.io.recording import sector_events
 from ftc.model.params import Params
 from ftc.model.plant import PlantSettings, load_model
 from ftc.model.ts import TSModel
-from ftc.provenance import stamp, viewer_requirement
 from ftc.resources import VALIDATION_DIR, shipped
 from ftc.sim.mismatch import mismatch_stats
 from ftc.sim.runsize import (
@@ -105,36 +103,6 @@ def collect_scenarios(paths: list[str]) -> list[Scenario]:
     return scenarios
 
 
-def recording_meta(
-    r: RunResult, summary: dict[str, Any], info: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    """Metadata for :func:`ftc.io.recording.write_recording` of one run.
-
-    ``info`` adds lines to the run's information panel (a campaign's sample and gains set).
-    """
-    s = r.scenario
-    ref = design_reference(r)
-    return {
-        "scenario": s.name,
-        "dt": s.dt * s.record_every,
-        "params": s.params,
-        "design_params": ref if isinstance(ref, Params) else None,
-        "R": r.design_model.R[0],
-        "events": events_of(r),
-        "derive_sector_events": False,
-        "summary": summary,
-        "info": {
-            "description": s.description,
-            "gains": r.gains.name,
-            "observer": s.controller.observer,
-            "controller": "on" if s.controller.enabled else "off",
-            "derivative": s.controller.derivative,
-            "seed": s.seed,
-            **(info or {}),
-        },
-    }
-
-
 def judge(results: list[RunResult]) -> list[dict[str, Any]]:
     """Per-run report entries with every criterion's threshold, value and verdict."""
     by_name = {r.scenario.name: r.metrics for r in results}
@@ -181,15 +149,6 @@ def events_of(r: RunResult) -> list[tuple[float, str, str]]:
     if r.trajectory is not None:
         ev.extend(sector_events(r.trajectory))
     return sorted(ev)
-
-
-def report_header(started: float) -> dict[str, Any]:
-    """Provenance of a report (:func:`ftc.provenance.stamp`), its wall time and viewer."""
-    return {
-        **stamp(),
-        "wall_time_s": round(time.perf_counter() - started, 3),
-        "viewer": viewer_requirement(),
-    }
 
 
 def run_suite(
