@@ -34,6 +34,7 @@ from typing import Any
 
 from ftc import FTCError, OutputError
 from ftc.files.atomic import atomic_write, check_parquet, write_bytes_atomic
+from ftc.files.reading import read_json_object
 from ftc.io.report import json_safe
 
 MANIFEST = "campaign.json"
@@ -273,11 +274,7 @@ def load_manifest(path: Path) -> dict[str, Any] | None:
         The manifest, a JSON object with a ``fingerprint``; None when the file cannot be
         read or is not such an object.
     """
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) and "fingerprint" in data else None
+    return read_json_object(path, "fingerprint")
 
 
 def read_manifest(out: Path) -> dict[str, Any]:

@@ -33,12 +33,13 @@ from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
 from ftc import FTCError, OutputError
-from ftc.campaign.store import MANIFEST as CAMPAIGN_MANIFEST
-from ftc.campaign.store import load_manifest
+from ftc.files.reading import read_json_object
 
 LOCK = ".ftc.lock"
 MANIFEST = ".ftc-outputs.json"
 
+#: A campaign's manifest (:data:`ftc.campaign.store.MANIFEST`), read to recognise its directory.
+CAMPAIGN_MANIFEST = "campaign.json"
 #: What a campaign writes (besides its own ``.lock``), see :mod:`ftc.campaign.store`.
 CAMPAIGN_FILES = ("campaign.json", "results.jsonl", "results.parquet", "summary.json")
 CAMPAIGN_PATTERNS = ("plots/sensitivity_*.png", "worst/s*_*.rrd", "worst/s*_*.parquet")
@@ -125,7 +126,7 @@ def owner_of(path: Path) -> Owner | None:
             return Owner(m["command"], str(m.get("run")), str(m.get("label", "?")), files, pats)
         return Owner(None, None, f"an unreadable {MANIFEST}", *_known(path))
     if (path / CAMPAIGN_MANIFEST).exists():
-        m = load_manifest(path / CAMPAIGN_MANIFEST)
+        m = read_json_object(path / CAMPAIGN_MANIFEST, "fingerprint")
         if m is not None:
             label = f"campaign {m.get('name', '?')}, fingerprint {str(m['fingerprint'])[:12]}"
             fp = str(m["fingerprint"])

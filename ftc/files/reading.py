@@ -131,3 +131,17 @@ def read_json(path: str | Path, what: str = "file") -> Any:
         raise FTCError(f"{printable(p)}: nested more than {MAX_DEPTH} levels deep") from None
     check_depth(printable(p), data)
     return data
+
+
+def read_json_object(path: str | Path, key: str) -> dict[str, Any] | None:
+    """A JSON object holding ``key`` from the file ``path``, or None.
+
+    For files ftc wrote itself and reads back to recognise them (a campaign's
+    ``campaign.json``): None when the file cannot be read, is not JSON, or is not an object
+    with ``key``, never an error.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and key in data else None
