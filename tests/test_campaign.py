@@ -365,14 +365,27 @@ def test_diverging_samples_do_not_stop_the_campaign(tmp_path: Path) -> None:
     assert s["worst"]["paper"][0]["diverged"]  # diverged runs rank first
 
 
-def test_required_pass_rate_sets_the_exit_status(tmp_path: Path) -> None:
+def test_required_pass_rate_sets_the_exit_status(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from ftc.campaign.statistics import clopper_pearson, format_rate
+
     path = tiny_campaign(tmp_path, samples=2, extra="required_pass_rate = { paper = 1.0 }")
     code = main(["campaign", str(path), "--out", str(tmp_path / "o"), "--workers", "1",
                  "--no-recordings", "--no-plots"])  # fmt: skip
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert s["pass_rate"]["paper"]["met"] is (s["pass_rate"]["paper"]["rate"] == 1.0)
-    assert code == (0 if s["passed"] else 1)
+    pr = s["pass_rate"]["paper"]
+    assert (pr["lower"], pr["upper"]) == pytest.approx(clopper_pearson(pr["passed"], 2))
+    # judged on the lower bound of the 95 % interval: 100 % can never be shown (2 of 2
+    # passing give 15.8 %), whatever the runs did; a warning says so before they start
+    assert pr["met"] is False and s["passed"] is False and code == 1
+    assert pr["attainable"] == pytest.approx(0.025**0.5)
     assert s["pass_rate"]["design"]["required"] is None
+    assert s["pass_rate"]["design"]["met"] is None
+    out, err = capsys.readouterr()
+    assert "required_pass_rate.paper = 100 % cannot be met on 2 runs" in err
+    assert f"{format_rate(pr['passed'], 2)}" in out and "NOT met (lower bound" in out
+    assert "CVaR (worst 10 %)" in out and "(worst 1 of 2, higher is worse)" in out
 
 
 def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:

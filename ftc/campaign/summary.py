@@ -19,6 +19,11 @@ Sensitivity of a metric to a parameter, per gains set, over the runs that comple
   sides of nominal, which a correlation with the parameter itself does not show;
 * ``eta2``: the correlation ratio Var(E[metric | parameter]) / Var(metric) over quantile
   bins (bias-adjusted), a first-order sensitivity index that sees any shape of dependence.
+
+Verdicts (:mod:`ftc.campaign.statistics`): every pass rate (per gains set and per criterion)
+comes with its exact 95 % Clopper-Pearson interval, a ``required_pass_rate`` is met when the
+interval's lower bound reaches it, and every summary metric has its CVaR, the mean of its
+worst 10 % of the runs (:func:`metric_cvar`).
 """
 
 from __future__ import annotations
@@ -32,6 +37,15 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.campaign.statistics import (
+    CONFIDENCE,
+    WORST_FRACTION,
+    attainable,
+    clopper_pearson,
+    cvar,
+    meets,
+    tail_size,
+)
 from ftc.campaign.store import iter_rows
 from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains
@@ -117,6 +131,58 @@ def _stats(v: np.ndarray) -> dict[str, Any]:
         "p95": float(q[2]),
         "max": float(f.max()),
     }
+
+
+def higher_is_worse(camp: Campaign, metric: str) -> bool:
+    """Direction of a metric for its CVaR: that of its first criterion (``max``: higher is
+    worse, ``min``: lower is worse); a metric without a criterion is taken as a cost
+    (higher is worse, the upper tail)."""
+    for c in camp.criteria:
+        if c.metric == metric:
+            return c.op == "max"
+    return True
+
+
+def metric_cvar(c: dict[str, Any], metric: str, higher: bool) -> dict[str, Any]:
+    """The CVaR entry of one metric of one gains set's columns (:func:`load_columns`).
+
+    The runs counted are those that diverged or failed (an error row), each the worst case
+    (:func:`ftc.campaign.statistics.cvar`: the tail mean is then infinite, written as
+    null), and those that completed with a value; a completed run without one (a metric
+    undefined there, ``fault_est_rms_rel`` without a fault) is not counted.
+    """
+    v = np.array(c[f"m.{metric}"], dtype=float)
+    bad = c["diverged"] | np.array([e is not None for e in c["error"]], dtype=bool)
+    v[bad] = math.nan
+    v = v[bad | ~np.isnan(c[f"m.{metric}"])]
+    k = tail_size(v.size, WORST_FRACTION)
+    return {
+        "value": cvar(v, WORST_FRACTION, higher) if v.size else math.nan,
+        "worse": "higher" if higher else "lower",
+        "runs": int(v.size),
+        "tail": k,
+        "diverged": int(np.isnan(v).sum()),
+    }
+
+
+def required_notes(camp: Campaign) -> list[str]:
+    """A warning per ``required_pass_rate`` the campaign's runs cannot demonstrate: above the
+    lower bound of all of them passing (:func:`ftc.campaign.statistics.attainable`), so the
+    requirement fails whatever the runs do (``1.0`` always; ``0.9`` on fewer than 36 runs)."""
+    n = camp.n_samples
+    top = attainable(n, CONFIDENCE)
+    return [
+        f"warning: campaign {camp.name}: required_pass_rate.{label} = {100 * req:g} % cannot "
+        f"be met on {n} runs (judged on the lower bound of the {100 * CONFIDENCE:g} % interval; "
+        f"{n} of {n} passing give {100 * top:.1f} %)"
+        for label, req in camp.required_pass_rate.items()
+        if req > top
+    ]
+
+
+def _rate(k: int, n: int) -> dict[str, Any]:
+    lo, hi = clopper_pearson(k, n, CONFIDENCE)
+    return {"rate": k / n if n else math.nan, "lower": lo, "upper": hi}
 
 
 def _rank(v: np.ndarray) -> np.ndarray:
@@ -214,25 +280,28 @@ def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, 
         n = int(c["unit"].size)
         npass = int(c["passed"].sum())
         req = camp.required_pass_rate.get(g.label)
-        rate = npass / n if n else math.nan
         pass_rate[g.label] = {
             "runs": n,
             "passed": npass,
-            "rate": rate,
+            **_rate(npass, n),
             "diverged": int(c["diverged"].sum()),
             "errors": int(sum(e is not None for e in c["error"])),
             "criteria": [
                 {
                     "criterion": d,
                     "passed": int(c["crit"][:, i].sum()),
-                    "rate": float(c["crit"][:, i].mean()) if n else math.nan,
+                    **_rate(int(c["crit"][:, i].sum()), n),
                 }
                 for i, d in enumerate(c["crit_desc"])
             ],
             "required": req,
-            "met": None if req is None else bool(n and rate >= req),
+            "met": None if req is None else meets(npass, n, req, CONFIDENCE),
+            "attainable": attainable(n, CONFIDENCE),
         }
-        stats[g.label] = {m: _stats(c[f"m.{m}"]) for m in camp.summary_metrics}
+        stats[g.label] = {
+            m: {**_stats(c[f"m.{m}"]), "cvar": metric_cvar(c, m, higher_is_worse(camp, m))}
+            for m in camp.summary_metrics
+        }
         x = {p.name: c[f"x.{p.name}"] for p in camp.parameters}
         nominal = {p.name: 1.0 if p.relative else getattr(camp.base.params, p.name)
                    for p in camp.parameters}  # fmt: skip
@@ -260,6 +329,12 @@ def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, 
         "units": camp.n_units,
         "runs": int(sum(c["unit"].size for c in cols.values())),
         "parameters": [p.to_json() for p in camp.parameters],
+        "verdict": {
+            "interval": "clopper-pearson",
+            "confidence": CONFIDENCE,
+            "required_on": "lower",
+            "cvar_worst_fraction": WORST_FRACTION,
+        },
         "pass_rate": pass_rate,
         "passed": all(v["met"] is not False for v in pass_rate.values()),
         "metrics": stats,

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import Any
 
 from ftc import FTCError
 from ftc.campaign.scheduler import CONNECT_TIMEOUT, parse_address
@@ -80,6 +81,49 @@ def _fmt(v: float | None) -> str:
     return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4g}"
 
 
+def print_table(s: dict[str, Any]) -> None:
+    """The verdict table of a campaign summary (``summary.json``): per gains set the pass
+    rate with its 95 % interval (``93.8 % (88.1-97.3 %)``), per criterion the same, the
+    required rate judged on the lower bound; then per summary metric its mean, 95th
+    percentile and CVaR (the mean of the worst 10 % of the runs)."""
+    from ftc.campaign.statistics import format_rate
+
+    ci = f"{100 * s['verdict']['confidence']:g} % CI"
+    print(f"\n{'gains':<16} {'runs':>6} {'passed':>7}  {'rate (' + ci + ')':<22} "
+          f"{'diverged':>8}  required (on the lower bound)")  # fmt: skip
+    for label, pr in s["pass_rate"].items():
+        req = (
+            "-"
+            if pr["required"] is None
+            else f">= {100 * pr['required']:.1f} %: "
+            + ("met" if pr["met"] else f"NOT met (lower bound {100 * pr['lower']:.2f} %)")
+        )
+        print(
+            f"{label:<16} {pr['runs']:>6} {pr['passed']:>7}  "
+            f"{format_rate(pr['passed'], pr['runs']):<22} {pr['diverged']:>8}  {req}"
+        )
+        if len(pr["criteria"]) > 1:  # each criterion's own pass rate, named last
+            for cr in pr["criteria"]:
+                print(f"{'':<23} {cr['passed']:>7}  {format_rate(cr['passed'], pr['runs']):<22} "
+                      f"{'':>8}  {cr['criterion']}")  # fmt: skip
+    frac = f"{100 * s['verdict']['cvar_worst_fraction']:g} %"
+    print(f"\n{'metric':<22} {'gains':<16} {'mean':>10} {'p95':>10}  CVaR (worst {frac})")
+    for label in s["gains"]:
+        for m, st in s["metrics"].get(label, {}).items():
+            cv = st["cvar"]
+            value = (
+                "nan"
+                if not cv["runs"]
+                else f"{'-' if cv['worse'] == 'lower' else ''}inf, {cv['diverged']} diverged"
+                if cv["diverged"]
+                else _fmt(cv["value"])
+            )
+            print(
+                f"{m:<22} {label:<16} {_fmt(st.get('mean')):>10} {_fmt(st.get('p95')):>10}  "
+                f"{value} (worst {cv['tail']} of {cv['runs']}, {cv['worse']} is worse)"
+            )
+
+
 def run(args: argparse.Namespace) -> int:
     """Check the campaign file, run or resume it, print the pass rates; the exit status."""
     from ftc.config.campaign import load_campaign
@@ -95,6 +139,10 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler is not None:
         parse_address(args.scheduler)  # the syntax, before the campaign file is read
     camp = load_campaign(args.file, workers=args.workers)
+    from ftc.campaign.summary import required_notes
+    from ftc.sim.runsize import notify
+
+    notify(required_notes(camp))
     out = args.out or safe_join(Path("recordings") / "campaigns", camp.name)
     if args.dry_run:
         print(
@@ -118,17 +166,7 @@ def run(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
     )
     s = res.summary
-    print(f"\n{'gains':<16} {'runs':>6} {'passed':>7} {'rate':>7} {'diverged':>9}  required")
-    for label, pr in s["pass_rate"].items():
-        req = (
-            "-"
-            if pr["required"] is None
-            else f">= {pr['required']:.0%} " + ("met" if pr["met"] else "NOT met")
-        )
-        print(
-            f"{label:<16} {pr['runs']:>6} {pr['passed']:>7} {pr['rate']:>7.1%} "
-            f"{pr['diverged']:>9}  {req}"
-        )
+    print_table(s)
     metric = s["worst"]["metric"]
     for label in s["gains"]:
         worst = s["worst"].get(label, [])
