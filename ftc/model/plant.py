@@ -248,6 +248,8 @@ class BatchPlant:
         self.timestep = np.array([m.opt.timestep for m in self.models])
         #: (B,) True where MuJoCo reset the simulation during the last step.
         self.reset = np.zeros(self.nbatch, dtype=bool)
+        self._no_reset = np.zeros(self.nbatch, dtype=bool)
+        self._no_reset.flags.writeable = False
         #: None when no simulation warned during the last step, else the (B,) mask.
         self.unstable: np.ndarray | None = None
         #: Simulation index -> the text of the MuJoCo warning that made it unstable.
@@ -301,7 +303,7 @@ class BatchPlant:
         self._qfrc[:] = 0.0 if qfrc is None else qfrc
         self._batch.step()
         self.unstable = self._read_warnings() if self._warned.any() else None
-        self.reset = self.unstable if self.unstable is not None else np.zeros(self.nbatch, bool)
+        self.reset = self.unstable if self.unstable is not None else self._no_reset
         out = np.empty_like(state)
         out[:, 0] = self._time
         out[:, 1:3] = self._qpos

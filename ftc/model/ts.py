@@ -115,18 +115,25 @@ class TSModel:
         """Premise value for a batch of states (..., n)."""
         return self.premise.fn(np.asarray(x)[..., self.premise.index])
 
-    def memberships_from_xi(self, xi: np.ndarray, clip: bool = True) -> np.ndarray:
+    def memberships_from_xi(
+        self, xi: np.ndarray, clip: bool = True, out: np.ndarray | None = None
+    ) -> np.ndarray:
         """mu_1 = (xi - lo)/(hi - lo), mu_2 = (hi - xi)/(hi - lo), shape (..., 2).
 
         With ``clip`` the premise is clipped to [lo, hi] first, so the weights stay a
         convex combination when the state leaves the sector (the model is then no
-        longer exact; see :meth:`in_sector`).
+        longer exact; see :meth:`in_sector`). ``out`` (shape (..., 2)) receives the result
+        without a new array (the engine's per-step call).
         """
         xi = np.asarray(xi, dtype=float)
         if clip:
             xi = np.clip(xi, self.lo, self.hi)
         mu1 = (xi - self.lo) / (self.hi - self.lo)
-        return np.stack([mu1, 1.0 - mu1], axis=-1)
+        if out is None:
+            return np.stack([mu1, 1.0 - mu1], axis=-1)
+        out[..., 0] = mu1
+        np.subtract(1.0, mu1, out=out[..., 1])
+        return out
 
     @overload
     def blend_weight(self, xi: float) -> float: ...

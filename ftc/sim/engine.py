@@ -184,6 +184,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     bound = np.array([ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND])
     eye_p = np.eye(p)
     premise, memberships = mats.model.premise.fn, mats.model.memberships_from_xi
+    mu = np.empty((B, 2))
     acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt)
     every = max(1, int(record_every))
     rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
@@ -205,7 +206,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
         theta_l = y[:, 2]
         xi = premise(theta_l)
-        mu = memberships(xi)
+        memberships(xi, out=mu)
         bl = mats.blend(mu)
 
         xr, z = w[:, :n], w[:, n : 2 * n]
