@@ -17,7 +17,9 @@ from ftc.config.scenario import load_scenario, parse_scenario
 from ftc.control.gains import paper_gains, save_gains
 from ftc.resources import VALIDATION_DIR
 
-SHIPPED = sorted(p for p in VALIDATION_DIR.rglob("*.toml") if p.parent.name != "campaigns")
+SHIPPED = sorted(
+    p for p in VALIDATION_DIR.rglob("*.toml") if p.parent.name not in ("campaigns", "boxes")
+)
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)

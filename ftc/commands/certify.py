@@ -10,6 +10,10 @@ largest decay rate (Clarabel, then re-checked in numpy) and prints the verdict. 
 ``--export FILE`` writes ``{"state_order": [...], "index_base": 0, "vertices": [{"index":
 [i, j, k], "A": [[..]]}, ...], "P": [[..]] | null, "certificate": {...}}``; indices are
 0-based (vertex 1 of the paper is index 0). See ``docs/design.md``.
+
+``--box SPEC`` certifies the whole loop over a box of plants instead
+(:func:`ftc.synthesis.robust.certify_box`; ``--polytope box|hull``); ``--export`` then writes
+the polytope, every vertex's matrices and the Lyapunov matrices.
 """
 
 from __future__ import annotations
@@ -53,6 +57,62 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="RATE",
         help="decay rate [1/s] the whole loop must reach (default 0: stability)",
     )
+    parser.add_argument(
+        "--box",
+        metavar="SPEC",
+        help="certify over a box of plants: a TOML file or inline keys of relative factors "
+        "on Table 1 parameters (e.g. 'all = 0.2', 'k = [0.8, 1.2]'); the observer and "
+        "controller stay on the gains' design model (docs/design.md, robust certificate)",
+    )
+    parser.add_argument(
+        "--polytope",
+        choices=("box", "hull"),
+        default="box",
+        help="with --box: box = the box of the ratios k/Jm, Bv/Jm, Ktau/Jm, k/Jl, mgh/Jl "
+        "(default); hull = the convex hull of the box corners' ratios (tighter, more vertices)",
+    )
+
+
+def run_box(args: argparse.Namespace, gains_name: str) -> int:
+    """``ftc certify GAINS --box SPEC``: :func:`ftc.synthesis.robust.certify_box`."""
+    from ftc.config.box import load_box
+    from ftc.model.params import Params, params_from_mapping
+    from ftc.synthesis.certificate import KAPPA, model_for_gains
+    from ftc.synthesis.robust import certify_box
+    from ftc.synthesis.robust import export_payload as robust_export
+
+    if args.derivative != "model":
+        raise FTCError("--box certifies the model-based derivative only (--derivative model)")
+    box = load_box(args.box)
+    gains = load_gains(gains_name)
+    if args.params:
+        nominal = load_params(args.params)
+    elif isinstance(gains.settings.get("params"), dict):
+        nominal = params_from_mapping(gains.settings["params"])
+    else:
+        nominal = Params()
+    kappa = KAPPA if args.kappa is None else args.kappa
+    if not (kappa > 1):
+        raise FTCError(f"--kappa {args.kappa!r} must be > 1")
+    if not (args.min_decay >= 0):
+        raise FTCError(f"--min-decay {args.min_decay!r} must be >= 0")
+    ts = model_for_gains(gains)
+    cert = certify_box(
+        ts,
+        gains,
+        box,
+        nominal,
+        polytope=args.polytope,
+        observer=args.observer,
+        kappa=kappa,
+        min_decay=args.min_decay,
+    )
+    print(f"gains: {gains.name} (C: {gains.outputs}), controller on the design model")
+    print(cert.table())
+    if args.export:
+        write_json_atomic(args.export, robust_export(cert))
+        print(f"vertex matrices written to {args.export}")
+    return EXIT_OK if cert.certified else EXIT_DESIGN
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,11 +120,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.export:  # never over an input: the gains file or the plant file, any spelling
         gains_file = None if args.gains == "paper" else args.gains  # 'paper': a keyword
-        for flag, src in (("GAINS", gains_file), ("--params", args.params)):
+        box_file = args.box if args.box and "=" not in args.box else None
+        for flag, src in (("GAINS", gains_file), ("--params", args.params), ("--box", box_file)):
             if src and same_file(args.export, src):
                 raise FTCError(
                     f"--export {args.export} is the {flag} file {src}; choose another file"
                 )
+    if args.box:
+        return run_box(args, args.gains)
     gains = load_gains(args.gains)
     params = load_params(args.params) if args.params else None
     kappa = KAPPA if args.kappa is None else args.kappa
