@@ -18,10 +18,11 @@ own (``x_r' = A_m(mu) x_r + B_m u``, no feedback acts on it) and drives the erro
 ``zeta = (e_t, x_I, e_s, e_f)``, whose exogenous inputs are ``w = (x_r, u, d, f, fdot)``.
 The error loop is certified (decay rate, L2 gains); the reference model is the design model's
 open loop, and with memberships that may change arbitrarily it has no common quadratic
-Lyapunov function (its slow link mode, damping 0.024 1/s, changes stiffness by 45 % across
-the sector): that is a property of (5), independent of the gains and of the box, and is
-reported, not hidden. The matrices come from the loop's equations composed as linear maps
-(:func:`loop_blocks`), the same equations as the engine (``ftc/sim/engine.py``).
+Lyapunov function (its slow link mode, damping 0.024 1/s, changes frequency from 0.57 to
+0.45 rad/s across the sector): that is a property of (5), independent of the gains and of
+the box, and is reported, not hidden. The matrices come from the loop's equations composed
+as linear maps (:func:`loop_blocks`), the same equations as the engine
+(``ftc/sim/engine.py``).
 
 Polytope. With the premise ``xi = sin(x3)/x3`` the plant's vertices are
 ``A_p,i = A0(r) + xi_i A_xi(r)`` and ``B_p = [0, r_3, 0, 0]^T``, affine in the five ratios
@@ -41,8 +42,8 @@ LMIs (all Clarabel, every solution re-checked in numpy at every vertex):
   ``alpha`` by bisection (:func:`ftc.synthesis.certificate.max_decay`);
 * L2 gains (bounded real lemma) from each input of ``w`` to the link tracking error
   ``e_t:theta_l`` and to the fault-estimation error ``e_f``:
-  ``[[He(P A_v) + C_z^T C_z, P B_v], [B_v^T P, -gamma^2 I]] <= -eps I``, ``P > 0``,
-  minimise ``gamma^2``. An input that does not enter at any vertex has gain 0: the fault
+  ``[[He(P A_v) + C_z^T C_z, P B_v], [B_v^T P, -gamma^2 I]] < 0``, ``P > 0``, minimise
+  ``gamma^2`` (:func:`l2_gain`). An input that does not enter at any vertex has gain 0: the fault
   ``f`` itself (matched, ``K_f = I`` and the corrected observer cancel it even off the
   design model), so only its rate ``fdot`` enters ``e_f``; ``x_r`` and ``u`` enter only
   through the model error and have gain 0 on the design plant.
