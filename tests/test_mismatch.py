@@ -39,6 +39,27 @@ def nominal_run() -> dict[str, np.ndarray]:
     return plant_trajectory(u, d, x0=np.array([0.1, 0.0, 0.2, 0.0]), dt=DT)
 
 
+def rk4_reference(model, x0, u, g, inc, T):
+    """Classical RK4 of the T-S vector field, written out here: the velocity rows get the
+    disturbance accelerations ``g``, the position rows the post-step increments ``inc``."""
+    x, ref = x0.copy(), [x0]
+    for k in range(T - 1):
+        a = np.zeros(4)
+        a[[1, 3]] = g[k]
+
+        def f(y, k=k, a=a):
+            return model.vector_field(y, u[k]) + a
+
+        k1 = f(x)
+        k2 = f(x + DT / 2 * k1)
+        k3 = f(x + DT / 2 * k2)
+        k4 = f(x + DT * k3)
+        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x[[0, 2]] += inc[k]
+        ref.append(x)
+    return np.array(ref)
+
+
 def test_plant_trajectory_has_every_column(nominal_run):
     assert set(nominal_run) == set(COLUMNS)
     assert all(v.shape == (4000,) for v in nominal_run.values())
@@ -103,23 +124,7 @@ def test_shadow_matches_plain_numpy_rk4_out_of_sector():
     inc = 1e-5 * rng.standard_normal((T, 2))
     X = shadow_simulation(Params(), x0, u, g, inc, DT)
     model = build_ts_model(Params())
-    x = x0.copy()
-    ref = [x]
-    for k in range(T - 1):
-        a = np.zeros(4)
-        a[[1, 3]] = g[k]
-
-        def f(y, k=k, a=a):
-            return model.vector_field(y, u[k]) + a
-
-        k1 = f(x)
-        k2 = f(x + DT / 2 * k1)
-        k3 = f(x + DT / 2 * k2)
-        k4 = f(x + DT * k3)
-        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x[[0, 2]] += inc[k]
-        ref.append(x)
-    assert np.abs(X - np.array(ref)).max() < 1e-12
+    assert np.abs(X - rk4_reference(model, x0, u, g, inc, T)).max() < 1e-12
 
 
 def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -195,22 +200,7 @@ def test_other_structures_use_the_general_rows():
     batch = shadow_simulation(model, np.tile(x0, (nb, 1)), ub, gb, ib, DT)
     assert all(same_bits(b, X) for b in batch)
     assert same_bits(one_step_predictions(model, X, u, g, inc, DT)[:-1], X[1:])
-    x, ref = x0.copy(), [x0]
-    for k in range(T - 1):
-        a = np.zeros(4)
-        a[[1, 3]] = g[k]
-
-        def f(y, k=k, a=a):
-            return model.vector_field(y, u[k]) + a
-
-        k1 = f(x)
-        k2 = f(x + DT / 2 * k1)
-        k3 = f(x + DT / 2 * k2)
-        k4 = f(x + DT * k3)
-        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x[[0, 2]] += inc[k]
-        ref.append(x)
-    assert np.abs(X - np.array(ref)).max() < 1e-12
+    assert np.abs(X - rk4_reference(model, x0, u, g, inc, T)).max() < 1e-12
 
 
 def test_blend_weight_of_floats_and_arrays():
