@@ -43,8 +43,28 @@ def test_read_rows_gives_every_complete_row_with_its_place(tmp_path: Path) -> No
 
 @pytest.mark.parametrize(
     "tail",
-    [b'{"unit":2', b'{"unit":2}', b"not json\n", b'{"no_unit":2}\n', b"[2]\n", b"\n", b"x\n \n"],
-    ids=["torn", "no-newline", "not-json", "no-unit", "not-object", "empty", "then-blank"],
+    [
+        b'{"unit":2',
+        b'{"unit":2}',
+        b"not json\n",
+        b'{"no_unit":2}\n',
+        b"[2]\n",
+        b"\n",
+        b"x\n \n",
+        b'{"unit":Infinity}\n',
+        b'{"unit":NaN}\n',
+    ],
+    ids=[
+        "torn",
+        "no-newline",
+        "not-json",
+        "no-unit",
+        "not-object",
+        "empty",
+        "then-blank",
+        "unit-inf",
+        "unit-nan",
+    ],
 )
 def test_a_bad_last_line_ends_the_rows(tmp_path: Path, tail: bytes) -> None:
     path = write(tmp_path / RESULTS, *ROWS[:2], tail)

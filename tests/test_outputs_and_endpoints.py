@@ -409,3 +409,12 @@ def test_certify_export_never_overwrites_its_input(tmp_path: Path) -> None:
     params.write_text("")
     assert main(["certify", str(g), "--params", str(params), "--export", str(params)]) == 2
     assert params.read_text() == ""
+
+
+def test_design_out_never_overwrites_its_params_file(tmp_path: Path) -> None:
+    params = tmp_path / "p.toml"
+    params.write_text("k = 0.18\n")
+    (tmp_path / "link.toml").symlink_to(params)
+    for out in (params, tmp_path / "link.toml"):
+        assert main(["design", "--params", str(params), "--out", str(out)]) == 2
+    assert params.read_text() == "k = 0.18\n"

@@ -247,7 +247,7 @@ def _complete_row(raw: bytes, offset: int) -> StoredRow | None:
     try:
         row = json.loads(raw)
         unit = int(row["unit"])
-    except (ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError, OverflowError):  # OverflowError: "unit": Infinity
         return None
     return StoredRow(offset, len(raw), unit, row)
 

@@ -20,6 +20,7 @@ import numpy as np
 from ftc import FTCError
 from ftc.control.gains import save_gains
 from ftc.errors import EXIT_DESIGN, EXIT_OK
+from ftc.files.outdir import same_file
 from ftc.model.params import load_params
 
 
@@ -129,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
     from ftc.synthesis.certificate import certify
     from ftc.synthesis.design import design_gains
 
+    if args.out and args.params and same_file(args.out, args.params):
+        raise FTCError(f"--out {args.out} is the --params file {args.params}; choose another file")
     params = load_params(args.params)
     ts = build_ts_model(params, args.outputs)
     m = ts.C.shape[0]
