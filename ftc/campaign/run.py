@@ -273,7 +273,7 @@ def run_campaign(
                             progress.update(res, new)
                             if on_batch is not None:
                                 on_batch(res)
-                except (KeyboardInterrupt, FTCError):
+                except (KeyboardInterrupt, FTCError, OSError):  # OSError: a full disk
                     n = len(store.done & set(range(camp.n_units)))
                     print(
                         f"\ncampaign: stopped with {n} of {camp.n_units} runs stored in {out}; "
