@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("ftc.commands.validate", "run validation scenarios on the MuJoCo plant"),
     "inspect": ("ftc.commands.inspect", "summarise a Rerun recording without a viewer"),
     "campaign": ("ftc.commands.campaign", "run a robustness campaign (local or Dask)"),
+    "compare": ("ftc.commands.compare", "compare a report.json with a baseline's metrics"),
 }
 
 

@@ -5,7 +5,8 @@ exit   meaning
 =====  ==============================================================================
 0      success: every criterion passed, the design or gains are certified
 1      a verdict: a criterion or a required pass rate failed, a run diverged
-       (``ftc validate``, ``ftc campaign``)
+       (``ftc validate``, ``ftc campaign``), a report moved from its baseline
+       (``ftc compare``)
 2      bad input (:class:`InputError`, or :class:`FTCError` itself): a file, option or
        value the user gave is wrong (a malformed ``--scheduler`` address included);
        reported before any work starts, nothing written
