@@ -327,3 +327,31 @@ def test_metric_names_are_the_metrics_a_run_reports() -> None:
         s = scenario(outputs=outputs, duration=1.5, controller={"gains": "design"})
         (r,) = run_scenarios([s], resolve_gains([s]))
         assert tuple(r.metrics) == metric_names(output_matrix(outputs))
+
+
+def test_equivalent_fault_of_a_torque_constant_error_is_a_loss_of_effectiveness() -> None:
+    """A plant whose Ktau is 80 % of the design's receives 0.8 u_act of the torque the
+    design model expects: the equivalent actuator-channel fault is 0.8 u_act - u_f (here,
+    with no injected fault, -0.2 u_f), written out from (123) and checked on the run's own
+    recorded signals; on the design plant itself it is the injected fault."""
+    s = scenario(
+        duration=3.0, plant_scale={"Ktau": 0.8}, controller={"gains": "design"},
+        metrics={"window_start": 1.0},
+    )  # fmt: skip
+    (r,) = run_scenarios([s], resolve_gains([s]), record=True)
+    tr = r.recorded_trajectory()
+    f_eq = 0.8 * tr["u_act"] - tr["u_f"]  # Ktau_p / Ktau_d = 0.8, every other entry equal
+    np.testing.assert_allclose(f_eq, -0.2 * tr["u_f"], atol=1e-15)
+    win = tr["t"] >= 1.0
+    rms = float(np.sqrt(np.mean((f_eq - tr["fhat"])[win] ** 2)))
+    assert r.metrics["fault_eq_est_rms"] == pytest.approx(rms, rel=1e-9)
+    assert r.metrics["fault_eq_max"] == pytest.approx(float(np.abs(f_eq).max()), rel=1e-12)
+    assert r.metrics["fault_max"] == 0.0  # nothing injected: "fhat = f" cannot be the test
+    # the observer estimates the equivalent fault, not the (zero) injected one
+    assert r.metrics["fault_eq_est_rms"] < 0.2 * r.metrics["fault_est_rms"]
+
+    nominal = scenario(duration=3.0, controller={"gains": "design"},
+                       fault=[{"type": "step", "value": 0.02, "start": 1.5}])  # fmt: skip
+    (q,) = run_scenarios([nominal], resolve_gains([nominal]))
+    for a, b in (("fault_eq_est_rms", "fault_est_rms"), ("fault_eq_max", "fault_max")):
+        assert q.metrics[a] == q.metrics[b]

@@ -45,6 +45,7 @@ COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturate
 _XI = X_FROM_FULLPHYSICS
 _QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
 
+
 @dataclass
 class SignalChunk:
     """The exogenous signals of a batch over steps ``k0 .. k1 - 1`` (K = k1 - k0)."""
@@ -107,6 +108,9 @@ class BatchInputs:
     window_start: np.ndarray  # (B,)
     x0: np.ndarray = field(default_factory=lambda: np.zeros((1, 4)))
     signals: SignalSource | None = None
+    #: (D (B, n), b (B,)) of the equivalent actuator-channel fault
+    #: (:class:`ftc.sim.metrics.MetricAccumulator`); None: the plant is the design model.
+    fault_map: tuple[np.ndarray, np.ndarray] | None = None
 
     def source(self) -> SignalSource:
         if self.signals is not None:
@@ -185,7 +189,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     eye_p = np.eye(p)
     premise, memberships = mats.model.premise.fn, mats.model.memberships_from_xi
     mu = np.empty((B, 2))
-    acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt)
+    acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt, inp.fault_map)
     every = max(1, int(record_every))
     rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
 

@@ -43,6 +43,9 @@ def metric_names(C: np.ndarray) -> tuple[str, ...]:
         "fault_est_rms",
         "fault_max",
         "fault_est_rms_rel",
+        "fault_eq_est_rms",
+        "fault_eq_max",
+        "fault_eq_est_rms_rel",
         *(f"state_est_rms.{name}" for name in STATE),
         "effort_rms",
         "effort_max",
@@ -56,9 +59,22 @@ def metric_names(C: np.ndarray) -> tuple[str, ...]:
 class MetricAccumulator:
     """Online sums for the metrics of a batch of runs (a few array ops per step).
 
-    Windowed errors are stacked as ``[y_r - y (m), f - fhat, x - xhat (n)]`` and
-    whole-run signals as ``[u_act, u_f - u, f]``, so each step costs two squared sums
-    and two running maxima.
+    Windowed errors are stacked as ``[y_r - y (m), f - fhat, x - xhat (n), f_eq - fhat]``
+    and whole-run signals as ``[u_act, u_f - u, f, f_eq]``, so each step costs two squared
+    sums and two running maxima.
+
+    ``f = u_act - u_f`` is the injected actuator fault. ``f_eq`` is the *equivalent
+    actuator-channel fault*: everything that makes the plant's input row differ from the
+    design model driven by ``u_f``, expressed in volts at the input,
+    ``f_eq = B_d^+ ((A_p - A_d) x + B_p u_act) - u_f`` (``A_p, B_p`` the T-S matrices of the
+    plant's own parameters, ``A_d, B_d`` those of the design model, vertex 1; ``B^+`` the
+    pseudo-inverse, which selects the omega_m row, where no membership enters). It is
+    what an observer built on the design model can estimate as a fault: a Ktau error is
+    indistinguishable from a loss of effectiveness. With the plant on the design model
+    ``f_eq = f``. ``fault_map = (D, b)`` gives ``D = B_d^+ (A_p - A_d)`` (B, n) and
+    ``b = B_d^+ B_p`` (B,); None means the plant is the design model. The part of the
+    model error outside the input's range (the omega_l row: k/Jl, m g h/Jl) is not in
+    ``f_eq``.
     """
 
     def __init__(
@@ -68,18 +84,20 @@ class MetricAccumulator:
         window_start: np.ndarray,
         dt: float,
         t_end: float | None = None,
+        fault_map: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         self.C = C
+        self.fault_map = fault_map
         self.names = output_names(C)
         self.ws = np.asarray(window_start, dtype=float)
         self.dt = dt
         m, n = C.shape
         self.m, self.n = m, n
         self.count = np.zeros(B)
-        self.win_sq = np.zeros((B, m + 1 + n))
-        self.win_max = np.zeros((B, m + 1 + n))
-        self.run_sq = np.zeros((B, 3))
-        self.run_max = np.zeros((B, 3))
+        self.win_sq = np.zeros((B, m + 2 + n))
+        self.win_max = np.zeros((B, m + 2 + n))
+        self.run_sq = np.zeros((B, 4))
+        self.run_max = np.zeros((B, 4))
         self.total = np.zeros(B)
         self.out_steps = np.zeros(B)
         # growth windows: the first and the last fifth of [window_start, t_end)
@@ -96,12 +114,25 @@ class MetricAccumulator:
         live = alive.astype(float)
         win = live * (t >= self.ws)
         f = u_act - u_f
-        e = np.concatenate([(xr - x) @ self.C.T, (f - fhat[:, 0])[:, None], x - xhat], axis=1)
+        if self.fault_map is None:
+            f_eq = f
+        else:
+            D, b_u = self.fault_map
+            f_eq = (D * x).sum(axis=1) + b_u * u_act - u_f
+        e = np.concatenate(
+            [
+                (xr - x) @ self.C.T,
+                (f - fhat[:, 0])[:, None],
+                x - xhat,
+                (f_eq - fhat[:, 0])[:, None],
+            ],
+            axis=1,
+        )
         e *= win[:, None]
         self.count += win
         self.win_sq += e * e
         np.maximum(self.win_max, np.abs(e), out=self.win_max)
-        r = np.stack([u_act, u_f - u, f], axis=1) * live[:, None]
+        r = np.stack([u_act, u_f - u, f, f_eq], axis=1) * live[:, None]
         self.total += live
         self.run_sq += r * r
         np.maximum(self.run_max, np.abs(r), out=self.run_max)
@@ -131,6 +162,11 @@ class MetricAccumulator:
             r["fault_max"] = float(self.run_max[b, 2])
             r["fault_est_rms_rel"] = (
                 r["fault_est_rms"] / r["fault_max"] if r["fault_max"] > 0 else math.nan
+            )
+            r["fault_eq_est_rms"] = float(win_rms[m + 1 + self.n])
+            r["fault_eq_max"] = float(self.run_max[b, 3])
+            r["fault_eq_est_rms_rel"] = (
+                r["fault_eq_est_rms"] / r["fault_eq_max"] if r["fault_eq_max"] > 0 else math.nan
             )
             for j, name in enumerate(STATE):
                 r[f"state_est_rms.{name}"] = float(win_rms[m + 1 + j])

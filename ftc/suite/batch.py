@@ -56,6 +56,19 @@ def design_model(s: Scenario, g: Gains) -> TSModel:
     return build_ts_model(s.design_params, s.outputs)
 
 
+def fault_map(scenarios: list[Scenario], models: list[TSModel]) -> tuple[np.ndarray, np.ndarray]:
+    """``(D, b)`` of the equivalent actuator-channel fault of each scenario: its plant's
+    T-S matrices (vertex 1) against its design model's, ``D = B_d^+ (A_p - A_d)``,
+    ``b = B_d^+ B_p`` (:class:`ftc.sim.metrics.MetricAccumulator`); one input channel."""
+    D, b = [], []
+    for s, design in zip(scenarios, models, strict=True):
+        plant = build_ts_model(s.params, s.outputs)
+        Bd = design.B[0][:, 0]  # one input: B^+ = B^T / (B^T B), exactly 1 on B itself
+        D.append(Bd @ (plant.A[0] - design.A[0]) / (Bd @ Bd))
+        b.append(float(Bd @ plant.B[0][:, 0]) / float(Bd @ Bd))
+    return np.array(D), np.array(b)
+
+
 class ScenarioSignals(SignalSource):
     """The scenarios' u(t), d(t), measurement noise and actuator model, window by window.
 
@@ -130,6 +143,7 @@ def prepare(
         tau=np.array([s.controller.derivative_tau for s in scenarios]),
         dt=s0.dt,
         window_start=np.array([s.window_start for s in scenarios]),
+        fault_map=fault_map(scenarios, models),
     )
     return inp, gains, models
 
