@@ -18,7 +18,12 @@ from pathlib import Path
 from ftc.files.outdir import claim
 from ftc.io.report import summary_table
 from ftc.suite.gains import resolve_gains
-from ftc.suite.outputs import check_writable, validation_owner, write_validation
+from ftc.suite.outputs import (
+    append_ci_summary,
+    check_writable,
+    validation_owner,
+    write_validation,
+)
 from ftc.suite.validate import collect_scenarios, judge, run_suite
 
 
@@ -62,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
             figures=not args.no_figures,
         )
     print(summary_table(runs))
+    append_ci_summary(report)
     verdict = "PASS" if report["passed"] else "FAIL"
     print(f"\n{verdict}: report {out / 'report.json'}, JUnit {out / 'junit.xml'}")
     return 0 if report["passed"] else 1

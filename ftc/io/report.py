@@ -106,5 +106,30 @@ def summary_table(runs: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def markdown_summary(report: dict[str, Any]) -> str:
+    """The verdict table of a report as Markdown, for a CI job summary
+    (``GITHUB_STEP_SUMMARY``): one row per criterion with value, threshold and verdict."""
+    verdict = "PASS" if report.get("passed") else "FAIL"
+    lines = [
+        f"### ftc validate: {verdict}",
+        "",
+        "| run | criterion | value | threshold | verdict |",
+        "|---|---|---:|---:|---|",
+    ]
+    for run in report["runs"]:
+        name = run["name"]
+        if run["diverged"]:
+            lines.append(f"| {name} | diverged at t = {run['diverged_at']} s | | | FAIL |")
+        for c in run["criteria"]:
+            ok = "PASS" if c["passed"] else "**FAIL**"
+            crit = str(c["criterion"]).replace("|", "\\|")
+            lines.append(
+                f"| {name} | `{crit}` | {_fmt(c['value'])} | {_fmt(c['threshold'])} | {ok} |"
+            )
+    versions = report.get("versions") or {}
+    lines += ["", f"{report.get('tool', 'ftc')}, mujoco {versions.get('mujoco', '?')}"]
+    return "\n".join(lines) + "\n"
+
+
 def _fmt(v: Any) -> str:
     return "nan" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4g}"

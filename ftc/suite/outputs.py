@@ -10,6 +10,7 @@ a directory claimed by :func:`ftc.files.outdir.claim` (owner from
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 
 from ftc import FTCError, OutputError
 from ftc.config.scenario import Scenario
+from ftc.console import warn
 from ftc.files.names import safe_join
 from ftc.files.outdir import (
     VALIDATE_FILES,
@@ -27,13 +29,14 @@ from ftc.files.outdir import (
     validation_label,
 )
 from ftc.io.recording import write_recording
-from ftc.io.report import write_junit, write_report, write_trajectory
+from ftc.io.report import markdown_summary, write_junit, write_report, write_trajectory
 from ftc.model.params import Params
 from ftc.provenance import stamp, viewer_requirement
 from ftc.suite.batch import RunResult
 from ftc.suite.validate import design_reference, events_of
 
 __all__ = [
+    "append_ci_summary",
     "check_writable",
     "recording_meta",
     "report_header",
@@ -166,3 +169,21 @@ def write_validation(
     write_report(out / "report.json", report)
     write_junit(out / "junit.xml", runs)
     return report
+
+
+def append_ci_summary(report: dict[str, Any]) -> Path | None:
+    """Append the verdict table (:func:`ftc.io.report.markdown_summary`) to the file that
+    ``GITHUB_STEP_SUMMARY`` names (GitHub Actions; any CI that sets the variable), if set.
+
+    A summary that cannot be written is a warning: it never changes the verdict.
+    """
+    target = os.environ.get("GITHUB_STEP_SUMMARY")
+    if not target:
+        return None
+    try:
+        with open(target, "a", encoding="utf-8") as fh:
+            fh.write(markdown_summary(report))
+    except OSError as exc:
+        warn(f"GITHUB_STEP_SUMMARY={target}: not written ({exc.strerror or exc})")
+        return None
+    return Path(target)
