@@ -41,6 +41,24 @@ def path_kind(path: str | Path) -> str:
     return "file" if stat.S_ISREG(st.st_mode) else "other"
 
 
+def regular_file(path: str | Path, what: str = "file") -> os.stat_result:
+    """The ``stat`` of ``path``, refused with one line unless it is a regular file.
+
+    A missing path, a directory, or a device, FIFO or socket (which would block a reader
+    forever or never end) are refused before anything opens them; ``what`` names the file
+    in the messages (``"gains file"``, ``"recording"``).
+    """
+    shown = printable(path)
+    kind = path_kind(path)
+    if kind == "missing":
+        raise FTCError(f"{what} not found: {shown}")
+    if kind == "dir":
+        raise FTCError(f"cannot read {shown}: a directory, not a {what}")
+    if kind == "other":
+        raise FTCError(f"cannot read {shown}: not a regular file (a device, FIFO or socket)")
+    return os.stat(path)
+
+
 def read_bytes(path: str | Path, what: str = "file") -> bytes:
     """The bytes of a regular file of at most :data:`MAX_INPUT_BYTES`.
 
@@ -53,14 +71,7 @@ def read_bytes(path: str | Path, what: str = "file") -> bytes:
     """
     p = Path(path)
     shown = printable(p)
-    kind = path_kind(p)
-    if kind == "missing":
-        raise FTCError(f"{what} not found: {shown}")
-    if kind == "dir":
-        raise FTCError(f"cannot read {shown}: a directory, not a {what}")
-    if kind == "other":
-        raise FTCError(f"cannot read {shown}: not a regular file (a device, FIFO or socket)")
-    st = p.stat()
+    st = regular_file(p, what)
     if st.st_size > MAX_INPUT_BYTES:
         raise FTCError(
             f"{shown}: {st.st_size} bytes, more than the {MAX_INPUT_BYTES // 2**20} MiB an "

@@ -29,7 +29,7 @@ import pyarrow as pa
 
 from ftc import FTCError
 from ftc.files.names import printable
-from ftc.files.reading import path_kind
+from ftc.files.reading import regular_file
 from ftc.sim.runsize import BASE_BYTES, fmt_bytes, memory_limit
 
 #: Timeline that ftc recordings use (integer nanoseconds).
@@ -157,15 +157,8 @@ class Recording:
 def _open(path: Path, allow_incomplete: bool) -> tuple[Any, Any, bool, int]:
     import rerun as rr
 
-    kind = path_kind(path)
     shown = printable(path)
-    if kind == "missing":
-        raise FTCError(f"recording not found: {shown}")
-    if kind == "dir":
-        raise FTCError(f"{shown} is a directory, not a recording")
-    if kind == "other":  # a FIFO would block the reader forever, /dev/zero never end
-        raise FTCError(f"{shown} is not a regular file (a device, FIFO or socket)")
-    need = BASE_BYTES + DECODE_BYTES_PER_FILE_BYTE * path.stat().st_size
+    need = BASE_BYTES + DECODE_BYTES_PER_FILE_BYTE * regular_file(path, "recording").st_size
     if need > memory_limit():
         raise FTCError(
             f"{shown}: decoding it would need about {fmt_bytes(need)} of memory, more than "
