@@ -16,10 +16,11 @@ Arrow record batches.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -164,39 +165,42 @@ def _open(path: Path, allow_incomplete: bool) -> tuple[Any, Any, bool, int]:
             f"{shown}: decoding it would need about {fmt_bytes(need)} of memory, more than "
             f"the limit of {fmt_bytes(memory_limit())}"
         )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            reader = rr.chunk.RrdReader(path)
-            recordings = reader.recordings()
-            n_bp = len(reader.blueprints())
-        except _DECODE_ERRORS as exc:
-            raise FTCError(
-                f"{shown}: not a readable Rerun recording ({_first_line(exc)})"
-            ) from None
-        except BaseException as exc:
-            if _is_panic(exc):
-                raise FTCError(f"{shown}: not a readable Rerun recording (reader panic)") from None
-            raise
-        if not recordings:
-            raise FTCError(f"{shown}: the file holds no recording")
-        complete = True
+    with _decoding(f"{shown}: not a readable Rerun recording", "reader panic"):
+        reader = rr.chunk.RrdReader(path)
+        recordings = reader.recordings()
+        n_bp = len(reader.blueprints())
+    if not recordings:
+        raise FTCError(f"{shown}: the file holds no recording")
+    complete = True
+    with _decoding(f"{shown}: unreadable recording", "reader panic"):
         try:
             reader.store(store=recordings[0])
         except _DECODE_ERRORS as exc:
             if "footer" not in str(exc).lower():
-                raise FTCError(f"{shown}: unreadable recording ({_first_line(exc)})") from None
+                raise
             complete = False
             if not allow_incomplete:
                 raise FTCError(
                     f"{shown}: incomplete recording (no footer: the write was interrupted or "
                     "is still running); --allow-incomplete reads what was flushed"
                 ) from None
+    return reader, recordings[0], complete, n_bp
+
+
+@contextlib.contextmanager
+def _decoding(message: str, panic: str) -> Iterator[None]:
+    """Run rerun's reader with its warnings silenced; its decoding errors become one line
+    ``message (first line of the error)``, a panic of its Rust code ``message (panic)``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            yield
+        except _DECODE_ERRORS as exc:
+            raise FTCError(f"{message} ({_first_line(exc)})") from None
         except BaseException as exc:
             if _is_panic(exc):
-                raise FTCError(f"{shown}: unreadable recording (reader panic)") from None
+                raise FTCError(f"{message} ({panic})") from None
             raise
-    return reader, recordings[0], complete, n_bp
 
 
 def _first_line(exc: BaseException) -> str:
@@ -273,21 +277,11 @@ def read_recording(path: str | Path, *, allow_incomplete: bool = False) -> Recor
     text_pieces: dict[tuple[str, str], list[tuple[np.ndarray, list[str]]]] = defaultdict(list)
     static: dict[str, dict[str, Any]] = defaultdict(dict)
     n_chunks = 0
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for chunk in reader.stream(store=store):
-                n_chunks += 1
-                _decode_chunk(chunk, pieces, text_pieces, static)
+    with _decoding(f"{printable(path)}: cannot decode the recording", "panic"):
+        for chunk in reader.stream(store=store):
+            n_chunks += 1
+            _decode_chunk(chunk, pieces, text_pieces, static)
         series, texts = _assemble(pieces, text_pieces, static)
-    except _DECODE_ERRORS as exc:
-        raise FTCError(
-            f"{printable(path)}: cannot decode the recording ({_first_line(exc)})"
-        ) from None
-    except BaseException as exc:
-        if _is_panic(exc):
-            raise FTCError(f"{printable(path)}: cannot decode the recording (panic)") from None
-        raise
     return Recording(
         path=path,
         application_id=store.application_id,
