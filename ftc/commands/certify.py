@@ -19,6 +19,8 @@ the polytope, every vertex's matrices and the Lyapunov matrices.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from typing import Any
 
 from ftc import FTCError
 from ftc.control.gains import load_gains, write_json_atomic
@@ -73,11 +75,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run_box(args: argparse.Namespace, gains_name: str) -> int:
+def run_box(args: argparse.Namespace, gains_name: str, kappa: float) -> int:
     """``ftc certify GAINS --box SPEC``: :func:`ftc.synthesis.robust.certify_box`."""
     from ftc.config.box import load_box
     from ftc.model.params import Params, params_from_mapping
-    from ftc.synthesis.certificate import KAPPA, model_for_gains
+    from ftc.synthesis.certificate import model_for_gains
     from ftc.synthesis.robust import certify_box
     from ftc.synthesis.robust import export_payload as robust_export
 
@@ -91,11 +93,6 @@ def run_box(args: argparse.Namespace, gains_name: str) -> int:
         nominal = params_from_mapping(gains.settings["params"])
     else:
         nominal = Params()
-    kappa = KAPPA if args.kappa is None else args.kappa
-    if not (kappa > 1):
-        raise FTCError(f"--kappa {args.kappa!r} must be > 1")
-    if not (args.min_decay >= 0):
-        raise FTCError(f"--min-decay {args.min_decay!r} must be >= 0")
     ts = model_for_gains(gains)
     cert = certify_box(
         ts,
@@ -107,16 +104,40 @@ def run_box(args: argparse.Namespace, gains_name: str) -> int:
         kappa=kappa,
         min_decay=args.min_decay,
     )
-    print(f"gains: {gains.name} (C: {gains.outputs}), controller on the design model")
-    print(cert.table())
+    heading = f"gains: {gains.name} (C: {gains.outputs}), controller on the design model"
+    return report(args, heading, cert.table(), cert.certified, lambda: robust_export(cert))
+
+
+def report(
+    args: argparse.Namespace,
+    heading: str,
+    table: str,
+    certified: bool,
+    payload: Callable[[], dict[str, Any]],
+) -> int:
+    """Print a certificate, export its matrices when asked; the exit status of the verdict."""
+    print(heading)
+    print(table)
     if args.export:
-        write_json_atomic(args.export, robust_export(cert))
+        write_json_atomic(args.export, payload())
         print(f"vertex matrices written to {args.export}")
-    return EXIT_OK if cert.certified else EXIT_DESIGN
+    return EXIT_OK if certified else EXIT_DESIGN
+
+
+def solver_kappa(args: argparse.Namespace) -> float:
+    """The certificate's kappa (``--kappa`` or the default), options checked."""
+    from ftc.synthesis.certificate import KAPPA
+
+    kappa = KAPPA if args.kappa is None else args.kappa
+    if not (kappa > 1):
+        raise FTCError(f"--kappa {args.kappa!r} must be > 1")
+    if not (args.min_decay >= 0):
+        raise FTCError(f"--min-decay {args.min_decay!r} must be >= 0")
+    return float(kappa)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ftc.synthesis.certificate import KAPPA, certify, export_payload, model_for_gains
+    from ftc.synthesis.certificate import certify, export_payload, model_for_gains
 
     if args.export:  # never over an input: the gains file or the plant file, any spelling
         gains_file = None if args.gains == "paper" else args.gains  # 'paper': a keyword
@@ -126,15 +147,11 @@ def run(args: argparse.Namespace) -> int:
                 raise FTCError(
                     f"--export {args.export} is the {flag} file {src}; choose another file"
                 )
+    kappa = solver_kappa(args)
     if args.box:
-        return run_box(args, args.gains)
+        return run_box(args, args.gains, kappa)
     gains = load_gains(args.gains)
     params = load_params(args.params) if args.params else None
-    kappa = KAPPA if args.kappa is None else args.kappa
-    if not (kappa > 1):
-        raise FTCError(f"--kappa {args.kappa!r} must be > 1")
-    if not (args.min_decay >= 0):
-        raise FTCError(f"--min-decay {args.min_decay!r} must be >= 0")
     ts = model_for_gains(gains, params)
     cert = certify(
         ts,
@@ -149,9 +166,5 @@ def run(args: argparse.Namespace) -> int:
         if gains.settings.get("model") == "printed" and not params
         else (f"plant from {args.params}" if params else "design plant")
     )
-    print(f"gains: {gains.name} (C: {gains.outputs}), {model}")
-    print(cert.table())
-    if args.export:
-        write_json_atomic(args.export, export_payload(cert))
-        print(f"vertex matrices written to {args.export}")
-    return EXIT_OK if cert.certified else EXIT_DESIGN
+    heading = f"gains: {gains.name} (C: {gains.outputs}), {model}"
+    return report(args, heading, cert.table(), cert.certified, lambda: export_payload(cert))
