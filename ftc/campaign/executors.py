@@ -31,8 +31,8 @@ import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 from ftc import FTCError, InternalError, OutputError
 from ftc.campaign.scheduler import CONNECT_TIMEOUT
@@ -40,6 +40,9 @@ from ftc.campaign.scheduler import connect as connect_scheduler
 from ftc.config.criteria import evaluate_criteria
 from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
+
+if TYPE_CHECKING:
+    from ftc.campaign.certified import DecaySpec
 
 #: How often one batch may be started before the campaign gives up on it.
 MAX_ATTEMPTS = 3
@@ -63,6 +66,8 @@ class UnitInfo:
     family: str | None
     values: dict[str, float]
     factors: dict[str, float]
+    #: Certified-box campaigns: ``"inside"`` or ``"outside"`` the box (None otherwise).
+    region: str | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,9 @@ class BatchTask:
     units: tuple[UnitInfo, ...]
     scenarios: tuple[Scenario, ...]
     gains: tuple[Gains, ...]
+    #: Certified-box campaigns: measure each run's decay from its recorded tracking error
+    #: (:func:`ftc.campaign.certified.decay_metrics`); None: metrics only, nothing recorded.
+    decay: DecaySpec | None = None
 
 
 @dataclass
@@ -105,6 +113,7 @@ def _row(
         "gains": info.gains,
         "seed": info.seed,
         "family": info.family,
+        **({"region": info.region} if info.region is not None else {}),
         "factors": info.factors,
         "plant": s.params.to_dict(),
         "metrics": metrics,
@@ -118,13 +127,25 @@ def _row(
     }
 
 
-def _simulate(scenarios: list[Scenario], gains: list[Gains]) -> tuple[list[dict], list[float]]:
+def _simulate(
+    scenarios: list[Scenario], gains: list[Gains], decay: DecaySpec | None = None
+) -> tuple[list[dict], list[float]]:
     from ftc.sim.engine import run_batch
     from ftc.suite.batch import prepare
 
     inp, _, _ = prepare(scenarios, gains=gains)
-    out = run_batch(inp, record=False)
-    return out.metrics, [float(v) for v in out.diverged_at]
+    if decay is None:
+        out = run_batch(inp, record=False)
+        return out.metrics, [float(v) for v in out.diverged_at]
+    from ftc.campaign.certified import decay_metrics
+
+    out = run_batch(inp, record=True, record_every=scenarios[0].record_every)
+    assert out.trajectory is not None
+    metrics = [
+        {**m, **decay_metrics(decay, b, out.trajectory, g.C, s, m)}
+        for b, (m, s, g) in enumerate(zip(out.metrics, scenarios, gains, strict=True))
+    ]
+    return metrics, [float(v) for v in out.diverged_at]
 
 
 def run_task(task: BatchTask) -> BatchResult:
@@ -139,16 +160,19 @@ def run_task(task: BatchTask) -> BatchResult:
     t0 = time.perf_counter()
     scen, gains = list(task.scenarios), list(task.gains)
     try:
-        metrics, div = _simulate(scen, gains)
+        metrics, div = _simulate(scen, gains, task.decay)
         rows = [
             _row(i, s, m, d, task.batch)
             for i, s, m, d in zip(task.units, scen, metrics, div, strict=True)
         ]
     except Exception:  # isolate the failing scenario, below
         rows = []
-        for info, s, g in zip(task.units, scen, gains, strict=True):
+        for b, (info, s, g) in enumerate(zip(task.units, scen, gains, strict=True)):
+            one = task.decay
+            if one is not None:
+                one = replace(one, gain_eq=(one.gain_eq[b],))
             try:
-                (m,), (d,) = _simulate([s], [g])
+                (m,), (d,) = _simulate([s], [g], one)
                 rows.append(_row(info, s, m, d, task.batch))
             except Exception as exc:  # recorded as an error row
                 msg = " ".join(f"{type(exc).__name__}: {exc}".split())

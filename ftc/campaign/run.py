@@ -22,7 +22,14 @@ from typing import IO, Any
 from ftc import FTCError, InternalError
 from ftc.campaign.executors import BatchResult, BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign.scheduler import CONNECT_TIMEOUT
-from ftc.campaign.store import ResultStore, write_table
+from ftc.campaign.certified import (
+    BoxCertificate,
+    certificate_digest,
+    decay_spec,
+    judge,
+    obtain_certificate,
+)
+from ftc.campaign.store import ResultStore, iter_rows, write_table
 from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains
 from ftc.control.laws import LoopMatrices
@@ -56,19 +63,27 @@ def gains_digest(g: Gains) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
-def make_task(camp: Campaign, j: int, gains: list[Gains]) -> BatchTask:
-    """Batch ``j``: its scenarios (built from the seed), gains and unit data."""
+def make_task(
+    camp: Campaign, j: int, gains: list[Gains], cert: BoxCertificate | None = None
+) -> BatchTask:
+    """Batch ``j``: its scenarios (built from the seed), gains and unit data; with a box
+    certificate also what its workers need to measure the decay
+    (:func:`ftc.campaign.certified.decay_spec`)."""
     units, scen, gl = [], [], []
     cache: dict[int, Any] = {}
     for u in camp.batch_units(j):
         s, g = camp.unit(u)
         smp = cache.get(s) or cache.setdefault(s, camp.sample(s))
         units.append(
-            UnitInfo(u, s, camp.gains[g].label, smp.seed, smp.family, smp.values, smp.factors)
-        )
+            UnitInfo(
+                u, s, camp.gains[g].label, smp.seed, smp.family, smp.values, smp.factors,
+                smp.region,
+            )
+        )  # fmt: skip
         scen.append(camp.scenario_of(smp, g))
         gl.append(gains[g])
-    return BatchTask(j, tuple(units), tuple(scen), tuple(gl))
+    decay = None if cert is None else decay_spec(camp, cert, gl[0], scen)
+    return BatchTask(j, tuple(units), tuple(scen), tuple(gl), decay)
 
 
 @dataclass
@@ -214,8 +229,12 @@ def run_campaign(
     steps, rss = 0, 0.0
     stream = stream or sys.stdout
     gains = resolve_gain_sets(camp)
+    cert = None if camp.certificate is None else obtain_certificate(camp, gains[0])
     phases["gains"] = time.perf_counter() - t0
-    fp = camp.fingerprint([gains_digest(g) for g in gains])
+    digests = [gains_digest(g) for g in gains]
+    if cert is not None:  # a resumed campaign must check the same certificate
+        digests.append(certificate_digest(cert))
+    fp = camp.fingerprint(digests)
     out = Path(out)
     ran = 0
     # the executor first: an unreachable scheduler fails before --out is touched
@@ -261,7 +280,7 @@ def run_campaign(
 
                 def tasks() -> Iterator[BatchTask]:
                     for j in todo:
-                        yield make_task(camp, j, gains)
+                        yield make_task(camp, j, gains, cert)
 
                 try:
                     with ex:
@@ -291,6 +310,9 @@ def run_campaign(
                 )
             write_table(out)
         summary, cols = build_summary(camp, out)
+        if cert is not None:
+            summary["certificate"] = judge(camp, cert, list(iter_rows(out)))
+            summary["passed"] = summary["passed"] and summary["certificate"]["consistent"]
         summary["fingerprint"] = fp
         summary["files"] = {"results": "results.jsonl", "table": "results.parquet"}
         # plots and recordings are made again: none of a previous run's may stay beside them

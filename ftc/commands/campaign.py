@@ -167,6 +167,10 @@ def run(args: argparse.Namespace) -> int:
     )
     s = res.summary
     print_table(s)
+    if "certificate" in s:
+        from ftc.campaign.certified import print_agreement
+
+        print_agreement(s["certificate"])
     metric = s["worst"]["metric"]
     for label in s["gains"]:
         worst = s["worst"].get(label, [])

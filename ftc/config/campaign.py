@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.config.box import ParamBox
 from ftc.config.checks import number, table, text
 from ftc.config.criteria import Criterion, parse_criterion
 from ftc.config.scenario import Scenario, check_fault, check_metric, parse_fault, parse_scenario
@@ -42,6 +43,7 @@ from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params
 from ftc.resources import shipped
 from ftc.sim.actuator import FaultSpec
+from ftc.sim.decay import DECAY_METRICS
 from ftc.sim.runsize import (
     BASE_BYTES,
     BATCH_BYTES_PER_RUN,
@@ -74,6 +76,7 @@ TOP_KEYS = {
     "record",
     "summary",
     "required_pass_rate",
+    "certificate",
 }
 KINDS = ("uniform", "normal", "grid")
 SCENARIO_SEEDS = ("per-sample", "base")
@@ -206,6 +209,178 @@ class Sample:
     seed: int
     family: str | None
     faults: tuple[FaultSpec, ...]
+    #: Certified-box campaigns: ``"inside"`` or ``"outside"`` the certified box, and the
+    #: point's box scale (:func:`box_scale`); None otherwise.
+    region: str | None = None
+    scale: float | None = None
+
+
+#: Keys of the ``[certificate]`` section (``docs/campaigns.md``, certified-box campaigns).
+CERT_KEYS = {
+    "box", "file", "inside", "outside", "shell", "polytope", "kappa", "fit_start", "fit_end",
+    "floor", "rate_tolerance", "bound_tolerance",
+}  # fmt: skip
+
+
+def box_scale(factors: dict[str, float], box: ParamBox) -> float:
+    """The smallest scale ``s`` (:meth:`ftc.config.box.ParamBox.scaled`, log scale) whose box
+    holds the point: ``max_i log f_i / log hi_i`` (``f_i > 1``) or ``log f_i / log lo_i``
+    (``f_i < 1``) over the box's varying parameters."""
+    s = 0.0
+    for name, (lo, hi) in box.factors.items():
+        f = factors.get(name, 1.0)
+        if f > 1 and hi > 1:
+            s = max(s, math.log(f) / math.log(hi))
+        elif f < 1 and lo < 1:
+            s = max(s, math.log(f) / math.log(lo))
+        elif f != 1:
+            s = math.inf
+    return s
+
+
+@dataclass(frozen=True)
+class CertifiedSpec:
+    """The ``[certificate]`` section: a certified box, where to sample, how to judge.
+
+    Samples ``0 .. inside - 1`` are drawn log-uniformly in the box (each ``log f_i``
+    uniform on ``[log lo_i, log hi_i]``); samples ``inside .. inside + outside - 1`` in the
+    shell between scale 1 and ``shell``: a scale ``s`` uniform on ``(1, shell]``, then a
+    point drawn uniformly on the surface of the box scaled by ``s`` (one varying parameter,
+    chosen uniformly, on a face ``log f_j = s log lo_j`` or ``s log hi_j``, the others
+    log-uniform within the scaled box), so every scale is equally represented.
+    """
+
+    box: ParamBox
+    inside: int
+    outside: int
+    shell: float = 2.0
+    file: str | None = None
+    polytope: str = "box"
+    kappa: float | None = None
+    fit_start: float = 5.0
+    fit_end: float | None = None
+    floor: float = 1e-9
+    rate_tolerance: float = 0.15
+    bound_tolerance: float = 0.1
+
+    @property
+    def names(self) -> list[str]:
+        """The box's varying parameters."""
+        return [n for n, (lo, hi) in self.box.factors.items() if hi > lo]
+
+    def draw(self, s: int, rng: np.random.Generator) -> tuple[dict[str, float], str, float]:
+        """Factors, region and box scale of sample ``s`` (see the class docstring)."""
+        names = self.names
+        lo = np.log([self.box.factors[n][0] for n in names])
+        hi = np.log([self.box.factors[n][1] for n in names])
+        if s < self.inside:
+            logf = lo + rng.random(len(names)) * (hi - lo)
+            region = "inside"
+        else:
+            scale = float(1.0 + (self.shell - 1.0) * (1.0 - rng.random()))  # (1, shell]
+            logf = scale * (lo + rng.random(len(names)) * (hi - lo))
+            j = int(rng.integers(len(names)))
+            logf[j] = scale * (lo[j] if rng.random() < 0.5 else hi[j])
+            region = "outside"
+        factors = {n: float(np.exp(v)) for n, v in zip(names, logf, strict=True)}
+        return factors, region, box_scale(factors, self.box)
+
+    def to_json(self) -> dict[str, Any]:
+        d = {k: v for k, v in dataclasses.asdict(self).items() if k != "box"}
+        d["box"] = self.box.to_json()
+        return d
+
+
+def _certificate(raw: Any, here: Path, base: Scenario) -> CertifiedSpec:
+    """Parse ``[certificate]`` and check that the base scenario makes decay measurable."""
+    from ftc.config.box import check_corners, load_box, parse_box
+    from ftc.synthesis.robust import POLYTOPES
+
+    c = table("certificate", raw, CERT_KEYS)
+    if "box" not in c:
+        raise FTCError("certificate.box: missing (a box file or an inline table of factors)")
+    bx = c["box"]
+    if isinstance(bx, str):
+        check_path("certificate.box", bx)
+        p = Path(bx) if Path(bx).is_absolute() else here / bx
+        if path_kind(p) != "file":
+            raise FTCError(f"certificate.box: box file not found: {printable(bx)}")
+        box = load_box(str(p))
+    elif isinstance(bx, dict):
+        box = parse_box(bx, "certificate.box")
+    else:
+        raise FTCError("certificate.box must be a box file path or an inline table")
+    check_corners(box, base.params)
+    file = c.get("file")
+    if file is not None:
+        check_path("certificate.file", file)
+        fp = Path(file) if Path(file).is_absolute() else here / file
+        if path_kind(fp) != "file":
+            raise FTCError(f"certificate.file: certificate file not found: {printable(file)}")
+        file = str(fp)
+    inside = int(number("certificate.inside", c.get("inside", 16), integer=True, nonnegative=True))
+    outside = int(
+        number("certificate.outside", c.get("outside", 16), integer=True, nonnegative=True)
+    )
+    if inside + outside == 0:
+        raise FTCError("certificate: inside + outside must be at least 1 sample")
+    shell = float(number("certificate.shell", c.get("shell", 2.0)))
+    if not shell > 1:
+        raise FTCError(f"certificate.shell={shell!r} must be > 1 (the outer box scale)")
+    poly = c.get("polytope", "box")
+    if poly not in POLYTOPES:
+        raise FTCError(f"certificate.polytope={poly!r}: expected one of {', '.join(POLYTOPES)}")
+    kappa = c.get("kappa")
+    if kappa is not None and not number("certificate.kappa", kappa) > 1:
+        raise FTCError(f"certificate.kappa={kappa!r} must be > 1")
+    t_fault = _check_excitation(base)
+    fit_start = float(number("certificate.fit_start", c.get("fit_start", 5.0), nonnegative=True))
+    fit_end = c.get("fit_end")
+    end = base.duration - 5.0 if fit_end is None else float(number("certificate.fit_end", fit_end))
+    if not t_fault + fit_start + 1.0 <= end <= base.duration:
+        raise FTCError(
+            f"certificate: the fit window [{t_fault + fit_start:g}, {end:g}] s (fault step "
+            f"at {t_fault:g} s + fit_start, fit_end) must be at least 1 s long and end by "
+            f"the run's end ({base.duration:g} s)"
+        )
+    floor = float(number("certificate.floor", c.get("floor", 1e-9), positive=True))
+    rtol = float(number("certificate.rate_tolerance", c.get("rate_tolerance", 0.15)))
+    btol = float(number("certificate.bound_tolerance", c.get("bound_tolerance", 0.1)))
+    if not 0 <= rtol < 1:
+        raise FTCError(f"certificate.rate_tolerance={rtol!r} must lie in [0, 1)")
+    if not btol >= 0:
+        raise FTCError(f"certificate.bound_tolerance={btol!r} must be >= 0")
+    return CertifiedSpec(
+        box, inside, outside, shell, file, poly, None if kappa is None else float(kappa),
+        fit_start, None if fit_end is None else end, floor, rtol, btol,
+    )  # fmt: skip
+
+
+def _check_excitation(base: Scenario) -> float:
+    """The base scenario of a certified-box campaign must start at rest with only one step
+    fault as excitation (the error loop's exogenous inputs zero after it): its start [s]."""
+    why = []
+    if base.input.type != "zero" and not (
+        base.input.amplitude == 0 and base.input.offset == 0
+    ):
+        why.append("input.type must be 'zero'")
+    if base.disturbance.type != "none" and base.disturbance.std != 0:
+        why.append("disturbance.type must be 'none'")
+    if any(v != 0 for v in base.noise_std):
+        why.append("no measurement noise")
+    if math.isfinite(base.voltage_limit):
+        why.append("no actuator saturation")
+    if not base.controller.enabled or base.controller.derivative != "model":
+        why.append("the controller on with derivative = 'model' (what the certificate covers)")
+    f = base.faults
+    if len(f) != 1 or f[0].type != "step" or f[0].end < base.duration or f[0].get("value") == 0:
+        why.append("exactly one [[fault]] of type 'step' with a non-zero value and no end")
+    if why:
+        raise FTCError(
+            "certificate: the base scenario must make decay measurable (the loop at rest, "
+            "then one step fault): " + "; ".join(why)
+        )
+    return float(f[0].start)
 
 
 @dataclass(frozen=True)
@@ -227,6 +402,8 @@ class Campaign:
     summary_metrics: tuple[str, ...] = ()
     required_pass_rate: dict[str, float] = field(default_factory=dict)
     description: str = ""
+    #: The ``[certificate]`` section (a certified-box campaign), or None.
+    certificate: CertifiedSpec | None = None
     #: Warnings and the size note found while checking the file (not part of the spec).
     notes: tuple[str, ...] = field(default=(), compare=False)
 
@@ -271,6 +448,8 @@ class Campaign:
         """The draw of sample ``s`` (a pure function of the seed and ``s``)."""
         if not 0 <= s < self.n_samples:
             raise FTCError(f"sample {s} is outside the campaign (0 .. {self.n_samples - 1})")
+        if self.certificate is not None:
+            return self._certified_sample(s)
         point = self.grid[s // self.replicates]
         base = self.base.params
         values: dict[str, float] = {}
@@ -303,6 +482,23 @@ class Campaign:
         if self.scenario_seed == "per-sample":
             seed = int(self._rng(s, _STREAM_SEED).integers(2**31 - 1))
         return Sample(s, params, values, factors, seed, family, faults)
+
+    def _certified_sample(self, s: int) -> Sample:
+        """Sample ``s`` of a certified-box campaign: inside the box for ``s < inside``, else
+        in the shell between scale 1 and ``shell`` (:meth:`CertifiedSpec.draw`)."""
+        cert = self.certificate
+        assert cert is not None
+        factors, region, scale = cert.draw(s, self._rng(s, _STREAM_PARAM))
+        base = self.base.params
+        values = {k: getattr(base, k) * v for k, v in factors.items()}
+        try:
+            params = base.with_overrides(values)
+        except FTCError as exc:
+            raise FTCError(f"sample {s} ({region} the box, scale {scale:.3g}): {exc}") from None
+        seed = self.base.seed
+        if self.scenario_seed == "per-sample":
+            seed = int(self._rng(s, _STREAM_SEED).integers(2**31 - 1))
+        return Sample(s, params, values, factors, seed, None, self.base.faults, region, scale)
 
     def _fault(self, s: int, i: int, raw: dict[str, Any], rng: np.random.Generator) -> FaultSpec:
         where = f"sample {s}: fault {i}"
@@ -358,6 +554,7 @@ class Campaign:
             "fault_family": [f.to_json() for f in self.fault_families],
             "gains": [g.to_json() for g in self.gains],
             "criteria": [dataclasses.asdict(c) for c in self.criteria],
+            **({"certificate": self.certificate.to_json()} if self.certificate else {}),
         }
 
     def fingerprint(self, gains_digests: list[str] | None = None) -> str:
@@ -547,6 +744,18 @@ def _base_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scena
         raise FTCError(f"base: {exc}") from None
 
 
+def _metric_checker(cert: CertifiedSpec | None, base: Scenario) -> Any:
+    """``check_metric`` for the campaign's criteria, record and summary metrics; a certified-box
+    campaign also has :data:`ftc.sim.decay.DECAY_METRICS`."""
+
+    def check(where: str, metric: str) -> None:
+        if cert is not None and metric in DECAY_METRICS:
+            return
+        check_metric(where, metric, base.outputs, False, _NO_MISMATCH)
+
+    return check
+
+
 def parse_campaign(
     data: dict[str, Any], source: str = "campaign.toml", workers: int | None = None
 ) -> Campaign:
@@ -570,6 +779,23 @@ def parse_campaign(
         _parameter(i, p)
         for i, p in enumerate(_list_of_tables("parameters", data.get("parameters", [])))
     )
+    cert = None
+    if "certificate" in data:
+        for key in ("parameters", "fault_family", "samples"):
+            if key in data:
+                raise FTCError(
+                    f"{key}: a campaign with [certificate] draws its samples from the box "
+                    "(certificate.inside, certificate.outside) and keeps the base's fault"
+                )
+        cert = _certificate(data["certificate"], Path(source).parent, base)
+        params = tuple(
+            ParameterSpec(
+                n, Distribution("uniform", low=lo**cert.shell, high=hi**cert.shell), True
+            )
+            for n, (lo, hi) in cert.box.factors.items()
+            if hi > lo
+        )
+        data = {**data, "samples": cert.inside + cert.outside}
     names = [p.name for p in params]
     for n in names:
         if names.count(n) > 1:
@@ -605,10 +831,13 @@ def parse_campaign(
         raise FTCError("gains must be a non-empty array of gains names, files or tables")
     gains = tuple(_gains_set(i, g, here) for i, g in enumerate(raw_gains))
     labels = [g.label for g in gains]
+    if cert is not None and len(gains) != 1:
+        raise FTCError("gains: a campaign with [certificate] checks one gains set (the certified one)")
     for lab in labels:
         if labels.count(lab) > 1:
             raise FTCError(f"gains: two gains sets are labelled {lab!r}; give each a 'label'")
 
+    metric_ok = _metric_checker(cert, base)
     runs = replicates * len(gains)
     for p in params:
         runs *= len(p.dist.values) if p.dist.kind == "grid" else 1
@@ -631,7 +860,7 @@ def parse_campaign(
                 f"{where}[{i}] on {c.metric} is relative_to {c.relative_to!r}: campaign criteria "
                 "must be absolute (give [[criteria]] in the campaign)"
             )
-        check_metric(f"{where}[{i}].metric", c.metric, base.outputs, False, _NO_MISMATCH)
+        metric_ok(f"{where}[{i}].metric", c.metric)
 
     rec_raw = table("record", data.get("record", {}), {"worst", "metric", "samples"})
     rec_samples = rec_raw.get("samples", [])
@@ -646,7 +875,7 @@ def parse_campaign(
         raise FTCError(f"record.worst={rec.worst} must be >= 0")
     if not isinstance(rec.metric, str):
         raise FTCError(f"record.metric={rec.metric!r} is not a metric name")
-    check_metric("record.metric", rec.metric, base.outputs, False, _NO_MISMATCH)
+    metric_ok("record.metric", rec.metric)
 
     summ = table("summary", data.get("summary", {}), {"metrics"})
     smetrics = summ.get("metrics")
@@ -655,7 +884,7 @@ def parse_campaign(
     if not isinstance(smetrics, list) or not all(isinstance(m, str) for m in smetrics):
         raise FTCError("summary.metrics must be an array of metric names")
     for j, m in enumerate(smetrics):
-        check_metric(f"summary.metrics[{j}]", m, base.outputs, False, _NO_MISMATCH)
+        metric_ok(f"summary.metrics[{j}]", m)
 
     req = data.get("required_pass_rate", {})
     if isinstance(req, int | float) and not isinstance(req, bool):
@@ -681,6 +910,7 @@ def parse_campaign(
         summary_metrics=tuple(smetrics),
         required_pass_rate={k: float(v) for k, v in req.items()},
         description=text("description", data.get("description", "")),
+        certificate=cert,
     )
     for i, s in enumerate(rec.samples):
         if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s < camp.n_samples:
