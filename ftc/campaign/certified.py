@@ -42,7 +42,7 @@ from ftc.campaign.statistics import CONFIDENCE, clopper_pearson
 from ftc.config.campaign import Campaign
 from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
-from ftc.sim.decay import DECAY_METRICS, envelope_bound, fit_decay, peak_gain, rms_bound
+from ftc.sim.decay import envelope_bound, fit_decay, peak_gain, rms_bound
 
 #: Memberships at which the gain of ``f_eq - fhat`` is evaluated (:func:`fault_eq_gain`).
 MU_GRID = ((1.0, 0.0), (0.5, 0.5), (0.0, 1.0))
@@ -173,7 +173,9 @@ def fault_eq_gain(s: Scenario, gains: Gains, P: np.ndarray) -> float:
     return worst
 
 
-def decay_spec(camp: Campaign, cert: BoxCertificate, gains: Gains, scen: list[Scenario]) -> DecaySpec:
+def decay_spec(
+    camp: Campaign, cert: BoxCertificate, gains: Gains, scen: list[Scenario]
+) -> DecaySpec:
     """The :class:`DecaySpec` of a batch of scenarios."""
     spec = camp.certificate
     assert spec is not None
@@ -300,8 +302,12 @@ def judge(camp: Campaign, cert: BoxCertificate, rows: list[dict[str, Any]]) -> d
             "largest_fault_eq_bound_ratio": stat(inside, "fault_eq_bound_ratio", max),
             "contradictions": contradictions,
         },
-        "outside": {**rate(outside), "shell": spec.shell, "by_scale": bins,
-                    "slowest_decay": stat(outside, "decay_rate", min)},  # fmt: skip
+        "outside": {
+            **rate(outside),
+            "shell": spec.shell,
+            "by_scale": bins,
+            "slowest_decay": stat(outside, "decay_rate", min),
+        },  # fmt: skip
         "consistent": not contradictions,
         "certificate": cert.summary,
     }
@@ -338,5 +344,11 @@ def print_agreement(c: dict[str, Any]) -> None:
     for k in ins["contradictions"]:
         factors = ", ".join(f"{n} x{v:.4g}" for n, v in (k["factors"] or {}).items())
         print(f"CONTRADICTION: sample {k['sample']} ({factors}): {'; '.join(k['reasons'])}")
-    print("verdict: " + ("consistent with the certificate" if c["consistent"] else
-                         f"{len(ins['contradictions'])} contradiction(s) inside the certified box"))
+    print(
+        "verdict: "
+        + (
+            "consistent with the certificate"
+            if c["consistent"]
+            else f"{len(ins['contradictions'])} contradiction(s) inside the certified box"
+        )
+    )

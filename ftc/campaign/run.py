@@ -20,8 +20,6 @@ from pathlib import Path
 from typing import IO, Any
 
 from ftc import FTCError, InternalError
-from ftc.campaign.executors import BatchResult, BatchTask, Executor, UnitInfo, make_executor
-from ftc.campaign.scheduler import CONNECT_TIMEOUT
 from ftc.campaign.certified import (
     BoxCertificate,
     certificate_digest,
@@ -29,6 +27,8 @@ from ftc.campaign.certified import (
     judge,
     obtain_certificate,
 )
+from ftc.campaign.executors import BatchResult, BatchTask, Executor, UnitInfo, make_executor
+from ftc.campaign.scheduler import CONNECT_TIMEOUT
 from ftc.campaign.store import ResultStore, iter_rows, write_table
 from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains

@@ -136,11 +136,11 @@ def _stats(v: np.ndarray) -> dict[str, Any]:
 def higher_is_worse(camp: Campaign, metric: str) -> bool:
     """Direction of a metric for its CVaR: that of its first criterion (``max``: higher is
     worse, ``min``: lower is worse); a metric without a criterion is taken as a cost
-    (higher is worse, the upper tail)."""
+    (higher is worse, the upper tail), except ``decay_rate`` (lower is worse)."""
     for c in camp.criteria:
         if c.metric == metric:
             return c.op == "max"
-    return True
+    return metric != "decay_rate"  # a measured decay rate: slower (lower) is worse
 
 
 def metric_cvar(c: dict[str, Any], metric: str, higher: bool) -> dict[str, Any]:

@@ -832,7 +832,7 @@ def parse_campaign(
     gains = tuple(_gains_set(i, g, here) for i, g in enumerate(raw_gains))
     labels = [g.label for g in gains]
     if cert is not None and len(gains) != 1:
-        raise FTCError("gains: a campaign with [certificate] checks one gains set (the certified one)")
+        raise FTCError("gains: a campaign with [certificate] checks one gains set (the certified)")
     for lab in labels:
         if labels.count(lab) > 1:
             raise FTCError(f"gains: two gains sets are labelled {lab!r}; give each a 'label'")

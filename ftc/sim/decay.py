@@ -133,9 +133,7 @@ def peak_gain(M: np.ndarray, P: np.ndarray) -> float:
     return float(math.sqrt(max(0.0, float(np.linalg.eigvalsh((S + S.T) / 2).max()))))
 
 
-def envelope_bound(
-    t: np.ndarray, t0: float, V0: float, gain: float, alpha: float
-) -> np.ndarray:
+def envelope_bound(t: np.ndarray, t0: float, V0: float, gain: float, alpha: float) -> np.ndarray:
     """The certificate's bound on ``||y(t)||`` for ``t >= t0`` (``inf`` before ``t0``):
     ``gain sqrt(V0) exp(-alpha (t - t0))``, ``gain`` from :func:`peak_gain`."""
     t = np.asarray(t, dtype=float)
@@ -143,9 +141,7 @@ def envelope_bound(
     return np.where(t >= t0, b, np.inf)
 
 
-def rms_bound(
-    t0: float, t1: float, t2: float, V0: float, gain: float, alpha: float
-) -> float:
+def rms_bound(t0: float, t1: float, t2: float, V0: float, gain: float, alpha: float) -> float:
     """The certificate's bound on the RMS of ``||y||`` over ``[t1, t2]`` (``t1 >= t0``):
     ``sqrt(gain^2 V0 e^{-2 alpha (t1 - t0)} (1 - e^{-2 alpha (t2 - t1)}) / (2 alpha (t2 -
     t1)))``, the integral of the squared peak bound over the window (tighter than the
