@@ -103,8 +103,8 @@ def _read_certificate(path: str, n_state: int) -> BoxCertificate:
         raise FTCError(f"{where}: 'P' is not symmetric")
     if np.linalg.eigvalsh(P).min() <= 0:
         raise FTCError(f"{where}: 'P' is not positive definite")
-    summ = data.get("certificate") if isinstance(data.get("certificate"), dict) else {}
-    return BoxCertificate(float(alpha), P, path, dict(summ))
+    summ = data.get("certificate")
+    return BoxCertificate(float(alpha), P, path, dict(summ) if isinstance(summ, dict) else {})
 
 
 def obtain_certificate(camp: Campaign, gains: Gains) -> BoxCertificate:
