@@ -14,6 +14,12 @@ largest decay rate (Clarabel, then re-checked in numpy) and prints the verdict. 
 ``--box SPEC`` certifies the whole loop over a box of plants instead
 (:func:`ftc.synthesis.robust.certify_box`; ``--polytope box|hull``); ``--export`` then writes
 the polytope, every vertex's matrices and the Lyapunov matrices.
+
+``--voltage-limit V`` certifies the loop under a voltage limit instead
+(:func:`ftc.synthesis.saturation.certify_saturation`): an invariant ellipsoid of the saturated
+loop for ``|u(t)| <= --reference`` and a constant fault ``|f| <= --fault``, the largest fault
+and reference amplitude it holds for; ``--design-anti-windup FILE`` also synthesises the
+anti-windup gain and writes the gains with it (``docs/saturation.md``).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from ftc import FTCError
+from ftc import DesignError, FTCError
 from ftc.control.gains import load_gains, write_json_atomic
 from ftc.errors import EXIT_DESIGN, EXIT_OK
 from ftc.files.outdir import same_file
@@ -73,6 +79,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --box: box = the box of the ratios k/Jm, Bv/Jm, Ktau/Jm, k/Jl, mgh/Jl "
         "(default); hull = the convex hull of the box corners' ratios (tighter, more vertices)",
     )
+    sat = parser.add_argument_group("under a voltage limit (docs/saturation.md)")
+    sat.add_argument(
+        "--voltage-limit",
+        type=float,
+        metavar="V",
+        help="certify the saturated loop: u_c = sat_V(u_f), plant input sat_V(u_c + f)",
+    )
+    sat.add_argument(
+        "--reference",
+        type=float,
+        default=0.1,
+        metavar="R",
+        help="with --voltage-limit: bound on the nominal input |u(t)| [V] (default 0.1)",
+    )
+    sat.add_argument(
+        "--fault",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="with --voltage-limit: constant additive fault |f| to certify [V] (default 0)",
+    )
+    sat.add_argument(
+        "--anti-windup",
+        metavar="E1,..",
+        help="with --voltage-limit: back-calculation gain E_aw (default: the gains' own)",
+    )
+    sat.add_argument(
+        "--design-anti-windup",
+        metavar="FILE",
+        help="with --voltage-limit: synthesise E_aw by LMI (largest region) and write the "
+        "gains with it to FILE",
+    )
 
 
 def run_box(args: argparse.Namespace, gains_name: str, kappa: float) -> int:
@@ -106,6 +144,60 @@ def run_box(args: argparse.Namespace, gains_name: str, kappa: float) -> int:
     )
     heading = f"gains: {gains.name} (C: {gains.outputs}), controller on the design model"
     return report(args, heading, cert.table(), cert.certified, lambda: robust_export(cert))
+
+
+def run_saturation(args: argparse.Namespace, kappa: float) -> int:
+    """``ftc certify GAINS --voltage-limit V``: :func:`ftc.synthesis.saturation.certify_saturation`."""
+    import numpy as np
+
+    from ftc.control.gains import Gains
+    from ftc.synthesis.certificate import model_for_gains
+    from ftc.synthesis.saturation import DECAY, certify_saturation, check_limit
+    from ftc.synthesis.saturation import export_payload as saturation_export
+
+    del kappa  # the region's LMI bounds W = P^-1 instead (ftc.synthesis.saturation.W_CAP)
+    if args.box:
+        raise FTCError("--voltage-limit and --box cannot be combined")
+    if args.derivative != "model":
+        raise FTCError("--voltage-limit certifies the model-based derivative only")
+    check_limit(args.voltage_limit, args.reference, args.fault)
+    E_aw = None
+    if args.anti_windup is not None:
+        if args.design_anti_windup:
+            raise FTCError("--anti-windup and --design-anti-windup cannot be combined")
+        try:
+            vals = [float(x) for x in args.anti_windup.split(",")]
+        except ValueError:
+            raise FTCError(f"--anti-windup {args.anti_windup!r}: expected numbers E1,..") from None
+        if not all(np.isfinite(vals)):
+            raise FTCError(f"--anti-windup {args.anti_windup!r} must be finite")
+        E_aw = np.array(vals)[:, None]
+    out = args.design_anti_windup
+    if out and args.gains != "paper" and same_file(out, args.gains):
+        raise FTCError(f"--design-anti-windup {out} is the GAINS file; choose another file")
+    gains = load_gains(args.gains)
+    params = load_params(args.params) if args.params else None
+    ts = model_for_gains(gains, params)
+    if E_aw is not None and E_aw.shape != (gains.H_int.shape[0], gains.G.shape[2]):
+        raise FTCError(
+            f"--anti-windup has {E_aw.size} value(s), the gains have "
+            f"{gains.H_int.shape[0]} integral channel(s) x {gains.G.shape[2]} input(s)"
+        )
+    cert = certify_saturation(
+        ts, gains, args.voltage_limit, args.reference, args.fault, E_aw, args.observer,
+        min_decay=args.min_decay if args.min_decay > 0 else DECAY, design=bool(out),
+    )  # fmt: skip
+    heading = f"gains: {gains.name} (C: {gains.outputs}), voltage limit {args.voltage_limit:g} V"
+    status = report(args, heading, cert.table(), cert.certified, lambda: saturation_export(cert))
+    if out:
+        if not cert.designed:
+            raise DesignError("the anti-windup LMI has no re-checked solution; nothing written")
+        data: dict[str, Any] = Gains.to_json(gains)
+        data["anti_windup"] = cert.loop.E_aw.tolist()
+        data.setdefault("provenance", {})["anti_windup"] = cert.summary()
+        write_json_atomic(out, data)
+        print(f"gains with the designed anti-windup written to {out}")
+    return status
 
 
 def report(
@@ -148,6 +240,8 @@ def run(args: argparse.Namespace) -> int:
                     f"--export {args.export} is the {flag} file {src}; choose another file"
                 )
     kappa = solver_kappa(args)
+    if args.voltage_limit is not None:
+        return run_saturation(args, kappa)
     if args.box:
         return run_box(args, args.gains, kappa)
     gains = load_gains(args.gains)
