@@ -147,7 +147,8 @@ def run_box(args: argparse.Namespace, gains_name: str, kappa: float) -> int:
 
 
 def run_saturation(args: argparse.Namespace, kappa: float) -> int:
-    """``ftc certify GAINS --voltage-limit V``: :func:`ftc.synthesis.saturation.certify_saturation`."""
+    """``ftc certify GAINS --voltage-limit V``: the saturated loop's certificate
+    (:func:`ftc.synthesis.saturation.certify_saturation`)."""
     import numpy as np
 
     from ftc.control.gains import Gains

@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import cvxpy as cp
@@ -307,8 +308,6 @@ def inclusion_ratio(
     loop: SaturatedLoop, W: np.ndarray, Y: np.ndarray, reference: float, fault: float
 ) -> float:
     """Largest ``max_{zeta in E} |(K_v - G_s)_r zeta| / (V - w_bar_s)`` (1: on the edge)."""
-    Pinv_ok = np.linalg.cholesky(W)  # W > 0 was checked
-    del Pinv_ok
     worst = 0.0
     for s, wbar in enumerate(loop.margins(reference, fault)):
         room = loop.limit - wbar
@@ -388,7 +387,8 @@ class _Problem:
             for s in range(2):
                 R = loop.K[v] @ W - self.Y[s]
                 for r in range(p):
-                    blk = lmi.bmat_sym([[W, R[r : r + 1].T], [None, cp.reshape(self.room[s], (1, 1), order="C")]])
+                    room = cp.reshape(self.room[s], (1, 1), order="C")
+                    blk = lmi.bmat_sym([[W, R[r : r + 1].T], [None, room]])
                     cons.append(blk >> 0)
         e = np.zeros((N, 1))
         e[loop.theta_l] = 1.0
@@ -438,7 +438,7 @@ def solve_region(
     return _Problem(loop, design).solve(reference, fault, alpha)
 
 
-def _bisect(feasible: callable, hi: float) -> tuple[float, Region | None]:  # type: ignore[valid-type]
+def _bisect(feasible: Callable[[float], Region | None], hi: float) -> tuple[float, Region | None]:
     """Largest ``x`` in ``[0, hi)`` with ``feasible(x)`` a region (``feasible(0)`` first)."""
     best = feasible(0.0)
     if best is None:
@@ -643,11 +643,13 @@ def export_payload(cert: SaturationCertificate) -> dict[str, object]:
     lp = cert.loop
     out = lp.system.export()
     out["kind"] = "saturation"
-    for v, entry in enumerate(out["vertices"]):  # type: ignore[attr-defined]
-        entry["K"] = lp.K[v].tolist()
-        entry["k_f"] = lp.k_f[v].tolist()
-        entry["B1"] = lp.B1[v].tolist()
-        entry["B2"] = lp.B2[v].tolist()
+    out["vertices"] = [
+        {"index": [int(x) for x in idx], "A": a.tolist(), "K": K.tolist(), "k_f": kf.tolist(),
+         "B1": b1.tolist(), "B2": b2.tolist()}
+        for idx, a, K, kf, b1, b2 in zip(
+            lp.system.index, lp.A, lp.K, lp.k_f, lp.B1, lp.B2, strict=True
+        )
+    ]  # fmt: skip
 
     def reg(r: Region | None) -> dict[str, object] | None:
         if r is None:
