@@ -92,7 +92,7 @@ W_CAP = 1e4
 #: Largest link-angle error [rad] the region may claim: the T-S sector's half width.
 THETA_CAP = math.pi / 2
 #: Relative tolerance of the bisections on the fault and the reference amplitude.
-REL_TOL = 1e-2
+REL_TOL = 2e-2
 #: Decay rate [1/s] the region's LMI imposes unless a larger one is asked for.
 DECAY = 0.1
 
@@ -159,8 +159,9 @@ def check_limit(limit: float, reference: float, fault: float) -> None:
 
 
 def default_anti_windup(gains: Gains) -> np.ndarray:
-    """``E_aw`` of the gains: ``ftc.control.gains.anti_windup_gain`` where it exists (the
-    gains file's ``anti_windup`` or its default rule), else zero (no anti-windup)."""
+    """``E_aw`` of the gains: the gains module's ``anti_windup_gain`` where it exists (the
+    gains file's ``anti_windup`` or the law's default back-calculation rule), else zero (no
+    anti-windup)."""
     rule = getattr(gains_module, "anti_windup_gain", None)
     if rule is not None:
         return np.asarray(rule(gains), dtype=float)
@@ -384,6 +385,8 @@ class _Problem:
                 ]
             )
             cons.append(M << -self.eps * np.eye(N + 2 * p))
+        _, first_k = np.unique(loop.K.reshape(V, -1), axis=0, return_index=True)
+        for v in np.sort(first_k):  # the sector inclusions need only the distinct K_v
             for s in range(2):
                 R = loop.K[v] @ W - self.Y[s]
                 for r in range(p):
