@@ -93,6 +93,12 @@ W_CAP = 1e4
 THETA_CAP = math.pi / 2
 #: Relative tolerance of the bisections on the fault and the reference amplitude.
 REL_TOL = 2e-2
+#: Largest shrink factor applied to a solved ellipsoid whose sector inclusion the numpy
+#: re-check finds violated by the solver's inaccuracy (beyond it the solution is refused).
+SHRINK_MAX = 1.01
+#: Relative slack the LMI keeps on the sector inclusions and the fault step's containment,
+#: so that a solution accurate to the solver's tolerance passes the exact numpy re-check.
+SOLVER_SLACK = 2e-3
 #: Decay rate [1/s] the region's LMI imposes unless a larger one is asked for.
 DECAY = 0.1
 
@@ -408,8 +414,8 @@ class _Problem:
         if min(rooms) <= 0:
             return None
         for par, room in zip(self.room, rooms, strict=True):
-            par.value = room**2
-        self.fault.value = fault
+            par.value = (room * (1 - SOLVER_SLACK)) ** 2
+        self.fault.value = fault * (1 + 5 * SOLVER_SLACK)
         self.alpha.value = alpha
         info = lmi.try_solve(self.problem)
         if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.W.value is None:
@@ -418,7 +424,13 @@ class _Problem:
         Y = np.stack([lmi.solved(y) for y in self.Y])
         S = np.stack([lmi.solved(s) for s in self.s])
         E_aw = loop.E_aw if self.Z is None else lmi.solved(self.Z) @ np.diag(1.0 / S[0])
-        ok, worst, ratio = recheck(loop, W, Y, S, E_aw, reference, fault, tol=0.5 * self.eps)
+        # The solver's inclusions hold to its accuracy only; the LMIs are homogeneous in
+        # (W, Y, S), so shrinking the ellipsoid by the numpy ratio makes them exact.
+        ratio = inclusion_ratio(loop, W, Y, reference, fault) if lmi.min_eig_sym(W) > 0 else 0
+        if 1.0 < ratio <= SHRINK_MAX:
+            c = (ratio * (1 + 1e-9)) ** 2
+            W, Y, S = W / c, Y / c, S / c
+        ok, worst, ratio = recheck(loop, W, Y, S, E_aw, reference, fault, tol=0.0)
         if not ok:
             return None
         P = np.linalg.inv(W)
