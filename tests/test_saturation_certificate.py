@@ -258,3 +258,28 @@ def test_voltage_limit_not_a_number(capsys):
         main(["certify", "paper", "--voltage-limit", "abc"])
     assert exc.value.code == 2
     assert "--voltage-limit" in capsys.readouterr().err
+
+
+def test_fault_not_certified_when_it_enters_the_error_system():
+    """The paper's gains (K_f = 4.77, printed observer): the fault enters the error system
+    linearly, so only f = 0 can be certified; asking for a fault is a one-line refusal."""
+    from ftc import FTCError
+    from ftc.control.gains import paper_gains
+    from ftc.model.ts import printed_ts_model
+    from ftc.synthesis.saturation import certify_saturation
+
+    g = paper_gains()
+    loop = saturated_loop(printed_ts_model("full"), g, 0.3, np.zeros((1, 1)), "printed")
+    assert loop.fault_enters
+    with pytest.raises(FTCError, match="f = 0 only"):
+        certify_saturation(printed_ts_model("full"), g, 0.3, 0.1, 0.05, observer="printed")
+
+
+def test_region_contains_agrees_with_p(design):
+    ts, g = design
+    reg = solve_region(saturated_loop(ts, g, V_LIM, back_calculation(g)), REF, 0.0)
+    assert reg is not None
+    z = np.zeros((3, 10))
+    z[:, 2] = [0.5 * reg.beta, 0.999 * reg.beta, 1.01 * reg.beta]  # link-angle errors alone
+    assert reg.contains(z).tolist() == [True, True, False]
+    assert np.allclose(reg.level(z), z[:, 2] ** 2 * reg.P[2, 2])

@@ -269,6 +269,15 @@ class Region:
     def P(self) -> np.ndarray:
         return np.linalg.inv(self.W)
 
+    def level(self, zeta: np.ndarray) -> np.ndarray:
+        """``zeta^T P zeta`` for error states ``zeta`` (..., N): at most 1 inside ``E``."""
+        z = np.asarray(zeta, dtype=float)
+        return np.einsum("...i,...i->...", z, np.linalg.solve(self.W, z[..., None])[..., 0])
+
+    def contains(self, zeta: np.ndarray) -> np.ndarray:
+        """Whether error states ``zeta`` (..., N) start inside the certified region."""
+        return self.level(zeta) <= 1.0
+
 
 def _blocks(
     loop: SaturatedLoop, W: np.ndarray, Y: np.ndarray, S: np.ndarray, E_aw: np.ndarray,
