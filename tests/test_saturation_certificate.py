@@ -241,12 +241,15 @@ def test_cli_export_rechecked_in_numpy(cli_run):
         (["--voltage-limit", "0.3", "--anti-windup", "1,2"], "--anti-windup"),
         (["--voltage-limit", "0.3", "--box", "all = 0.1"], "--box"),
         (["--voltage-limit", "0.3", "--derivative", "ideal"], "model-based"),
+        (["--voltage-limit", "0.3", "--export", "x.json", "--design-anti-windup", "x.json"],
+         "--export"),
     ],
 )
-def test_bad_voltage_limit_one_line(design, tmp_path, capsys, argv, words):
+def test_bad_voltage_limit_one_line(design, tmp_path, capsys, monkeypatch, argv, words):
     _, g = design
     gains = tmp_path / "g.json"
     save_gains(g, gains)
+    monkeypatch.chdir(tmp_path)
     rc = main(["certify", str(gains), *argv])
     err = capsys.readouterr().err.strip()
     assert rc == 2

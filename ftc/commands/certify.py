@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from ftc import DesignError, FTCError
@@ -176,6 +177,8 @@ def run_saturation(args: argparse.Namespace, kappa: float) -> int:
     out = args.design_anti_windup
     if out and args.gains != "paper" and same_file(out, args.gains):
         raise FTCError(f"--design-anti-windup {out} is the GAINS file; choose another file")
+    if out and args.export and Path(out).resolve() == Path(args.export).resolve():
+        raise FTCError(f"--design-anti-windup {out} is also the --export file; choose another")
     gains = load_gains(args.gains)
     params = load_params(args.params) if args.params else None
     ts = model_for_gains(gains, params)
