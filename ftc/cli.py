@@ -24,6 +24,7 @@ from ftc import FTCError, __version__
 from ftc.console import captured_stderr, captured_text, say
 from ftc.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OUTPUT
 from ftc.output_guard import guarded_stdout
+from ftc.provenance import record_invocation
 
 #: Exit status when the environment failed (an OSError: disk full, permissions, I/O).
 EXIT_OS_ERROR = EXIT_OUTPUT
@@ -60,6 +61,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
 def main(argv: list[str] | None = None) -> int:
     parser, modules = build_parser()
     args = parser.parse_args(argv)
+    record_invocation(sys.argv[1:] if argv is None else list(argv))  # for the reports
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT

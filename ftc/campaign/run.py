@@ -208,6 +208,7 @@ def run_campaign(
         workers mid-campaign).
     """
     from ftc.campaign.summary import build_summary, plot_sensitivity, record_cases, write_summary
+    from ftc.io.html import write_campaign_html
 
     t0 = time.perf_counter()
     phases: dict[str, float] = {}
@@ -306,5 +307,6 @@ def run_campaign(
         summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
         summary["created"] = created()
         write_summary(out / "summary.json", summary)
+        write_campaign_html(out, summary)
         wall = time.perf_counter() - t0
         return CampaignOutcome(out, summary, ran, already, wall, phases, steps, rss)

@@ -42,7 +42,7 @@ RESULTS = "results.jsonl"
 TABLE = "results.parquet"
 LOCK = ".lock"
 #: Files and directories a campaign writes (what ``--overwrite`` removes).
-OUTPUTS = (MANIFEST, RESULTS, TABLE, "summary.json")
+OUTPUTS = (MANIFEST, RESULTS, TABLE, "summary.json", "report.html")
 
 
 def dumps_row(row: dict[str, Any]) -> str:

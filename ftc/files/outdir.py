@@ -41,10 +41,16 @@ MANIFEST = ".ftc-outputs.json"
 #: A campaign's manifest (:data:`ftc.campaign.store.MANIFEST`), read to recognise its directory.
 CAMPAIGN_MANIFEST = "campaign.json"
 #: What a campaign writes (besides its own ``.lock``), see :mod:`ftc.campaign.store`.
-CAMPAIGN_FILES = ("campaign.json", "results.jsonl", "results.parquet", "summary.json")
+CAMPAIGN_FILES = (
+    "campaign.json",
+    "results.jsonl",
+    "results.parquet",
+    "summary.json",
+    "report.html",
+)
 CAMPAIGN_PATTERNS = ("plots/sensitivity_*.png", "worst/s*_*.rrd", "worst/s*_*.parquet")
 #: What a validation writes besides ``<run>.parquet`` and ``<run>.rrd``.
-VALIDATE_FILES = ("report.json", "junit.xml")
+VALIDATE_FILES = ("report.json", "junit.xml", "report.html")
 VALIDATE_PATTERNS = ("fig[0-9]_*.png",)
 
 

@@ -28,6 +28,7 @@ from ftc.files.outdir import (
     validation_id,
     validation_label,
 )
+from ftc.io.html import write_validation_html
 from ftc.io.recording import write_recording
 from ftc.io.report import markdown_summary, write_junit, write_report, write_trajectory
 from ftc.model.params import Params
@@ -147,6 +148,8 @@ def write_validation(
 ) -> dict[str, Any]:
     """Every output of a validation into ``out``; returns the report (as written).
 
+    Besides report.json and junit.xml, ``report.html`` (:func:`ftc.io.html.write_validation_html`).
+
     ``runs`` are the report entries of :func:`ftc.suite.validate.judge` (completed here
     with each run's mismatch summary and file names).
     """
@@ -168,6 +171,7 @@ def write_validation(
     }
     write_report(out / "report.json", report)
     write_junit(out / "junit.xml", runs)
+    write_validation_html(out, report)
     return report
 
 
