@@ -4,7 +4,10 @@ Runs a robustness campaign (``docs/campaigns.md``): every sample of the campaign
 every gains set, batched on the local cores (default) or as tasks on a Dask cluster.
 Results are appended to ``DIR/results.jsonl`` as batches finish; ``--resume`` continues an
 interrupted campaign. At the end: ``results.parquet``, ``summary.json`` (pass rates, worst
-cases, sensitivity), ``plots/*.png`` and recordings of the worst cases in ``worst/``.
+cases, sensitivity), ``plots/*.png``, recordings of the worst cases in ``worst/`` and
+``report.html`` (:mod:`ftc.io.html`). Where ``GITHUB_STEP_SUMMARY`` is set, the pass rates,
+their intervals and the worst cases are appended to it in Markdown
+(:func:`ftc.campaign.markdown.markdown_summary`).
 
 Exit status (``ftc.errors``): 0 when the campaign completed and every required pass rate
 was met (or none was set), 1 when one was not met, 2 on bad input (a malformed
@@ -176,5 +179,10 @@ def run(args: argparse.Namespace) -> int:
     sim = res.phases.get("simulate", 0.0)
     rate = f", {res.steps / sim:.3g} scenario-steps/s" if res.steps and sim > 0 else ""
     print(f"\nwall time {res.wall_s:.1f} s (simulation {sim:.1f} s{rate})")
-    print(f"summary {out / 'summary.json'}, table {out / 'results.parquet'}")
+    print(f"summary {out / 'summary.json'}, table {out / 'results.parquet'}, "
+          f"report {out / 'report.html'}")  # fmt: skip
+    from ftc.campaign.markdown import markdown_summary
+    from ftc.io.step_summary import append_step_summary
+
+    append_step_summary(markdown_summary(s))  # the CI job summary, when GITHUB_STEP_SUMMARY is set
     return 0 if s["passed"] else 1

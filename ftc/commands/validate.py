@@ -69,5 +69,6 @@ def run(args: argparse.Namespace) -> int:
     print(summary_table(runs))
     append_ci_summary(report)
     verdict = "PASS" if report["passed"] else "FAIL"
-    print(f"\n{verdict}: report {out / 'report.json'}, JUnit {out / 'junit.xml'}")
+    print(f"\n{verdict}: report {out / 'report.json'}, JUnit {out / 'junit.xml'}, "
+          f"HTML {out / 'report.html'}")  # fmt: skip
     return 0 if report["passed"] else 1

@@ -10,7 +10,6 @@ a directory claimed by :func:`ftc.files.outdir.claim` (owner from
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,6 @@ import numpy as np
 
 from ftc import FTCError, OutputError
 from ftc.config.scenario import Scenario
-from ftc.console import warn
 from ftc.files.names import safe_join
 from ftc.files.outdir import (
     VALIDATE_FILES,
@@ -31,6 +29,7 @@ from ftc.files.outdir import (
 from ftc.io.html import write_validation_html
 from ftc.io.recording import write_recording
 from ftc.io.report import markdown_summary, write_junit, write_report, write_trajectory
+from ftc.io.step_summary import append_step_summary
 from ftc.model.params import Params
 from ftc.provenance import stamp, viewer_requirement
 from ftc.suite.batch import RunResult
@@ -177,17 +176,5 @@ def write_validation(
 
 def append_ci_summary(report: dict[str, Any]) -> Path | None:
     """Append the verdict table (:func:`ftc.io.report.markdown_summary`) to the file that
-    ``GITHUB_STEP_SUMMARY`` names (GitHub Actions; any CI that sets the variable), if set.
-
-    A summary that cannot be written is a warning: it never changes the verdict.
-    """
-    target = os.environ.get("GITHUB_STEP_SUMMARY")
-    if not target:
-        return None
-    try:
-        with open(target, "a", encoding="utf-8") as fh:
-            fh.write(markdown_summary(report))
-    except OSError as exc:
-        warn(f"GITHUB_STEP_SUMMARY={target}: not written ({exc.strerror or exc})")
-        return None
-    return Path(target)
+    ``GITHUB_STEP_SUMMARY`` names (:func:`ftc.io.step_summary.append_step_summary`)."""
+    return append_step_summary(markdown_summary(report))

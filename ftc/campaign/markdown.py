@@ -1,0 +1,87 @@
+"""A campaign's summary in Markdown, for a CI job summary (``GITHUB_STEP_SUMMARY``).
+
+From ``summary.json`` as written (:func:`ftc.campaign.summary.build_summary`): per gains
+set the pass rate with its exact Clopper-Pearson interval
+(:func:`ftc.campaign.statistics.format_rate`) and the required rate judged on the lower
+bound, each criterion's own rate when there are several, then the worst cases with their
+parameters and recordings. ``ftc campaign`` appends it through
+:func:`ftc.io.step_summary.append_step_summary`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ftc.campaign.statistics import format_rate
+
+__all__ = ["markdown_summary"]
+
+
+def _fmt(v: Any) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "nan"
+    return f"{v:.4g}"
+
+
+def _cell(text: object) -> str:
+    """A table cell: pipes escaped, newlines flattened."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def markdown_summary(s: dict[str, Any]) -> str:
+    """The campaign's pass rates, intervals and worst cases as Markdown."""
+    verdict = "PASS" if s.get("passed") else "FAIL"
+    conf = 100 * float((s.get("verdict") or {}).get("confidence", 0.95))
+    lines = [
+        f"### ftc campaign {_cell(s.get('campaign', ''))}: {verdict}",
+        "",
+        f"{s.get('samples')} samples x {len(s.get('gains') or [])} gains sets = "
+        f"{s.get('runs')} runs",
+        "",
+        f"| gains | criterion | passed | rate ({conf:g} % CI) | diverged | required | verdict |",
+        "|---|---|---:|---|---:|---|---|",
+    ]
+    for label, pr in (s.get("pass_rate") or {}).items():
+        n = int(pr["runs"])
+        req = pr.get("required")
+        met = pr.get("met")
+        lines.append(
+            f"| {_cell(label)} | all | {pr['passed']} of {n} | {format_rate(pr['passed'], n)} "
+            f"| {pr['diverged']} | {'-' if req is None else f'>= {100 * req:g} %'} "
+            f"| {'-' if met is None else 'met' if met else '**NOT met**'} |"
+        )
+        crits = pr.get("criteria") or []
+        for cr in crits if len(crits) > 1 else []:
+            lines.append(
+                f"| {_cell(label)} | `{_cell(cr['criterion'])}` | {cr['passed']} of {n} "
+                f"| {format_rate(cr['passed'], n)} | | | |"
+            )
+    worst = s.get("worst") or {}
+    metric = _cell(worst.get("metric", ""))
+    recorded = {r.get("unit"): r for r in s.get("recorded") or [] if isinstance(r, dict)}
+    rows = []
+    for label in s.get("gains") or []:
+        for w in worst.get(label) or []:
+            state = (
+                f"error: {w['error']}" if w.get("error")
+                else f"diverged at t = {_fmt(w.get('diverged_at'))} s" if w.get("diverged")
+                else _fmt(w.get("value"))
+            )  # fmt: skip
+            x = ", ".join(f"{k} = {_fmt(v)}" for k, v in (w.get("x") or {}).items())
+            rec = (recorded.get(w.get("unit")) or {}).get("recording")
+            rows.append(
+                f"| {_cell(label)} | {w.get('sample')} | {_cell(state)} | {_cell(x)} "
+                f"| {f'`{_cell(rec)}`' if rec else '-'} |"
+            )
+    if rows:
+        lines += [
+            "",
+            f"Worst cases by `{metric}`:",
+            "",
+            f"| gains | sample | {metric} | parameters | recording |",
+            "|---|---:|---|---|---|",
+            *rows,
+        ]
+    lines += ["", "The full report: `report.html` beside `summary.json`."]
+    return "\n".join(lines) + "\n"
