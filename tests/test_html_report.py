@@ -29,7 +29,7 @@ from ftc.io.html.margins import criterion_margins
 
 #: Text that would run if a page did not escape it (and sets a flag the test reads).
 HOSTILE = (
-    "<script>window.__pwned = 1</script><img src=x onerror=\"window.__pwned = 2\">"
+    '<script>window.__pwned = 1</script><img src=x onerror="window.__pwned = 2">'
     "</td></table><b>bold & 'quoted'</b>"
 )
 
@@ -224,12 +224,7 @@ def test_validate_writes_a_self_contained_page(validated: Path) -> None:
 def test_validate_page_in_the_browser(validated: Path, browser_context: Any) -> None:
     out = validated
     report = json.loads((out / "report.json").read_text())
-    page = browser_context.new_page()
-    messages: list[str] = []
-    page.on("console", lambda m: messages.append(f"{m.type}: {m.text}"))
-    page.on("pageerror", lambda e: messages.append(f"pageerror: {e}"))
-    page.goto((out / "report.html").as_uri(), wait_until="load")
-    assert [m for m in messages if m.startswith(("error", "warning", "pageerror"))] == []
+    page = open_page(browser_context, out / "report.html")
 
     for ident in ("verdicts", "runs", "figures", "certificate", "mismatch", "recordings",
                   "provenance"):  # fmt: skip
@@ -278,6 +273,18 @@ def test_validate_page_in_the_browser(validated: Path, browser_context: Any) -> 
     assert_not_blank(shot)
 
 
+def open_page(browser_context: Any, path: Path) -> Any:
+    """Load a page from its file URL; fail on any console error or warning, or page error
+    (a blocked fetch, a script error)."""
+    page = browser_context.new_page()
+    messages: list[str] = []
+    page.on("console", lambda m: messages.append(f"{m.type}: {m.text}"))
+    page.on("pageerror", lambda e: messages.append(f"pageerror: {e}"))
+    page.goto(path.as_uri(), wait_until="load")
+    assert [m for m in messages if m.startswith(("error", "warning", "pageerror"))] == []
+    return page
+
+
 def assert_not_blank(png: Path) -> None:
     """A screenshot shows a page: many colours, dark text on a light ground."""
     from PIL import Image
@@ -303,12 +310,7 @@ def test_campaign_page_in_the_browser(campaigned: tuple[Path, Path], browser_con
     assert (n, k) == (s["pass_rate"]["paper"]["runs"], s["pass_rate"]["paper"]["passed"])
     assert 0 < k < n  # the threshold splits the samples: an interval strictly inside (0, 1)
 
-    page = browser_context.new_page()
-    messages: list[str] = []
-    page.on("console", lambda m: messages.append(f"{m.type}: {m.text}"))
-    page.on("pageerror", lambda e: messages.append(f"pageerror: {e}"))
-    page.goto((out / "report.html").as_uri(), wait_until="load")
-    assert [m for m in messages if m.startswith(("error", "warning", "pageerror"))] == []
+    page = open_page(browser_context, out / "report.html")
     for ident in ("pass-rates", "metrics", "sensitivity", "worst", "parameters", "provenance"):
         assert page.locator(f"section#{ident}").count() == 1, ident
 
@@ -373,3 +375,15 @@ def test_campaign_summary_unwritable_is_a_warning(
          "pass_rate": {"g": {"runs": 1, "passed": 1, "diverged": 0, "criteria": []}}}  # fmt: skip
     with pytest.warns(Warning, match="GITHUB_STEP_SUMMARY=.*not written"):
         assert append_step_summary(markdown_summary(s)) is None
+
+
+def test_the_browser_check_sees_a_fetch_and_a_script(tmp_path: Path, browser_context: Any) -> None:
+    """The console check is not vacuous: a page of the same frame that tried to fetch an
+    image and run a script fails it (the page's security policy blocks both and says so)."""
+    from ftc.io.html.page import page as make_page
+
+    body = '<img src="http://example.invalid/x.png"><script>window.__ran = 1</script>'
+    bad = tmp_path / "bad.html"
+    bad.write_text(make_page("bad", "<h1>bad</h1>", [("a", "A", body)]))
+    with pytest.raises(AssertionError, match="Content Security Policy"):
+        open_page(browser_context, bad)
