@@ -306,7 +306,7 @@ def run_campaign(
         summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
         summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
         summary["created"] = created()
+        write_campaign_html(out, summary)  # before summary.json, which is the last word
         write_summary(out / "summary.json", summary)
-        write_campaign_html(out, summary)
         wall = time.perf_counter() - t0
         return CampaignOutcome(out, summary, ran, already, wall, phases, steps, rss)

@@ -1,3 +1,3 @@
 """Outputs people read: trajectory tables, report.json, JUnit XML, Rerun recordings and their
-reader, the paper's figures.
+reader, the paper's figures, the HTML reports (:mod:`ftc.io.html`).
 """

@@ -168,9 +168,9 @@ def write_validation(
         "figures": written,
         "runs": runs,
     }
+    write_validation_html(out, report)  # before report.json, which is the last word
     write_report(out / "report.json", report)
     write_junit(out / "junit.xml", runs)
-    write_validation_html(out, report)
     return report
 
 

@@ -158,9 +158,10 @@ def worst_section(out: Path, s: dict[str, Any]) -> str:
                          *(num(x.get(n), 4) for n in names)])  # fmt: skip
     for r in recorded.values():
         name = f"sample {r.get('sample')}, {r.get('gains')} ({r.get('why')})"
-        if r.get("recording"):
-            rec.append(recording_rows(out, name, str(r["recording"]), viewer))
-        else:
+        rrds = [(k, v) for k, v in r.items() if isinstance(v, str) and v.endswith(".rrd")]
+        for kind, rel in rrds:  # the recording, and any other (a viewing copy) listed
+            rec.append(recording_rows(out, f"{name} {kind}", rel, viewer))
+        if not rrds:
             rec.append([name, str(r.get("recording_error", "not recorded")), "", ""])
     body = f"<p>Ordered by <code>{esc(metric)}</code>: {esc(worst.get('order', ''))}.</p>" + table(
         ["gains", "sample", metric, "state", *(f"{n} ({kinds.get(n, 'factor')})" for n in names)],
