@@ -10,6 +10,7 @@ parameters and recordings. ``ftc campaign`` appends it through
 
 from __future__ import annotations
 
+import html
 import math
 from typing import Any
 
@@ -25,8 +26,9 @@ def _fmt(v: Any) -> str:
 
 
 def _cell(text: object) -> str:
-    """A table cell: pipes escaped, newlines flattened."""
-    return " ".join(str(text).split()).replace("|", "\\|")
+    """A table cell: newlines flattened, pipes escaped, and ``& < >`` as entities (a CI
+    page renders HTML inside Markdown)."""
+    return html.escape(" ".join(str(text).split()), quote=False).replace("|", "\\|")
 
 
 def markdown_summary(s: dict[str, Any]) -> str:

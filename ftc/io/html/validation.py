@@ -32,6 +32,7 @@ KEY_METRICS = (
     "time_out_of_sector",
 )
 STATES = ("theta_m", "omega_m", "theta_l", "omega_l")
+UNITS = {"theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s"}
 
 
 def _margin_cells(c: dict[str, Any]) -> list[Any]:
@@ -209,7 +210,11 @@ def mismatch_section(runs: list[dict[str, Any]]) -> str:
         "<p>The T-S model run beside the plant (shadow: its open-loop state against the "
         "plant's; residual: one step of the model from the plant's state); values near "
         "1e-16 are round-off: the model is exact there.</p>"
-        + table(["run", "model", "statistic", *(f"{s}" for s in STATES)], rows, cls="mismatch")
+        + table(
+            ["run", "model", "statistic", *(f"{s} [{UNITS[s]}]" for s in STATES)],
+            rows,
+            cls="mismatch",
+        )
         + "<h3>Sector</h3>"
         + table(["run", "time out of sector [s]", "fraction", "exits"], sector)
     )
