@@ -26,10 +26,8 @@ from ftc.files.outdir import (
     validation_id,
     validation_label,
 )
-from ftc.io.html import write_validation_html
 from ftc.io.recording import write_recording
 from ftc.io.report import markdown_summary, write_junit, write_report, write_trajectory
-from ftc.io.step_summary import append_step_summary
 from ftc.model.params import Params
 from ftc.provenance import stamp, viewer_requirement
 from ftc.suite.batch import RunResult
@@ -147,8 +145,6 @@ def write_validation(
 ) -> dict[str, Any]:
     """Every output of a validation into ``out``; returns the report (as written).
 
-    Besides report.json and junit.xml, ``report.html`` (:func:`ftc.io.html.write_validation_html`).
-
     ``runs`` are the report entries of :func:`ftc.suite.validate.judge` (completed here
     with each run's mismatch summary and file names).
     """
@@ -168,6 +164,8 @@ def write_validation(
         "figures": written,
         "runs": runs,
     }
+    from ftc.io.html import write_validation_html  # report.html (docs/report.md)
+
     write_validation_html(out, report)  # before report.json, which is the last word
     write_report(out / "report.json", report)
     write_junit(out / "junit.xml", runs)
@@ -177,4 +175,6 @@ def write_validation(
 def append_ci_summary(report: dict[str, Any]) -> Path | None:
     """Append the verdict table (:func:`ftc.io.report.markdown_summary`) to the file that
     ``GITHUB_STEP_SUMMARY`` names (:func:`ftc.io.step_summary.append_step_summary`)."""
+    from ftc.io.step_summary import append_step_summary
+
     return append_step_summary(markdown_summary(report))
