@@ -46,7 +46,7 @@ def find_chromium() -> str | None:
 def _apt_install() -> str:
     """Install Debian's chromium; what apt said when it failed ('' on success)."""
     env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-    cmd = ["apt-get", "install", "-y", "-q", "--no-install-recommends", "chromium"]
+    cmd = ["apt-get", "install", "-y", "-q", "chromium"]  # its fonts come as recommends
     out = ""
     for update in (False, True):
         if update:
