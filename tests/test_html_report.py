@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,8 @@ from scipy.stats import beta
 from ftc.cli import main
 from ftc.io.html import render_validation
 from ftc.io.html.margins import criterion_margins
+
+REPO = Path(__file__).resolve().parents[1]
 
 #: Text that would run if a page did not escape it (and sets a flag the test reads).
 HOSTILE = (
@@ -266,6 +269,10 @@ def test_validate_page_in_the_browser(validated: Path, browser_context: Any) -> 
     prov = page.locator("section#provenance").inner_text()
     assert "ftc validate" in prov and "--out" in prov  # the command line
     assert report["versions"]["mujoco"] in prov
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True,
+                          text=True, check=False).stdout.strip()  # fmt: skip
+    if head:  # a git checkout (CI's clone is one): its commit is on the page
+        assert head in prov
 
     shot = out.parent / "validate-report.png"
     page.screenshot(path=str(shot), full_page=True)
