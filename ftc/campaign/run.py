@@ -223,6 +223,7 @@ def run_campaign(
         workers mid-campaign).
     """
     from ftc.campaign.summary import build_summary, plot_sensitivity, record_cases, write_summary
+    from ftc.io.html import write_campaign_html
 
     t0 = time.perf_counter()
     phases: dict[str, float] = {}
@@ -327,6 +328,7 @@ def run_campaign(
         summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
         summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}
         summary["created"] = created()
+        write_campaign_html(out, summary)  # before summary.json, which is the last word
         write_summary(out / "summary.json", summary)
         wall = time.perf_counter() - t0
         return CampaignOutcome(out, summary, ran, already, wall, phases, steps, rss)
