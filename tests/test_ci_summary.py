@@ -46,7 +46,7 @@ def test_the_verdict_table_is_appended_in_markdown(
     text = summary.read_text()
     assert text.startswith("earlier step\n")  # appended, not replaced
     assert "### ftc validate: FAIL" in text
-    assert "| run | criterion | value | threshold | verdict |" in text
+    assert "| run | criterion | value | threshold | margin | rel. margin | verdict |" in text
     rows = [ln for ln in text.splitlines() if ln.startswith("| ok |") or ln.startswith("| bad |")]
     assert len(rows) == 2
     assert rows[0].endswith("| PASS |") and "`track_rms.theta_l <= 1`" in rows[0]

@@ -108,9 +108,7 @@ def _row(
         "factors": info.factors,
         "plant": s.params.to_dict(),
         "metrics": metrics,
-        "criteria": [
-            {k: c[k] for k in ("metric", "criterion", "threshold", "value", "passed")} for c in crit
-        ],
+        "criteria": [{k: v for k, v in c.items() if k != "note"} for c in crit],
         "passed": passed,
         "diverged": diverged,
         "diverged_at": diverged_at,

@@ -20,6 +20,10 @@ Sensitivity of a metric to a parameter, per gains set, over the runs that comple
 * ``eta2``: the correlation ratio Var(E[metric | parameter]) / Var(metric) over quantile
   bins (bias-adjusted), a first-order sensitivity index that sees any shape of dependence.
 
+Margins: every criterion's entry of the pass rates names its smallest signed margin
+(:func:`ftc.config.criteria.margin`) over the runs and the sample that holds it; a run
+that diverged or raised has the margin ``-inf`` and so holds it first.
+
 Verdicts (:mod:`ftc.campaign.statistics`): every pass rate (per gains set and per criterion)
 comes with its exact 95 % Clopper-Pearson interval, a ``required_pass_rate`` is met when the
 interval's lower bound reaches it, and every summary metric has its CVaR, the mean of its
@@ -51,7 +55,7 @@ from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains
 from ftc.files.atomic import atomic_write, check_png
 from ftc.files.names import safe_join
-from ftc.io.report import write_report
+from ftc.io.report import margins_of, write_report
 
 
 def _nan(v: Any) -> float:
@@ -72,6 +76,7 @@ def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
             "diverged_at": [],
             "error": [],
             "crit": [],
+            "margin": [],
             **{f"x.{n}": [] for n in names},
             **{f"m.{m}": [] for m in metrics},
         }
@@ -91,6 +96,7 @@ def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
         if not crit_desc and crit:
             crit_desc = [x["criterion"] for x in crit]
         c["crit"].append([bool(x["passed"]) for x in crit])
+        c["margin"].append([margins_of(x) for x in crit])
         for n in names:
             p = next(p for p in camp.parameters if p.name == n)
             key = "factors" if p.relative else "plant"
@@ -110,6 +116,9 @@ def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
         d["diverged"] = np.asarray(c["diverged"], dtype=bool)
         d["error"] = c["error"]
         d["crit"] = np.asarray(c["crit"], dtype=bool).reshape(len(c["unit"]), -1)
+        d["margin"] = np.asarray(c["margin"], dtype=float).reshape(
+            len(c["unit"]), len(crit_desc), 2
+        )
         d["crit_desc"] = crit_desc
         res[label] = d
     return res
@@ -183,6 +192,25 @@ def required_notes(camp: Campaign) -> list[str]:
 def _rate(k: int, n: int) -> dict[str, Any]:
     lo, hi = clopper_pearson(k, n, CONFIDENCE)
     return {"rate": k / n if n else math.nan, "lower": lo, "upper": hi}
+
+
+def smallest_margin(c: dict[str, Any], i: int) -> dict[str, Any] | None:
+    """The smallest signed margin of criterion ``i`` over one gains set's runs
+    (:func:`load_columns`) and where it is: ``{"margin", "margin_rel", "passed", "sample",
+    "unit"}`` (the lowest unit on a tie), or None when no run has a margin (no runs, or
+    rows of an older ftc without margins)."""
+    m = c["margin"][:, i, 0]
+    ok = ~np.isnan(m)
+    if not ok.any():
+        return None
+    j = int(np.flatnonzero(ok)[np.lexsort((c["unit"][ok], m[ok]))[0]])
+    return {
+        "margin": float(m[j]),
+        "margin_rel": float(c["margin"][j, i, 1]),
+        "passed": bool(c["crit"][j, i]),
+        "sample": int(c["sample"][j]),
+        "unit": int(c["unit"][j]),
+    }
 
 
 def _rank(v: np.ndarray) -> np.ndarray:
@@ -291,6 +319,7 @@ def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, 
                     "criterion": d,
                     "passed": int(c["crit"][:, i].sum()),
                     **_rate(int(c["crit"][:, i].sum()), n),
+                    "smallest_margin": smallest_margin(c, i),
                 }
                 for i, d in enumerate(c["crit_desc"])
             ],

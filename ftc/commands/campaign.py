@@ -84,9 +84,11 @@ def _fmt(v: float | None) -> str:
 def print_table(s: dict[str, Any]) -> None:
     """The verdict table of a campaign summary (``summary.json``): per gains set the pass
     rate with its 95 % interval (``93.8 % (88.1-97.3 %)``), per criterion the same, the
-    required rate judged on the lower bound; then per summary metric its mean, 95th
+    required rate judged on the lower bound; per criterion its smallest signed margin and
+    the sample that holds it; then per summary metric its mean, 95th
     percentile and CVaR (the mean of the worst 10 % of the runs)."""
     from ftc.campaign.statistics import format_rate
+    from ftc.io.report import format_margin, format_margin_rel, margins_of
 
     ci = f"{100 * s['verdict']['confidence']:g} % CI"
     print(f"\n{'gains':<16} {'runs':>6} {'passed':>7}  {'rate (' + ci + ')':<22} "
@@ -106,6 +108,13 @@ def print_table(s: dict[str, Any]) -> None:
             for cr in pr["criteria"]:
                 print(f"{'':<23} {cr['passed']:>7}  {format_rate(cr['passed'], pr['runs']):<22} "
                       f"{'':>8}  {cr['criterion']}")  # fmt: skip
+    for label, pr in s["pass_rate"].items():
+        for cr in pr["criteria"]:
+            sm = cr.get("smallest_margin")
+            if sm:
+                m, mr = margins_of(sm)
+                print(f"smallest margin [{label}] {cr['criterion']}: {format_margin(m)} "
+                      f"({format_margin_rel(mr)}) in sample {sm['sample']}")  # fmt: skip
     frac = f"{100 * s['verdict']['cvar_worst_fraction']:g} %"
     print(f"\n{'metric':<22} {'gains':<16} {'mean':>10} {'p95':>10}  CVaR (worst {frac})")
     for label in s["gains"]:

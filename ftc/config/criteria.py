@@ -2,7 +2,9 @@
 
 The criteria of scenario and campaign files are parsed here (:func:`parse_criterion`) and
 judged here (:func:`evaluate_criteria`) against the plain metric dictionaries the engine
-reports (:mod:`ftc.sim.metrics`), which know nothing of criteria.
+reports (:mod:`ftc.sim.metrics`), which know nothing of criteria. Every judged criterion
+carries its signed margin (:func:`margin`): how far the value is from its threshold,
+non-negative exactly when the criterion passes.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any
 from ftc import FTCError
 from ftc.config.checks import number, table, text
 
-__all__ = ["METRIC_OPS", "Criterion", "evaluate_criteria", "parse_criterion"]
+__all__ = ["METRIC_OPS", "Criterion", "evaluate_criteria", "margin", "parse_criterion", "passes"]
 
 #: The two kinds of threshold a criterion can have.
 METRIC_OPS = ("max", "min")
@@ -55,11 +57,47 @@ def parse_criterion(i: int, raw: Any) -> Criterion:
     return Criterion(c["metric"], op, relative_to=rel, factor=factor, note=note)
 
 
+def passes(op: str, value: float, threshold: float) -> bool:
+    """The verdict of ``value <= threshold`` (``op == "max"``) or ``value >= threshold``
+    (``"min"``); a NaN value or threshold fails."""
+    if math.isnan(value) or math.isnan(threshold):
+        return False
+    return value <= threshold if op == "max" else value >= threshold
+
+
+def margin(op: str, value: float, threshold: float) -> tuple[float, float]:
+    """Signed margin of a criterion: ``(absolute, relative)``, >= 0 exactly when it passes.
+
+    Absolute: ``threshold - value`` for ``max`` (``value <= threshold``), ``value -
+    threshold`` for ``min``; relative: the absolute margin over ``|threshold|``. A relative
+    criterion (``max = 0.1`` with ``relative_to``) has the threshold ``factor x`` the other
+    run's metric and the same margins. Zero on the threshold itself (the inequality is not
+    strict, so that is a pass).
+
+    Non-finite cases: a NaN value or threshold (an undefined metric, a missing metric or
+    reference run, a diverged run) fails with both margins ``-inf``, as far from passing as
+    it gets; an infinite value or threshold gives the infinite difference it implies
+    (``0`` when both are the same infinity). Where ``|threshold|`` is zero or infinite the
+    relative margin has no finite scale and is ``+inf``, ``-inf`` or ``0`` by the sign of
+    the absolute margin.
+    """
+    if math.isnan(value) or math.isnan(threshold):
+        return -math.inf, -math.inf
+    if value == threshold:
+        return 0.0, 0.0
+    d = threshold - value if op == "max" else value - threshold
+    scale = abs(threshold)
+    if scale == 0.0 or math.isinf(scale) or math.isinf(d):
+        return d, math.copysign(math.inf, d)
+    return d, d / scale
+
+
 def evaluate_criteria(
     criteria: tuple[Criterion, ...], metrics: dict[str, float], others: dict[str, dict]
 ) -> list[dict]:
     """Evaluate criteria against one run's metrics (``others``: name -> metrics of the
-    other runs, for relative criteria). Returns plain dicts with threshold, value, verdict.
+    other runs, for relative criteria). Returns plain dicts with threshold, value, verdict
+    and the signed margins (:func:`margin`: ``margin`` absolute, ``margin_rel`` relative).
 
     A missing metric or reference run, or a NaN value, fails the criterion.
     """
@@ -78,9 +116,8 @@ def evaluate_criteria(
                 f"{c.metric} {'<=' if c.op == 'max' else '>='} {c.factor:g} x "
                 f"{c.metric}[{c.relative_to}]"
             )
-        ok = not (math.isnan(value) or math.isnan(thr)) and (
-            value <= thr if c.op == "max" else value >= thr
-        )
+        ok = passes(c.op, value, thr)
+        m_abs, m_rel = margin(c.op, value, thr)
         out.append(
             {
                 "metric": c.metric,
@@ -88,6 +125,8 @@ def evaluate_criteria(
                 "threshold": thr,
                 "value": value,
                 "passed": bool(ok),
+                "margin": m_abs,
+                "margin_rel": m_rel,
                 "note": c.note,
             }
         )
