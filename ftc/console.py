@@ -24,7 +24,7 @@ import warnings
 from collections.abc import Iterator
 from typing import IO, Any, TextIO
 
-__all__ = ["FTCWarning", "captured_stderr", "captured_text", "say", "warn"]
+__all__ = ["FTCWarning", "captured_stderr", "captured_text", "say", "user_stderr", "warn"]
 
 
 class FTCWarning(UserWarning):
@@ -38,9 +38,14 @@ class _State:
     capture: IO[bytes] | None = None
 
 
+def user_stderr() -> TextIO:
+    """The user's stderr: where ftc's own output goes (progress included), never captured."""
+    return _State.err or sys.stderr
+
+
 def say(line: str) -> None:
     """Write one line of ftc's own to the user's stderr (never captured)."""
-    stream = _State.err or sys.stderr
+    stream = user_stderr()
     try:
         stream.write(line.rstrip("\n") + "\n")
         stream.flush()

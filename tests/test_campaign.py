@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from ftc import FTCError
-from ftc.campaign.run import Progress, run_campaign
+from ftc.campaign.run import run_campaign
 from ftc.campaign.store import RESULTS, iter_rows
 from ftc.cli import main
 from ftc.config.campaign import load_campaign, parse_campaign
@@ -386,25 +386,6 @@ def test_required_pass_rate_sets_the_exit_status(
     assert "required_pass_rate.paper = 100 % cannot be met on 2 runs" in err
     assert f"{format_rate(pr['passed'], 2)}" in out and "NOT met (lower bound" in out
     assert "CVaR (worst 10 %)" in out and "(worst 1 of 2, higher is worse)" in out
-
-
-def test_progress_bar_on_a_terminal_and_lines_otherwise() -> None:
-    from ftc.campaign.executors import BatchResult
-
-    res = BatchResult(0, [{"diverged": False, "passed": True}] * 2, 0.1, 1, 10)
-    tty = io.StringIO()
-    p = Progress(4, stream=tty, tty=True)
-    p.update(res, 2)
-    p.update(res, 2)
-    text = tty.getvalue()
-    assert text.startswith("\r[") and "2/4 runs" in text and text.endswith("\n")
-    plain = io.StringIO()
-    p = Progress(4, stream=plain, tty=False, every=3600)
-    p.update(res, 2)  # the first line is printed, the next only when due or final
-    p.update(res, 2)
-    lines = plain.getvalue().splitlines()
-    assert lines[0].startswith("campaign: 2/4 runs") and lines[-1].startswith("campaign: 4/4")
-    assert "\r" not in plain.getvalue()
 
 
 def test_sensitivity_measures() -> None:

@@ -27,9 +27,22 @@ from ftc.config.campaign import Campaign
 from ftc.control.gains import Gains
 from ftc.control.laws import LoopMatrices
 from ftc.files.outdir import CAMPAIGN_FILES, CAMPAIGN_PATTERNS, Owner, claim
+from ftc.progress import RunProgress
 from ftc.provenance import created, stamp
 from ftc.suite.batch import design_model
 from ftc.suite.gains import GainsResolver
+
+
+def simulated(rows: list[dict[str, Any]], per_run: float) -> tuple[float, float]:
+    """Simulated seconds of a batch's result rows, and the seconds its diverged runs did
+    not simulate (each run ``per_run`` long, or up to ``diverged_at``)."""
+    sim = skipped = 0.0
+    for r in rows:
+        t = r.get("diverged_at")
+        done = per_run if t is None or t != t else min(float(t), per_run)  # NaN: completed
+        sim += done
+        skipped += per_run - done
+    return sim, skipped
 
 
 def resolve_gain_sets(camp: Campaign) -> list[Gains]:
@@ -69,55 +82,6 @@ def make_task(camp: Campaign, j: int, gains: list[Gains]) -> BatchTask:
         scen.append(camp.scenario_of(smp, g))
         gl.append(gains[g])
     return BatchTask(j, tuple(units), tuple(scen), tuple(gl))
-
-
-@dataclass
-class Progress:
-    """Progress on a terminal (one redrawn bar) or as plain lines (at most every
-    ``every`` seconds, and the last)."""
-
-    total: int
-    done: int = 0
-    stream: IO[str] = field(default_factory=lambda: sys.stdout)
-    tty: bool | None = None
-    every: float = 2.0
-    diverged: int = 0
-    failed: int = 0
-    _t0: float = field(default_factory=time.perf_counter)
-    _start_done: int = 0
-    _last: float = -1e9
-
-    def __post_init__(self) -> None:
-        if self.tty is None:
-            self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._start_done = self.done
-
-    def update(self, res: BatchResult, new: int) -> None:
-        """Account for a finished batch (``new`` runs stored) and report if due."""
-        self.done += new
-        self.diverged += sum(1 for r in res.rows if r["diverged"])
-        self.failed += sum(1 for r in res.rows if not r["passed"])
-        now = time.perf_counter()
-        final = self.done >= self.total
-        if not self.tty and not final and now - self._last < self.every:
-            return
-        self._last = now
-        el = now - self._t0
-        rate = (self.done - self._start_done) / el if el > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        pct = 100.0 * self.done / max(self.total, 1)
-        tail = (
-            f"{self.done}/{self.total} runs ({pct:.0f} %), {self.failed} failed, "
-            f"{self.diverged} diverged, {el:.0f} s, ETA {eta:.0f} s"
-        )
-        if self.tty:
-            width = 30
-            fill = int(width * self.done / max(self.total, 1))
-            bar = "#" * fill + "." * (width - fill)
-            self.stream.write(f"\r[{bar}] {tail}\x1b[K" + ("\n" if final else ""))
-        else:
-            self.stream.write(f"campaign: {tail}\n")
-        self.stream.flush()
 
 
 @dataclass
@@ -180,7 +144,7 @@ def run_campaign(
     recordings: bool = True,
     plots: bool = True,
     stream: IO[str] | None = None,
-    tty: bool | None = None,
+    progress: Callable[[int, float], RunProgress] | None = None,
     on_batch: Callable[[BatchResult], None] | None = None,
 ) -> CampaignOutcome:
     """Run (or resume) a campaign into ``out`` and write its summary.
@@ -201,8 +165,13 @@ def run_campaign(
         Continue the campaign already in ``out`` / discard a previous one there.
     recordings, plots
         Re-run the worst cases with a recording / draw the sensitivity plots.
-    stream, tty
-        Where progress goes (stdout by default) and whether it is a terminal (detected).
+    stream
+        Where the campaign's messages go (stdout by default).
+    progress
+        Makes the progress display (:class:`ftc.progress.RunProgress`) from the runs to do
+        and their simulated seconds; it advances as each batch's rows are stored, run by
+        run (a diverged run counts its simulated time up to its divergence). None: no
+        progress.
     on_batch
         Called with every finished batch after its rows are stored (tests use it to kill
         workers mid-campaign).
@@ -257,7 +226,9 @@ def run_campaign(
                     file=stream,
                     flush=True,
                 )
-                progress = Progress(camp.n_units, already, stream=stream, tty=tty)
+                per_run = camp.base.steps * camp.base.dt
+                todo_runs = camp.n_units - already
+                shown = None if progress is None else progress(todo_runs, todo_runs * per_run)
 
                 def tasks() -> Iterator[BatchTask]:
                     for j in todo:
@@ -270,7 +241,8 @@ def run_campaign(
                             ran += 1
                             steps += res.steps
                             rss = max(rss, res.rss_mb)
-                            progress.update(res, new)
+                            if shown is not None:
+                                shown.add(new, *simulated(res.rows, per_run))
                             if on_batch is not None:
                                 on_batch(res)
                 except (KeyboardInterrupt, FTCError, OSError):  # OSError: a full disk
@@ -282,6 +254,9 @@ def run_campaign(
                         flush=True,
                     )
                     raise
+                finally:
+                    if shown is not None:
+                        shown.close()
             phases["simulate"] = time.perf_counter() - t_sim
             t_sum = time.perf_counter()
             missing = camp.n_units - len(store.done & set(range(camp.n_units)))

@@ -12,6 +12,10 @@ was met (or none was set), 1 when one was not met, 2 on bad input (a malformed
 design is infeasible, 4 when an output cannot be written, ``--out`` is in use or a
 well-formed ``--scheduler`` address does not answer as a Dask scheduler, 130 when
 interrupted.
+
+Progress (runs, simulated seconds, ETA; :mod:`ftc.progress`) goes to stderr as each batch's
+runs are stored: a live bar on a terminal, a plain line every ``--progress-every`` seconds
+otherwise, nothing with ``--quiet``.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 from ftc import FTCError
 from ftc.campaign.scheduler import CONNECT_TIMEOUT, parse_address
 from ftc.files.names import safe_join
+from ftc.progress import add_progress_arguments, check_progress_arguments, progress_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,6 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-recordings", action="store_true", help="do not re-run the worst cases recorded"
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    add_progress_arguments(parser)
     parser.add_argument(
         "--dry-run",
         action="store_true",
@@ -145,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         raise FTCError("--resume and --overwrite exclude each other")
     if not 0 < args.connect_timeout < math.inf:
         raise FTCError(f"--connect-timeout {args.connect_timeout!r} must be a positive number")
+    check_progress_arguments(args)
     if args.scheduler is not None:
         parse_address(args.scheduler)  # the syntax, before the campaign file is read
     camp = load_campaign(args.file, workers=args.workers)
@@ -173,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         recordings=not args.no_recordings,
         plots=not args.no_plots,
+        progress=lambda runs, sim: progress_from_args(args, f"campaign {camp.name}", runs, sim),
     )
     s = res.summary
     print_table(s)

@@ -7,6 +7,10 @@ fails; 2 on bad input (reported before any simulation starts); 3 when a scenario
 nothing truncated is left under a final name) or ``--out`` is in use by another run; 130
 when interrupted. A closed stdout
 (``| head -1``) changes neither the work nor the exit status.
+
+Progress (runs, simulated seconds, ETA; :mod:`ftc.progress`) goes to stderr: a live bar on
+a terminal, a plain line every ``--progress-every`` seconds otherwise, nothing with
+``--quiet``; stdout holds the same lines either way.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from pathlib import Path
 
 from ftc.files.outdir import claim
 from ftc.io.report import summary_table
+from ftc.progress import add_progress_arguments, check_progress_arguments, progress_from_args
 from ftc.suite.gains import resolve_gains
 from ftc.suite.outputs import (
     append_ci_summary,
@@ -42,11 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--overwrite", action="store_true",
         help="replace another run's outputs in --out (only the files ftc wrote there)",
     )  # fmt: skip
+    add_progress_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Check the input, claim --out (locked, no other run's outputs in it), run, write."""
     started = time.perf_counter()
+    check_progress_arguments(args)
     scenarios = collect_scenarios(args.scenarios)
     gains = resolve_gains(scenarios)  # designs and gains files, before any simulation
     out: Path = args.out
@@ -54,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
     owner = validation_owner(scenarios, not args.no_recordings)
     with claim(out, owner, overwrite=args.overwrite, replace_same=True):
         print(f"ftc validate: {len(scenarios)} scenario(s) -> {out}", flush=True)
-        results, series, summaries = run_suite(scenarios, gains)
+        sim_total = sum(s.steps * s.dt for s in scenarios)
+        with progress_from_args(args, "ftc validate", len(scenarios), sim_total) as progress:
+            results, series, summaries = run_suite(scenarios, gains, progress)
         runs = judge(results)
         report = write_validation(
             out,

@@ -25,6 +25,7 @@ is requested.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,11 +134,18 @@ class BatchOutput:
     diverged_cause: list[str] = field(default_factory=list)
 
 
-def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> BatchOutput:
+def run_batch(
+    inp: BatchInputs,
+    record: bool = False,
+    record_every: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchOutput:
     """Run the closed loop for every scenario of the batch; see the module docstring.
 
     With ``record`` the trajectory is kept, every ``record_every``-th step (metrics are
-    always accumulated at every step).
+    always accumulated at every step). ``progress(k, alive)`` is called at the start of
+    every signal window (every :data:`CHUNK` steps) with the step reached and the number
+    of runs still in flight (:class:`ftc.progress.BatchTracker`).
 
     The derivative estimate used by the D term is affine in ``v = u_f - u``:
     ``e_yr' = rhs - gain v``. Its algebraic loop is then solved exactly,
@@ -199,6 +207,8 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     for k in range(T):
         if k == k1:  # the next window of the exogenous signals
             k0, k1 = k, min(k + CHUNK, T)
+            if progress is not None:
+                progress(k, int(alive.sum()))
             ch = src.chunk(k0, k1)
             t_grid = np.arange(k0, k1) * dt
             # the disturbance's torques and position increments, every step of the window

@@ -18,6 +18,7 @@ from ftc.control.gains import Gains
 from ftc.control.laws import LoopMatrices
 from ftc.model.plant import BatchPlant, PlantSettings, load_model
 from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
+from ftc.progress import RunProgress
 from ftc.sim.actuator import fault_arrays
 from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
@@ -149,11 +150,14 @@ def prepare(
 
 
 def run_scenarios(
-    scenarios: list[Scenario], gains: list[Gains], record: bool = True
+    scenarios: list[Scenario],
+    gains: list[Gains],
+    record: bool = True,
+    progress: RunProgress | None = None,
 ) -> list[RunResult]:
     """Run scenarios with their gains (one each), batching those that can share a batch.
 
-    Results are in input order.
+    Results are in input order; ``progress`` counts the runs and their simulated seconds.
     """
     if len(gains) != len(scenarios):
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
@@ -163,8 +167,12 @@ def run_scenarios(
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():
         batch = [scenarios[i] for i in idx]
+        s0 = batch[0]
         inp, batch_gains, models = prepare(batch, [gains[i] for i in idx])
-        out = run_batch(inp, record=record, record_every=batch[0].record_every)
+        track = None if progress is None else progress.batch(len(batch), dt=s0.dt, steps=s0.steps)
+        out = run_batch(inp, record=record, record_every=batch[0].record_every, progress=track)
+        if track is not None:
+            track.end(out.diverged_at)
         for b, i in enumerate(idx):
             traj = None
             if out.trajectory is not None:

@@ -26,6 +26,7 @@ from ftc.io.recording import sector_events
 from ftc.model.params import Params
 from ftc.model.plant import PlantSettings, load_model
 from ftc.model.ts import TSModel
+from ftc.progress import RunProgress
 from ftc.resources import VALIDATION_DIR, shipped
 from ftc.sim.mismatch import mismatch_stats
 from ftc.sim.runsize import (
@@ -152,15 +153,15 @@ def events_of(r: RunResult) -> list[tuple[float, str, str]]:
 
 
 def run_suite(
-    scenarios: list[Scenario], gains: list[Gains]
+    scenarios: list[Scenario], gains: list[Gains], progress: RunProgress | None = None
 ) -> tuple[list[RunResult], list[dict], list[dict]]:
     """Simulate every scenario with its gains (recording trajectories) and add the
-    model-mismatch statistics (:func:`run_mismatch`).
+    model-mismatch statistics (:func:`run_mismatch`); ``progress`` counts the runs.
 
     Returns the results (their metrics extended with ``mismatch.*``), and per run the
     mismatch series (for the recording) and summary (for report.json).
     """
-    results = run_scenarios(scenarios, gains, record=True)
+    results = run_scenarios(scenarios, gains, record=True, progress=progress)
     series, summaries = [], []
     for r in results:
         ser, summ = run_mismatch(r)
