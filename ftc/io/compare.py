@@ -1,11 +1,22 @@
-"""Two ``ftc validate`` reports compared: which metrics and verdicts moved, within tolerances.
+"""Two ``ftc validate`` reports compared: which metrics, verdicts and trajectories moved.
 
 For "did my change alter the results?" in CI: every run of the baseline is looked up by
 name in the report; every metric of a run is compared as ``|a - b| <= atol + rtol |b|``
 (``b`` the baseline's value; NaN and null equal each other and nothing else); a run's
 verdict (``passed``) and its divergence are compared exactly. Runs or metrics present on
 one side only are reported as such. The default tolerances are zero: bit-identical
-metrics, which is what a refactoring must give.
+metrics, which is what a refactoring must give. Criteria and their margins are not
+compared: they are functions of the metrics and thresholds.
+
+Trajectories (:func:`compare_trajectories`): where both reports name a run's Parquet table
+(``files.trajectory``) and both tables are beside their report.json, every column the two
+share is compared row by row with the same tolerance (NaN equal to NaN, an infinity only
+to itself). Per run and column that differs: the largest absolute difference, the time
+(the baseline's ``t``) of the first row beyond the tolerance, and how many rows are. A
+table with another number of rows or other columns differs too (the common rows are
+still compared). A run whose table is missing on either side is listed as not compared,
+which is not a difference: reports written with ``--no-recordings`` keep their tables,
+but a copied report.json may travel alone.
 """
 
 from __future__ import annotations
@@ -15,11 +26,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ftc import FTCError
 from ftc.files.names import printable
 from ftc.files.reading import read_json
 
-__all__ = ["Comparison", "Moved", "compare_reports", "load_report"]
+__all__ = [
+    "ColumnMoved",
+    "Comparison",
+    "Moved",
+    "column_difference",
+    "compare_reports",
+    "compare_trajectories",
+    "load_report",
+]
 
 
 @dataclass(frozen=True)
@@ -30,6 +51,19 @@ class Moved:
     key: str
     value: Any
     baseline: Any
+
+
+@dataclass(frozen=True)
+class ColumnMoved:
+    """One trajectory column of one run beyond the tolerance: the largest absolute
+    difference, the time of the first row beyond it, and how many of the rows are."""
+
+    run: str
+    column: str
+    max_abs: float
+    first_t: float
+    beyond: int
+    rows: int
 
 
 @dataclass
@@ -43,10 +77,17 @@ class Comparison:
     runs_only_in_baseline: list[str] = field(default_factory=list)
     metrics_only_in_report: list[tuple[str, str]] = field(default_factory=list)
     metrics_only_in_baseline: list[tuple[str, str]] = field(default_factory=list)
+    #: Trajectory tables compared, columns beyond the tolerance, tables of another shape
+    #: (run, what differs), runs whose tables were not compared (run, why).
+    tables: int = 0
+    columns: list[ColumnMoved] = field(default_factory=list)
+    shapes: list[tuple[str, str]] = field(default_factory=list)
+    not_compared: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def same(self) -> bool:
-        """True when nothing moved, no verdict changed and both hold the same runs/metrics."""
+        """True when nothing moved, no verdict changed, both hold the same runs/metrics and
+        every trajectory compared agrees (tables not compared do not count)."""
         return not (
             self.moved
             or self.verdicts
@@ -54,6 +95,8 @@ class Comparison:
             or self.runs_only_in_baseline
             or self.metrics_only_in_report
             or self.metrics_only_in_baseline
+            or self.columns
+            or self.shapes
         )
 
 
@@ -117,4 +160,92 @@ def compare_reports(
         for key in ("passed", "diverged"):
             if a.get(key) != b.get(key):
                 out.verdicts.append(Moved(name, key, a.get(key), b.get(key)))
+    return out
+
+
+def column_difference(
+    a: np.ndarray, b: np.ndarray, rtol: float, atol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``|a - b|`` row by row (0 where both are NaN or the same infinity, inf where only
+    one is NaN) and where it is beyond ``atol + rtol |b|`` (any infinite difference is)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    with np.errstate(invalid="ignore"):
+        diff = np.where(a == b, 0.0, np.abs(a - b))
+    both_nan = np.isnan(a) & np.isnan(b)
+    diff = np.where(both_nan, 0.0, np.where(np.isnan(diff), math.inf, diff))
+    with np.errstate(invalid="ignore"):
+        beyond = (diff > atol + rtol * np.abs(b)) | np.isinf(diff)
+    return diff, beyond
+
+
+def _table_of(directory: Path, run: dict[str, Any]) -> Path | None:
+    """The run's trajectory table beside its report, or None when it names none."""
+    files = run.get("files")
+    name = files.get("trajectory") if isinstance(files, dict) else None
+    if name is None:
+        return None
+    if not isinstance(name, str) or name in ("", ".", "..") or Path(name).name != name:
+        raise FTCError(
+            f"run {printable(run['name'])}: files.trajectory={printable(repr(name))} is not a "
+            "file name beside the report"
+        )
+    return directory / name
+
+
+def _read_table(path: Path) -> dict[str, np.ndarray]:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ftc.files.reading import regular_file
+
+    regular_file(path, "trajectory table")
+    try:
+        t = pq.read_table(path)
+        return {k: t.column(k).to_numpy().astype(float) for k in t.column_names}
+    except (pa.ArrowException, OSError, ValueError, TypeError) as exc:
+        msg = " ".join(str(exc).split())
+        raise FTCError(f"{printable(path)} is not a trajectory table: {msg}") from None
+
+
+def compare_trajectories(
+    report: dict[str, dict[str, Any]],
+    baseline: dict[str, dict[str, Any]],
+    report_dir: str | Path,
+    baseline_dir: str | Path,
+    rtol: float = 0.0,
+    atol: float = 0.0,
+    out: Comparison | None = None,
+) -> Comparison:
+    """Compare the trajectory tables of the runs both reports hold (see the module
+    docstring), adding to ``out`` (a new :class:`Comparison` by default)."""
+    out = out if out is not None else Comparison()
+    for name in sorted(set(report) & set(baseline)):
+        path_a = _table_of(Path(report_dir), report[name])
+        path_b = _table_of(Path(baseline_dir), baseline[name])
+        missing = [
+            f"no {'table named' if p is None else printable(p.name)} beside the {side}"
+            for p, side in ((path_a, "report"), (path_b, "baseline"))
+            if p is None or not p.exists()
+        ]
+        if missing or path_a is None or path_b is None:
+            out.not_compared.append((name, ", ".join(missing)))
+            continue
+        ta, tb = _read_table(path_a), _read_table(path_b)
+        out.tables += 1
+        na, nb = len(next(iter(ta.values()), [])), len(next(iter(tb.values()), []))
+        if na != nb:
+            out.shapes.append((name, f"{na} rows, the baseline {nb}"))
+        only_a, only_b = sorted(set(ta) - set(tb)), sorted(set(tb) - set(ta))
+        if only_a:
+            out.shapes.append((name, f"columns not in the baseline: {', '.join(only_a)}"))
+        if only_b:
+            out.shapes.append((name, f"columns only in the baseline: {', '.join(only_b)}"))
+        n = min(na, nb)
+        t = tb["t"][:n] if "t" in tb else np.arange(n, dtype=float)
+        for col in [c for c in tb if c in ta]:
+            diff, beyond = column_difference(ta[col][:n], tb[col][:n], rtol, atol)
+            if beyond.any():
+                first = int(np.argmax(beyond))
+                worst, count = float(diff.max()), int(beyond.sum())
+                out.columns.append(ColumnMoved(name, col, worst, float(t[first]), count, n))
     return out
