@@ -73,6 +73,20 @@ def test_verdicts_runs_and_metrics_on_one_side(
     assert "new      a: new (not in the baseline)" in out
 
 
+def test_a_new_metric_is_an_addition_a_lost_one_moves(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    more = json.loads(json.dumps(BASE))
+    more["runs"][0]["metrics"]["track_max.theta_l"] = 0.01
+    a, b = write(tmp_path, "a.json", more), write(tmp_path, "b.json", BASE)
+    code, out, _ = run(capsys, str(a), str(b))
+    assert code == 0
+    assert "new      a: track_max.theta_l (not in the baseline)" in out
+    assert "SAME: 5 metrics of 2 run(s)" in out and "1 new metric(s), additions" in out
+    code, out, _ = run(capsys, str(b), str(a))  # the other way round: a metric was lost
+    assert code == 1 and "missing  a: track_max.theta_l (in the baseline only)" in out
+
+
 @pytest.mark.parametrize(
     "content, flag",
     [("{}", ""), ("[1]", ""), ('{"runs": [{"name": 1}]}', ""), (None, ""), ("{}", "--rtol=-1")],

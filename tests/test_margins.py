@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_ci_summary import SCENARIO as ONE_CRITERION
 
 from ftc.cli import main
 from ftc.config.criteria import Criterion, evaluate_criteria, margin
@@ -89,26 +90,9 @@ def test_null_margins_read_back_with_the_verdicts_sign() -> None:
     assert math.isnan(m[0]) and math.isnan(m[1])
 
 
-SCENARIO = """\
-name = "{name}"
-duration = 1.0
-dt = 0.001
-seed = 2
-
-[controller]
-gains = "paper"
-
-[metrics]
-window_start = 0.2
-
-[[criteria]]
-metric = "track_rms.theta_l"
-max = {limit}
-
-[[criteria]]
-metric = "fault_est_rms_rel"
-max = 0.05
-"""
+#: The CI summary's 1 s scenario (one criterion on track_rms.theta_l, max = {limit}) and a
+#: second criterion on a metric a run without a fault leaves undefined (NaN).
+SCENARIO = ONE_CRITERION + '\n[[criteria]]\nmetric = "fault_est_rms_rel"\nmax = 0.05\n'
 
 
 def test_report_junit_and_table_carry_the_margins(
@@ -163,7 +147,9 @@ def test_report_junit_and_table_carry_the_margins(
     assert row_nan.split()[-3:] == ["-inf", "-inf", "FAIL"]
 
 
-def test_campaign_summary_names_the_smallest_margin_and_its_sample(tmp_path: Path) -> None:
+def test_campaign_summary_names_the_smallest_margin_and_its_sample(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Four 1 s samples of a tiny campaign: the smallest margin in the summary is the
     smallest of threshold - value over the stored rows (worked out here from the values),
     in the sample that has it."""
@@ -186,3 +172,14 @@ def test_campaign_summary_names_the_smallest_margin_and_its_sample(tmp_path: Pat
         assert sm["margin"] == pytest.approx(by_hand[j], rel=1e-12)
         assert sm["margin_rel"] == pytest.approx(by_hand[j] / 0.004, rel=1e-12)
         assert sm["passed"] is bool(by_hand[j] >= 0)
+    from ftc.commands.campaign import print_table
+
+    capsys.readouterr()
+    print_table(res.summary)
+    printed = capsys.readouterr().out
+    sm = res.summary["pass_rate"]["paper"]["criteria"][0]["smallest_margin"]
+    line = (
+        f"smallest margin [paper] track_rms.theta_l <= 0.004: {sm['margin']:+.4g} "
+        f"({100 * sm['margin_rel']:+.1f} %) in sample {sm['sample']}"
+    )
+    assert line in printed

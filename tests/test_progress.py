@@ -18,6 +18,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from test_ci_summary import SCENARIO as ONE_CRITERION
 
 from ftc.config.scenario import parse_scenario
 from ftc.progress import RunProgress
@@ -29,23 +30,11 @@ FTC = Path(sys.executable).with_name("ftc")
 #: Library output captured, as by default (stderr then holds ftc's own lines only).
 ENV = {k: v for k, v in os.environ.items() if k != "FTC_LIBRARY_LOG"}
 
-SCENARIO = """\
-name = "{name}"
-duration = {duration}
-dt = 0.001
-seed = 2
-
-[controller]
-gains = "paper"
-
-[metrics]
-window_start = 0.2
-
-[[criteria]]
-metric = "track_rms.theta_l"
-max = 1.0
-{extra}
-"""
+#: The CI summary's scenario (a criterion always met), of a given duration, plus ``extra``.
+SCENARIO = (
+    ONE_CRITERION.replace("duration = 1.0", "duration = {duration}").replace("{limit}", "1.0")
+    + "{extra}\n"
+)
 HUGE_FAULT = '[[fault]]\ntype = "step"\nvalue = 1e9\nstart = 0.5\n'
 LINE = re.compile(
     r"^(?P<label>.+): (?P<done>\d+)/(?P<total>\d+) runs done, (?P<sim>[\d.]+)/(?P<sim_total>"

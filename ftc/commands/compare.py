@@ -4,11 +4,12 @@ Compares two ``report.json`` files of ``ftc validate`` (:mod:`ftc.io.compare`) a
 what moved: metrics and verdicts, and, where the Parquet trajectory tables the reports name
 are beside them, every trajectory column (largest difference, time of the first row beyond
 the tolerance). Exit status 0 when every metric and every trajectory compared agrees within
-the tolerances (default: exactly) and every verdict is the same; 1 when something moved
-(a verdict, as for failed criteria: a metric, a verdict, a run or metric on one side only,
-a trajectory column, a table of another shape); 2 on bad input (a missing file, a file that
-is not a report, a table that is not Parquet, a negative tolerance). A table missing on
-either side is reported as not compared and does not change the status;
+the tolerances (default: exactly) and every verdict is the same; 1 when something moved (a
+verdict, as for failed criteria: a metric, a verdict, a run on one side only, a metric of
+the baseline missing from the report, a trajectory column, a table of another shape; a
+metric only in the report is an addition and listed, not a move); 2 on bad input (a missing
+file, a file that is not a report, a table that is not Parquet, a negative tolerance). A
+table missing on either side is reported as not compared and does not change the status;
 ``--no-trajectories`` compares the metrics only.
 """
 
@@ -66,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
     tol = f"rtol={args.rtol:g}, atol={args.atol:g}"
     tables = "" if args.no_trajectories else f", {c.tables} trajectory table(s)"
     if c.same:
-        print(f"SAME: {c.compared} metrics of {len(report)} run(s){tables} agree ({tol})")
+        new = len(c.metrics_only_in_report)
+        added = f"; {new} new metric(s), additions" if new else ""
+        print(f"SAME: {c.compared} metrics of {len(report)} run(s){tables} agree ({tol}{added})")
         return EXIT_OK
     moved_tables = len({m.run for m in c.columns} | {run for run, _ in c.shapes})
     print(

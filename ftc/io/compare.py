@@ -1,22 +1,23 @@
 """Two ``ftc validate`` reports compared: which metrics, verdicts and trajectories moved.
 
-For "did my change alter the results?" in CI: every run of the baseline is looked up by
-name in the report; every metric of a run is compared as ``|a - b| <= atol + rtol |b|``
-(``b`` the baseline's value; NaN and null equal each other and nothing else); a run's
-verdict (``passed``) and its divergence are compared exactly. Runs or metrics present on
-one side only are reported as such. The default tolerances are zero: bit-identical
-metrics, which is what a refactoring must give. Criteria and their margins are not
-compared: they are functions of the metrics and thresholds.
+For "did my change alter the results?" in CI: every run of the baseline is looked up by name
+in the report; every metric of a run is compared as ``|a - b| <= atol + rtol |b|`` (``b``
+the baseline's value; NaN and null equal each other and nothing else); a run's verdict
+(``passed``) and its divergence are compared exactly. Runs or metrics present on one side
+only are reported as such; a metric only in the report is an addition (a new metric name)
+and does not make the reports differ, one only in the baseline does. The default tolerances
+are zero: bit-identical metrics, which is what a refactoring must give. Criteria and their
+margins are not compared: they are functions of the metrics and thresholds.
 
 Trajectories (:func:`compare_trajectories`): where both reports name a run's Parquet table
 (``files.trajectory``) and both tables are beside their report.json, every column the two
-share is compared row by row with the same tolerance (NaN equal to NaN, an infinity only
-to itself). Per run and column that differs: the largest absolute difference, the time
-(the baseline's ``t``) of the first row beyond the tolerance, and how many rows are. A
-table with another number of rows or other columns differs too (the common rows are
-still compared). A run whose table is missing on either side is listed as not compared,
-which is not a difference: reports written with ``--no-recordings`` keep their tables,
-but a copied report.json may travel alone.
+share is compared row by row with the same tolerance (NaN equal to NaN, an infinity only to
+itself). Per run and column that differs: the largest absolute difference, the time (the
+baseline's ``t``) of the first row beyond the tolerance, and how many rows are. A table with
+another number of rows or other columns differs too (the common rows are still compared). A
+run whose table is missing on either side is listed as not compared, which is not a
+difference: reports written with ``--no-recordings`` keep their tables, but a copied
+report.json may travel alone.
 """
 
 from __future__ import annotations
@@ -86,14 +87,14 @@ class Comparison:
 
     @property
     def same(self) -> bool:
-        """True when nothing moved, no verdict changed, both hold the same runs/metrics and
-        every trajectory compared agrees (tables not compared do not count)."""
+        """True when nothing moved, no verdict changed, both hold the same runs, the report
+        every metric of the baseline (new metrics are additions) and every trajectory
+        compared agrees (tables not compared do not count)."""
         return not (
             self.moved
             or self.verdicts
             or self.runs_only_in_report
             or self.runs_only_in_baseline
-            or self.metrics_only_in_report
             or self.metrics_only_in_baseline
             or self.columns
             or self.shapes
