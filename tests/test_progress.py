@@ -55,8 +55,12 @@ def parsed(text: str) -> list[dict[str, str]]:
     return out
 
 
+def counts_of(lines: list[dict[str, str]]) -> list[tuple[int, float, float]]:
+    return [(int(r["done"]), float(r["sim"]), float(r["sim_total"])) for r in lines]
+
+
 def counts(text: str) -> list[tuple[int, float, float]]:
-    return [(int(r["done"]), float(r["sim"]), float(r["sim_total"])) for r in parsed(text)]
+    return counts_of(parsed(text))
 
 
 def test_counts_per_run_with_a_run_that_diverges(tmp_path: Path) -> None:
@@ -156,7 +160,8 @@ def test_live_bar_on_a_terminal_and_stdout_unchanged(suite: tuple[list[str], str
 
 def test_campaign_progress_counts_each_batchs_runs(tmp_path: Path) -> None:
     """A tiny campaign (6 samples x 2 gains sets, batches of 2, 1 s runs): one line per
-    stored batch, 2 runs and 2 simulated seconds more each time."""
+    stored batch, 2 runs and 2 simulated seconds more each time; then the recorded worst
+    cases with their own display."""
     from test_campaign import tiny_campaign
 
     from ftc.campaign.run import run_campaign
@@ -165,13 +170,19 @@ def test_campaign_progress_counts_each_batchs_runs(tmp_path: Path) -> None:
     camp = load_campaign(tiny_campaign(tmp_path))
     stream = io.StringIO()
 
-    def make(runs: int, sim: float) -> RunProgress:
-        return RunProgress("campaign tiny", runs, sim, stream=stream, tty=False, every=0.0)
+    def make(what: str, runs: int, sim: float) -> RunProgress:
+        label = f"campaign tiny {what}".strip()
+        return RunProgress(label, runs, sim, stream=stream, tty=False, every=0.0)
 
-    run_campaign(camp, tmp_path / "out", workers=1, recordings=False, plots=False,
+    run_campaign(camp, tmp_path / "out", workers=1, recordings=True, plots=False,
                  stream=io.StringIO(), progress=make)  # fmt: skip
-    got = counts(stream.getvalue())
-    assert got == [(2 * i, 2.0 * i, 12.0) for i in range(1, 7)]
+    lines = parsed(stream.getvalue())
+    batches = [r for r in lines if r["label"] == "campaign tiny"]
+    assert counts_of(batches) == [(2 * i, 2.0 * i, 12.0) for i in range(1, 7)]
+    # then the worst case of each gains set re-run with a recording (record.worst = 1),
+    # both in one group: the engine's window at step 0, then the group's end
+    rec = [r for r in lines if r["label"] == "campaign tiny recording"]
+    assert counts_of(rec) == [(0, 0.0, 2.0), (2, 2.0, 2.0)]
 
 
 def test_bad_interval_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -144,7 +144,7 @@ def run_campaign(
     recordings: bool = True,
     plots: bool = True,
     stream: IO[str] | None = None,
-    progress: Callable[[int, float], RunProgress] | None = None,
+    progress: Callable[[str, int, float], RunProgress] | None = None,
     on_batch: Callable[[BatchResult], None] | None = None,
 ) -> CampaignOutcome:
     """Run (or resume) a campaign into ``out`` and write its summary.
@@ -168,10 +168,11 @@ def run_campaign(
     stream
         Where the campaign's messages go (stdout by default).
     progress
-        Makes the progress display (:class:`ftc.progress.RunProgress`) from the runs to do
-        and their simulated seconds; it advances as each batch's rows are stored, run by
-        run (a diverged run counts its simulated time up to its divergence). None: no
-        progress.
+        Makes a progress display (:class:`ftc.progress.RunProgress`) from what it is for
+        (``""`` for the batches, ``"recording"`` for the worst cases), the runs to do and
+        their simulated seconds. The batches' display advances as each batch's rows are
+        stored, run by run (a diverged run counts its simulated time up to its
+        divergence); the recordings' within each group of re-runs. None: no progress.
     on_batch
         Called with every finished batch after its rows are stored (tests use it to kill
         workers mid-campaign).
@@ -228,7 +229,7 @@ def run_campaign(
                 )
                 per_run = camp.base.steps * camp.base.dt
                 todo_runs = camp.n_units - already
-                shown = None if progress is None else progress(todo_runs, todo_runs * per_run)
+                shown = None if progress is None else progress("", todo_runs, todo_runs * per_run)
 
                 def tasks() -> Iterator[BatchTask]:
                     for j in todo:
@@ -275,7 +276,9 @@ def run_campaign(
             summary["plots"] = [f"plots/{f}" for f in made]
         phases["summary"] = time.perf_counter() - t_sum
         t_rec = time.perf_counter()
-        summary["recorded"] = record_cases(camp, summary, out, gains) if recordings else []
+        summary["recorded"] = (
+            record_cases(camp, summary, out, gains, progress=progress) if recordings else []
+        )
         phases["record"] = time.perf_counter() - t_rec
         summary["wall_time_s"] = round(time.perf_counter() - t0, 3)
         summary["phases_s"] = {k: round(v, 3) for k, v in phases.items()}

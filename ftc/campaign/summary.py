@@ -56,6 +56,7 @@ from ftc.control.gains import Gains
 from ftc.files.atomic import atomic_write, check_png
 from ftc.files.names import safe_join
 from ftc.io.report import margins_of, write_report
+from ftc.progress import RunProgress
 
 
 def _nan(v: Any) -> float:
@@ -450,6 +451,7 @@ def record_cases(
     gains: list[Gains],
     log: Callable[[str], None] | None = None,
     group: int = 8,
+    progress: Callable[[str, int, float], RunProgress] | None = None,
 ) -> list[dict[str, Any]]:
     """Re-run the worst cases (and the listed samples) with a recording, ``group`` at a
     time: ``worst/s<sample>_<gains>.rrd`` and ``.parquet`` (trajectory table).
@@ -457,7 +459,8 @@ def record_cases(
     ``gains`` are the campaign's resolved gains sets (one per ``camp.gains``). The runs go
     through the validation suite's own path (:func:`ftc.suite.validate.run_suite` and
     :func:`ftc.suite.outputs.write_run_files`), so a recording of a campaign case holds
-    exactly what ``ftc validate`` would write for the same scenario.
+    exactly what ``ftc validate`` would write for the same scenario. ``progress`` makes
+    the progress display of the re-runs (see :func:`ftc.campaign.run.run_campaign`).
     """
     from ftc.suite.outputs import write_run_files
     from ftc.suite.validate import run_suite
@@ -471,10 +474,13 @@ def record_cases(
             units.setdefault(s * len(camp.gains) + gi, "listed")
     recorded = []
     todo = sorted(units)
+    per_run = camp.base.steps * camp.base.dt
+    shown = None if progress is None else progress("recording", len(todo), len(todo) * per_run)
     for start in range(0, len(todo), group):
         chunk = todo[start : start + group]
         scen = [camp.scenario(u) for u in chunk]
-        results, series, summaries = run_suite(scen, [gains[camp.unit(u)[1]] for u in chunk])
+        chunk_gains = [gains[camp.unit(u)[1]] for u in chunk]
+        results, series, summaries = run_suite(scen, chunk_gains, progress=shown)
         for u, r, ser, summ in zip(chunk, results, series, summaries, strict=True):
             sample, gi = camp.unit(u)
             label = camp.gains[gi].label
@@ -497,6 +503,8 @@ def record_cases(
             if log:
                 log(f"recorded {stem}")
             recorded.append(entry)
+    if shown is not None:
+        shown.close()
     return recorded
 
 

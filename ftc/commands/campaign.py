@@ -180,7 +180,9 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         recordings=not args.no_recordings,
         plots=not args.no_plots,
-        progress=lambda runs, sim: progress_from_args(args, f"campaign {camp.name}", runs, sim),
+        progress=lambda what, runs, sim: progress_from_args(
+            args, " ".join(filter(None, ("campaign", camp.name, what))), runs, sim
+        ),
     )
     s = res.summary
     print_table(s)
