@@ -295,12 +295,12 @@ def test_validate_on_a_full_disk(
     scen = scenario(tmp_path, "run", duration, 1.0)
     out = small_fs / "out"
     proc = subprocess.run(
-        [*CLI, "validate", str(scen), "--out", str(out), "--no-figures"],
+        [*CLI, "validate", str(scen), "--out", str(out), "--no-figures", "--quiet"],
         capture_output=True,
         text=True,
         timeout=180,
     )
-    assert_disk_full_error(proc, "validate")
+    assert_disk_full_error(proc, "validate")  # --quiet: no progress line beside the error
     files = assert_outputs_complete(out)
     assert "report.json" not in [p.name for p in files]  # it is the last word: not written
 
@@ -322,7 +322,7 @@ def test_campaign_on_a_full_disk(tmp_path: Path, small_fs: Path, keep: int) -> N
     fill(small_fs, keep)
     out = small_fs / "out"
     proc = subprocess.run(
-        [*CLI, "campaign", str(camp), "--out", str(out), "--workers", "1"],
+        [*CLI, "campaign", str(camp), "--out", str(out), "--workers", "1", "--quiet"],
         capture_output=True,
         text=True,
         timeout=300,
