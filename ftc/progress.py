@@ -111,8 +111,8 @@ class RunProgress:
         self.sim_total -= skipped
         self.show()
 
-    def show(self, force: bool = False) -> None:
-        """Redraw the bar, or write a plain line when one is due (or ``force``)."""
+    def show(self) -> None:
+        """Redraw the bar, or write a plain line when one is due."""
         if not self.enabled:
             return
         try:
@@ -122,7 +122,7 @@ class RunProgress:
                 self._bar.update(self.sim - self._bar.n)
                 return
             now = time.perf_counter()
-            if not force and now - self._last < self.every:
+            if now - self._last < self.every:
                 return
             self._last = now
             self.stream.write(self.line(now - self._t0) + "\n")
