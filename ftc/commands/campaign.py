@@ -15,6 +15,10 @@ was met (or none was set), 1 when one was not met, 2 on bad input (a malformed
 design is infeasible, 4 when an output cannot be written, ``--out`` is in use or a
 well-formed ``--scheduler`` address does not answer as a Dask scheduler, 130 when
 interrupted.
+
+Progress (runs, simulated seconds, ETA; :mod:`ftc.progress`) goes to stderr as each batch's
+runs are stored: a live bar on a terminal, a plain line every ``--progress-every`` seconds
+otherwise, nothing with ``--quiet``.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from typing import Any
 from ftc import FTCError
 from ftc.campaign.scheduler import CONNECT_TIMEOUT, parse_address
 from ftc.files.names import safe_join
+from ftc.progress import add_progress_arguments, check_progress_arguments, progress_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,6 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-recordings", action="store_true", help="do not re-run the worst cases recorded"
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    add_progress_arguments(parser)
     parser.add_argument(
         "--dry-run",
         action="store_true",
@@ -87,9 +93,11 @@ def _fmt(v: float | None) -> str:
 def print_table(s: dict[str, Any]) -> None:
     """The verdict table of a campaign summary (``summary.json``): per gains set the pass
     rate with its 95 % interval (``93.8 % (88.1-97.3 %)``), per criterion the same, the
-    required rate judged on the lower bound; then per summary metric its mean, 95th
+    required rate judged on the lower bound; per criterion its smallest signed margin and
+    the sample that holds it; then per summary metric its mean, 95th
     percentile and CVaR (the mean of the worst 10 % of the runs)."""
     from ftc.campaign.statistics import format_rate
+    from ftc.io.report import format_margin, format_margin_rel, margins_of
 
     ci = f"{100 * s['verdict']['confidence']:g} % CI"
     print(f"\n{'gains':<16} {'runs':>6} {'passed':>7}  {'rate (' + ci + ')':<22} "
@@ -109,6 +117,13 @@ def print_table(s: dict[str, Any]) -> None:
             for cr in pr["criteria"]:
                 print(f"{'':<23} {cr['passed']:>7}  {format_rate(cr['passed'], pr['runs']):<22} "
                       f"{'':>8}  {cr['criterion']}")  # fmt: skip
+    for label, pr in s["pass_rate"].items():
+        for cr in pr["criteria"]:
+            sm = cr.get("smallest_margin")
+            if sm:
+                m, mr = margins_of(sm)
+                print(f"smallest margin [{label}] {cr['criterion']}: {format_margin(m)} "
+                      f"({format_margin_rel(mr)}) in sample {sm['sample']}")  # fmt: skip
     frac = f"{100 * s['verdict']['cvar_worst_fraction']:g} %"
     print(f"\n{'metric':<22} {'gains':<16} {'mean':>10} {'p95':>10}  CVaR (worst {frac})")
     for label in s["gains"]:
@@ -139,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
         raise FTCError("--resume and --overwrite exclude each other")
     if not 0 < args.connect_timeout < math.inf:
         raise FTCError(f"--connect-timeout {args.connect_timeout!r} must be a positive number")
+    check_progress_arguments(args)
     if args.scheduler is not None:
         parse_address(args.scheduler)  # the syntax, before the campaign file is read
     camp = load_campaign(args.file, workers=args.workers)
@@ -167,6 +183,9 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         recordings=not args.no_recordings,
         plots=not args.no_plots,
+        progress=lambda what, runs, sim: progress_from_args(
+            args, " ".join(filter(None, ("campaign", camp.name, what))), runs, sim
+        ),
     )
     s = res.summary
     print_table(s)
