@@ -39,6 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--no-recordings", action="store_true", help="skip the .rrd files")
     parser.add_argument(
+        "--full-rate-recordings", action="store_true",
+        help="record every row in the .rrd files (default: viewing recordings, rows 10 ms "
+        "apart; the .parquet tables always hold every row)",
+    )  # fmt: skip
+    parser.add_argument(
         "--overwrite", action="store_true",
         help="replace another run's outputs in --out (only the files ftc wrote there)",
     )  # fmt: skip
@@ -65,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
             started,
             recordings=not args.no_recordings,
             figures=not args.no_figures,
+            full_rate=args.full_rate_recordings,
         )
     print(summary_table(runs))
     append_ci_summary(report)

@@ -25,7 +25,7 @@ from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
 from ftc.model.ts import output_matrix
-from ftc.sim.actuator import KIND_KEYS, KINDS, FaultSpec
+from ftc.sim.actuator import KIND_KEYS, KINDS, PAPER_WINDOWS, FaultSpec
 from ftc.sim.metrics import metric_names as engine_metric_names
 from ftc.sim.runsize import steps_of
 from ftc.sim.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
@@ -290,8 +290,6 @@ def check_metric(where: str, metric: str, outputs: str, mismatch: bool, why: str
         raise FTCError(f"{where}={metric!r} is not a metric name")
 
 
-#: The paper fault's own active windows [s] (closed); other faults act on their window.
-PAPER_WINDOWS = ((10.0, 20.0), (30.0, 45.0))
 #: A fault of these kinds needs at least one of these keys to act (each defaults to 0).
 FAULT_NEEDS: dict[str, tuple[str, ...]] = {
     "step": ("value",),

@@ -371,18 +371,25 @@ def quaternion_angle(q_xyzw: np.ndarray, axis: Iterable[float] = (0.0, 1.0, 0.0)
     return 2.0 * np.arctan2(s, q_xyzw[:, 3])
 
 
+def series_key(name: str) -> str:
+    """A series' name without its unit: ``"plant [rad]"`` -> ``"plant"``."""
+    head, sep, tail = name.rpartition(" [")
+    return head if sep and tail.endswith("]") else name
+
+
 def recording_table(rec: Recording) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Flat view: ``"<entity>/<series>"`` -> (times [s], values (N,)).
 
-    Scalar entities give one entry per series (e.g. ``"/states/theta_l/plant"``); a
-    rotation entity gives ``"<entity>/angle"``: the angle about +y recovered from the
-    stored (float32) quaternion.
+    Scalar entities give one entry per series, named without its unit (e.g.
+    ``"/states/theta_l/plant"`` for the series ``plant [rad]``); a rotation entity gives
+    ``"<entity>/angle"``: the angle about +y recovered from the stored (float32)
+    quaternion.
     """
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for (entity, comp), s in sorted(rec.series.items()):
         if comp == "Scalars:scalars":
             for i, name in enumerate(s.names):
-                out[f"{entity}/{name}"] = (s.times, s.values[:, i])
+                out[f"{entity}/{series_key(name)}"] = (s.times, s.values[:, i])
         elif comp == "Transform3D:quaternion" and s.values.shape[1] == 4:
             out[f"{entity}/angle"] = (s.times, quaternion_angle(s.values))
         else:
@@ -458,6 +465,13 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(
             f"  written by ftc {w.get('ftc', '?')} with rerun-sdk {w.get('rerun_sdk', '?')}; "
             f"view it with that viewer: pip install '{w.get('viewer', '?')}' && rerun FILE"
+        )
+    every = str(w.get("every", "1"))
+    if every.isdigit() and int(every) > 1:
+        lines.append(
+            f"  viewing recording: every {every}th row (and the last) of the "
+            f"{w.get('table_rows', '?')}-row trajectory; the .parquet table holds every row "
+            "(ftc validate --full-rate-recordings records them all)"
         )
     if s["time_range"]:
         t0, t1 = s["time_range"]

@@ -18,15 +18,29 @@ from ftc.files.atomic import atomic_write, check_parquet, write_json_atomic
 from ftc.sim.trajectory import COLUMNS
 
 
+#: How trajectory tables are encoded: every column float64 as BYTE_STREAM_SPLIT (the
+#: bytes of each significance grouped, which zstd compresses far better than whole
+#: doubles), no dictionary (a float column's dictionary fills up and falls back, costing
+#: its size once more), zstd level 3. Lossless: read back bit for bit. Measured on the
+#: paper suite (60,000 rows x 23 columns): 11.2 MB per table with zstd alone, 6.9 MB so.
+PARQUET_OPTIONS: dict[str, Any] = {
+    "compression": "zstd",
+    "compression_level": 3,
+    "use_dictionary": False,
+    "use_byte_stream_split": True,
+}
+
+
 def write_trajectory(path: Path, traj: dict[str, np.ndarray]) -> None:
-    """Write a run's trajectory table as Parquet (one row per control step, float64)."""
+    """Write a run's trajectory table as Parquet (one row per control step, float64,
+    encoded as :data:`PARQUET_OPTIONS` says)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = pa.table({k: np.asarray(traj[k], dtype=float) for k in COLUMNS})
     atomic_write(
         path,
-        lambda tmp: pq.write_table(table, tmp, compression="zstd"),
+        lambda tmp: pq.write_table(table, tmp, **PARQUET_OPTIONS),
         verify=check_parquet(table.num_rows),
     )
 

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
+#: The paper fault's own windows [s] (section 4.2), closed: ``paper_fault`` is 0 outside.
+PAPER_WINDOWS = ((10.0, 20.0), (30.0, 45.0))
 KINDS = (*ADDITIVE, "loss", "stuck")
 
 #: Keys each kind accepts (besides type, start, end).
@@ -54,6 +56,15 @@ class FaultSpec:
         if self.type == "paper":
             return (max(self.start, 10.0), min(self.end, 45.0))
         return (self.start, self.end)
+
+    @property
+    def windows(self) -> tuple[tuple[float, float], ...]:
+        """Every window in which the fault acts: for the paper fault its own windows
+        [10, 20] and [30, 45] s within ``[start, end)`` (the fault is off between them)."""
+        if self.type != "paper":
+            return ((self.start, self.end),)
+        cut = ((max(self.start, a), min(self.end, b)) for a, b in PAPER_WINDOWS)
+        return tuple((a, b) for a, b in cut if a < b)
 
 
 def paper_fault(t: np.ndarray) -> np.ndarray:

@@ -182,11 +182,12 @@ def run_scenarios(
 
 
 def fault_events(s: Scenario) -> list[tuple[float, str, str]]:
-    """Fault onset and end times of a scenario as (t, level, text) events."""
+    """Onset and end of every window of every fault (the paper fault: two) as (t, level,
+    text) events."""
     ev = []
     for f in s.faults:
-        a, b = f.window
-        ev.append((a, "WARN", f"fault onset: {f.type}"))
-        if math.isfinite(b) and b < s.duration:
-            ev.append((b, "INFO", f"fault end: {f.type}"))
+        for a, b in f.windows:
+            ev.append((a, "WARN", f"fault onset: {f.type}"))
+            if math.isfinite(b) and b < s.duration:
+                ev.append((b, "INFO", f"fault end: {f.type}"))
     return sorted(ev)

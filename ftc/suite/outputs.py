@@ -28,7 +28,7 @@ from ftc.files.outdir import (
     validation_id,
     validation_label,
 )
-from ftc.io.recording import write_recording
+from ftc.io.recording import viewing_every, write_recording
 from ftc.io.report import markdown_summary, write_junit, write_report, write_trajectory
 from ftc.model.params import Params
 from ftc.provenance import stamp, viewer_requirement
@@ -88,6 +88,8 @@ def recording_meta(
         "R": r.design_model.R[0],
         "events": events_of(r),
         "derive_sector_events": False,
+        "fault_windows": [(a, b, f.type) for f in s.faults for a, b in f.windows],
+        "voltage_limit": s.voltage_limit,
         "summary": summary,
         "info": {
             "description": s.description,
@@ -118,19 +120,23 @@ def write_run_files(
     stem: str,
     recording: bool = True,
     info: dict[str, Any] | None = None,
+    full_rate: bool = False,
 ) -> dict[str, str]:
     """Write ``<stem>.parquet`` (and ``<stem>.rrd``) of one run into ``directory``.
 
     ``series`` and ``summary`` are the run's mismatch statistics
     (:func:`ftc.suite.validate.run_mismatch`); ``info`` adds lines to the recording's
-    information panel. Returns the file names written, by kind.
+    information panel. The recording is a viewing recording (rows
+    :data:`ftc.io.recording.VIEWING_STEP` apart) unless ``full_rate``; the table holds
+    every recorded row. Returns the file names written, by kind.
     """
     traj = r.recorded_trajectory()
     write_trajectory(safe_join(directory, f"{stem}.parquet"), traj)
     files = {"trajectory": f"{stem}.parquet"}
     if recording:
         meta = recording_meta(r, summary, info)
-        write_recording(safe_join(directory, f"{stem}.rrd"), traj, meta, series)
+        every = 1 if full_rate else viewing_every(meta["dt"])
+        write_recording(safe_join(directory, f"{stem}.rrd"), traj, meta, series, every=every)
         files["recording"] = f"{stem}.rrd"
     return files
 
@@ -144,16 +150,20 @@ def write_validation(
     started: float | None = None,
     recordings: bool = True,
     figures: bool = True,
+    full_rate: bool = False,
 ) -> dict[str, Any]:
     """Every output of a validation into ``out``; returns the report (as written).
 
     ``runs`` are the report entries of :func:`ftc.suite.validate.judge` (completed here
-    with each run's mismatch summary and file names).
+    with each run's mismatch summary and file names). ``full_rate``: recordings of every
+    row instead of viewing recordings (:func:`write_run_files`).
     """
     started = time.perf_counter() if started is None else started
     for r, entry, ser, summ in zip(results, runs, series, summaries, strict=True):
         entry["mismatch"] = summ
-        entry["files"] = write_run_files(r, ser, summ, out, r.scenario.name, recordings)
+        entry["files"] = write_run_files(
+            r, ser, summ, out, r.scenario.name, recordings, full_rate=full_rate
+        )
     written: list[str] = []
     if figures:
         from ftc.io.figures import paper_figures  # matplotlib only when figures are drawn

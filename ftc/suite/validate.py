@@ -22,7 +22,7 @@ from ftc.config.scenario import Scenario, load_scenario
 from ftc.control.gains import Gains
 from ftc.files.names import printable
 from ftc.files.reading import path_kind
-from ftc.io.recording import sector_events
+from ftc.io.recording import saturation_events, sector_events
 from ftc.model.params import Params
 from ftc.model.plant import PlantSettings, load_model
 from ftc.model.ts import TSModel
@@ -141,13 +141,15 @@ def judge(results: list[RunResult]) -> list[dict[str, Any]]:
 
 
 def events_of(r: RunResult) -> list[tuple[float, str, str]]:
-    """Fault onset/end, divergence and sector crossings of a run, time-ordered."""
+    """Fault onset/end, divergence, sector crossings and actuator saturation of a run,
+    time-ordered."""
     ev = list(fault_events(r.scenario))
     if not math.isnan(r.diverged_at):
         why = f" ({r.diverged_cause})" if r.diverged_cause else ""
         ev.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
     if r.trajectory is not None:
         ev.extend(sector_events(r.trajectory))
+        ev.extend(saturation_events(r.trajectory, r.scenario.voltage_limit))
     return sorted(ev)
 
 
