@@ -124,6 +124,9 @@ LOG10_FLOOR = 1e-20
 SKY, ORANGE, GREEN, VERMILLION = (86, 180, 233), (230, 159, 0), (0, 158, 115), (213, 94, 0)
 PURPLE, YELLOW, BLUE, GREY = (204, 121, 167), (240, 228, 66), (0, 114, 178), (190, 190, 190)
 PALETTE = (SKY, ORANGE, GREEN, VERMILLION, PURPLE, YELLOW, BLUE, GREY)
+#: Line widths [UI points] by series name (default 1.5): the plant drawn widest and first,
+#: so that the reference and the estimate drawn over it leave it visible.
+WIDTHS = {"plant": 3.0, "reference": 2.0, "estimate": 1.0}
 #: Colour of a series by its name (a name not listed, or taken in its plot, gets the next
 #: free colour of :data:`PALETTE`): never two series of one plot in one colour.
 COLOURS: dict[str, tuple[int, int, int]] = {
@@ -447,8 +450,8 @@ def _log_angle_scale(rec: rr.RecordingStream, m: mujoco.MjModel) -> None:
         rr.LineStrips3D(strips, radii=0.0002, colors=[GREY]),
         static=True,
     )
-    shown = ticks[np.isclose(np.abs(ticks), 0.2) | np.isclose(ticks, 0.0)]
-    labels = [f"{a:+.1f} rad" if abs(a) > 1e-9 else "0" for a in shown]
+    shown = ticks[[0, -1]]
+    labels = [f"{a:+.1f} rad" for a in shown]
     pos = [[-(r + 0.005) * np.sin(a), y, -(r + 0.005) * np.cos(a)] for a in shown]
     rec.log(
         "/robot/scale/labels",
@@ -460,19 +463,22 @@ def _log_angle_scale(rec: rr.RecordingStream, m: mujoco.MjModel) -> None:
 def robot_eye(m: mujoco.MjModel) -> tuple[list[float], list[float]]:
     """Eye position and look target framing the robot and the angle scale.
 
-    The robot at rest (``qpos0``) fills a box (geom centres +- bounding radii) together
-    with the scale's arc; the eye looks at its centre from the front (-y, the hinge axis
-    points away from it), slightly from above and the side, far enough for the box to
-    fit the view with a margin.
+    The rotor and the link at rest (``qpos0``: geom centres +- bounding radii) and the
+    scale's arc with its labels fill a box (the base plate behind them is left out: it
+    may be cut); the eye looks at the box's centre from the front (-y: the hinge axis
+    points away from it), slightly from above and the side, far enough for the box to fit
+    the view with a margin.
     """
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    r = link_reach(m) + 0.008
-    lo = np.minimum((d.geom_xpos - m.geom_rbound[:, None]).min(axis=0), [-r, 0, -r])
-    hi = np.maximum((d.geom_xpos + m.geom_rbound[:, None]).max(axis=0), [r, 0, 0])
+    moving = np.isin(m.geom_bodyid, [b for b in _robot_bodies(m) if b != 0])
+    pos, rad = d.geom_xpos[moving], m.geom_rbound[moving][:, None]
+    r = link_reach(m) + 0.008  # the scale's labels
+    lo = np.minimum((pos - rad).min(axis=0), [-r, 0.0, -r])
+    hi = np.maximum((pos + rad).max(axis=0), [r, 0.0, 0.0])
     centre = 0.5 * (lo + hi)
     half = 0.5 * float(max(hi[0] - lo[0], hi[2] - lo[2]))
-    eye = centre + half * np.array([0.45, -3.2, 0.5])
+    eye = centre + half * np.array([0.35, -2.0, 0.35])
     return [float(v) for v in eye], [float(v) for v in centre]
 
 
@@ -607,8 +613,8 @@ def phase_lanes(
     t = _times(traj, n)
     t0, lanes = float(t[0]), {}
     if meta.fault_windows:
-        cuts = sorted({t0, *(float(a) for a, _, _ in meta.fault_windows),
-                       *(float(b) for _, b, _ in meta.fault_windows if math.isfinite(b))})  # fmt: skip
+        edges = {float(x) for a, b, _ in meta.fault_windows for x in (a, b)}
+        cuts = sorted({t0} | {x for x in edges if math.isfinite(x)})
         lane, last = [], None
         for c in cuts:
             on = [lbl for a, b, lbl in meta.fault_windows if a <= c < b]
@@ -717,6 +723,8 @@ TITLES = {
 def _title(entity: str) -> str:
     if entity in TITLES:
         return TITLES[entity]
+    if entity.startswith("/states/"):
+        return f"{entity.removeprefix('/states/')}: plant, reference (5), estimate (7)"
     if entity.startswith(LOG10_ROOT + "/mismatch"):
         rest = entity.removeprefix(LOG10_ROOT + "/mismatch/")
         model = "design model" if rest.startswith("design/") else "plant model"
@@ -1014,8 +1022,12 @@ def _send_all(
             values = np.asarray(lines[0].values, dtype=np.float64)
         else:
             values = np.column_stack([np.asarray(x.values, dtype=np.float64) for x in lines])
-        colours = series_colours(x.key for x in lines)
-        rec.log(entity, rr.SeriesLines(names=[x.name for x in lines], colors=colours), static=True)
+        lines_style = rr.SeriesLines(
+            names=[x.name for x in lines],
+            colors=series_colours(x.key for x in lines),
+            widths=[WIDTHS.get(x.key, 1.5) for x in lines],
+        )
+        rec.log(entity, lines_style, static=True)
         rec.send_columns(entity, indexes=[time_col], columns=rr.Scalars.columns(scalars=values))
         done(entity)
     for lane, changes in phases.items():

@@ -17,7 +17,6 @@ import numpy as np
 from ftc.files.atomic import atomic_write, check_parquet, write_json_atomic
 from ftc.sim.trajectory import COLUMNS
 
-
 #: How trajectory tables are encoded: every column float64 as BYTE_STREAM_SPLIT (the
 #: bytes of each significance grouped, which zstd compresses far better than whole
 #: doubles), no dictionary (a float column's dictionary fills up and falls back, costing
