@@ -129,7 +129,7 @@ def test_events_info_and_blueprint(run_and_file):
     info = rec.static["/run/info"]["TextDocument:text"][0]
     assert "unit test run" in info and "Design parameters" in info and '"design"' in info
     names = rec.static["/states/theta_l"]["SeriesLines:names"]
-    assert names == ["plant", "reference", "estimate"]
+    assert names == ["plant [rad]", "reference [rad]", "estimate [rad]"]
 
 
 def test_sector_events_are_derived_unless_given(tmp_path):
@@ -272,3 +272,156 @@ def test_parameter_swap_changes_the_drawn_model(tmp_path):
     p = write_recording(tmp_path / "m.rrd", traj, {"dt": DT, "params": Params()},
                         model=load_model(Params().scaled({"m": 2.0})))  # fmt: skip
     assert Path(p).exists()
+
+
+# --------------------------------------------------------------------------------------
+# Recordings that explain themselves: units, colours, errors, log10 mismatch, phases
+# --------------------------------------------------------------------------------------
+
+#: The unit of each plotted signal, from the paper's section 4.1 (angles in rad, rates in
+#: rad/s, the motor input and the actuator fault in volts), written out here.
+PAPER_UNITS = {"theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s",
+               "u": "V", "u_f": "V", "u_act": "V", "f": "V", "fhat": "V"}  # fmt: skip
+
+
+def test_series_names_carry_units_and_colours_differ_within_each_plot(run_and_file):
+    _, _, path = run_and_file
+    rec = read_recording(path)
+    plots = {e: c for e, c in rec.static.items() if "SeriesLines:names" in c}
+    assert len(plots) >= 20
+    for entity, comps in plots.items():
+        names, colours = comps["SeriesLines:names"], comps["SeriesLines:colors"]
+        assert len(colours) == len(names), entity
+        assert len(set(colours)) == len(colours), (entity, names, colours)  # never two alike
+        for name in names:
+            assert name.endswith("]") and " [" in name, (entity, name)  # a unit in the name
+    for state in STATE:
+        want = PAPER_UNITS[state]
+        assert rec.static[f"/states/{state}"]["SeriesLines:names"] == [
+            f"plant [{want}]", f"reference [{want}]", f"estimate [{want}]"]  # fmt: skip
+    assert rec.static["/control"]["SeriesLines:names"] == ["u [V]", "u_f [V]", "u_act [V]"]
+    assert rec.static["/errors/fault"]["SeriesLines:names"] == ["fhat - f [V]"]
+    assert rec.static["/errors/tracking/rates"]["SeriesLines:names"] == [
+        "omega_m [rad/s]", "omega_l [rad/s]"]  # fmt: skip
+
+
+def test_errors_are_plotted_as_differences(run_and_file):
+    traj, series, path = run_and_file
+    table = recording_table(read_recording(path))
+    for s in STATE:  # numpy's subtraction of the table's columns, bit for bit
+        kind = "angles" if s.startswith("theta") else "rates"
+        np.testing.assert_array_equal(
+            table[f"/errors/tracking/{kind}/{s}"][1], traj[s] - traj[f"ref_{s}"]
+        )
+        np.testing.assert_array_equal(
+            table[f"/errors/estimation/{kind}/{s}"][1], traj[f"est_{s}"] - traj[s]
+        )
+    np.testing.assert_array_equal(table["/errors/fault/fhat - f"][1], traj["fhat"] - traj["f"])
+    # round-off mismatch is drawn as log10 of its magnitude; exact zeros at -20
+    for key, values in series.items():
+        got = table[f"/log10/mismatch/{key}"][1]
+        with np.errstate(divide="ignore"):
+            want = np.where(values == 0, -20.0, np.log10(np.abs(values)))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    plant = table["/log10/mismatch/shadow/theta_l"][1]
+    assert -20 <= plant.min() and plant.max() < -12  # the plant's own model: round-off
+
+
+def test_reference_robot_moves_with_the_reference_angles(run_and_file):
+    import rerun as rr
+
+    traj, _, path = run_and_file
+    rec = read_recording(path)
+    table = recording_table(rec)
+    for body, col in (("rotor", "theta_m"), ("link", "theta_l")):
+        _, angle = table[f"/robot/reference/{body}/angle"]
+        assert np.abs(angle - traj[f"ref_{col}"]).max() < 5e-7  # float32 quaternions
+    sleeve = rec.static["/robot/reference/link/link"]
+    link = rec.static["/robot/link/link"]
+    assert sleeve["Capsules3D:radii"][0] > link["Capsules3D:radii"][0]  # drawn around it
+    assert sleeve["Capsules3D:lengths"] == link["Capsules3D:lengths"]
+    rgba = sleeve["Capsules3D:colors"][0]
+    assert 0 < (rgba & 0xFF) < 255  # translucent (alpha is the low byte of rerun's RGBA32)
+    for entity in ("/robot/link/link", "/robot/rotor/rotor", "/robot/link/link_com"):
+        comps = rec.static[entity]
+        fill = [v for k, v in comps.items() if k.endswith(":fill_mode")]
+        assert fill == [[rr.components.FillMode.Solid.value]], entity  # not a wireframe
+
+
+def test_blueprint_frames_the_robot_and_links_the_time_axes(run_and_file):
+    _, _, path = run_and_file
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(path)
+    (bp,) = reader.blueprints()
+    comps: dict[str, object] = {}
+    for chunk in reader.stream(store=bp):
+        rb = chunk.to_record_batch()
+        for name in rb.schema.names:
+            if ":" in name:
+                comps.setdefault(name, rb.column(name).to_pylist()[-1])
+    eye = comps["EyeControls3D:position"][0]
+    target = comps["EyeControls3D:look_target"][0]
+    m = load_model()
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    link_tip = d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "link")] + [0, 0, -0.034]
+    # looks from the front (-y, the hinge axis points away), at a point between the hinge
+    # and the link's tip, from a distance of a few link lengths
+    assert eye[1] < target[1] and link_tip[2] < target[2] < 0.0
+    assert 0.05 < np.linalg.norm(np.subtract(eye, target)) < 0.3
+    assert comps["TimeAxis:link"] == [rr.blueprint.components.LinkAxis.LinkToGlobal.value]
+
+
+def test_phase_lanes_and_saturation_events(tmp_path):
+    from ftc.io.recording import phase_lanes, saturation_events
+
+    traj = make_run(5, T=3000)
+    limit = 0.6
+    traj["u_act"] = np.clip(traj["u_act"], -limit, limit)
+    sat = np.abs(traj["u_act"]) >= limit
+    edges = np.flatnonzero(np.diff(sat.astype(int))) + 1  # numpy's own edge list
+    events = saturation_events(traj, limit)
+    assert [e[0] for e in events] == list(traj["t"][edges]) and edges.size > 2
+    meta = RunMeta(dt=DT, voltage_limit=limit, fault_windows=[(0.5, 1.0, "step"), (2.0, 9.0, "x")])
+    lanes = phase_lanes(traj, meta)
+    assert lanes["fault"] == [(0.0, "none"), (0.5, "step"), (1.0, "none"), (2.0, "x")]
+    assert [t for t, _ in lanes["saturation"][1:]] == list(traj["t"][edges])
+    p = write_recording(tmp_path / "s.rrd", traj, meta)
+    texts = read_recording(p).texts
+    times, states = texts[("/phases/fault", "StateChange:state")]
+    assert list(times) == [0, 500_000_000, 1_000_000_000, 2_000_000_000]
+    assert states == ["none", "step", "none", "x"]
+
+
+# --------------------------------------------------------------------------------------
+# Viewing recordings (decimated) and full-rate ones
+# --------------------------------------------------------------------------------------
+
+
+def test_viewing_recording_holds_the_full_rate_rows_at_its_times(run_and_file, tmp_path, capsys):
+    from ftc.cli import main
+
+    traj, series, full = run_and_file
+    every = 10
+    view = write_recording(tmp_path / "view.rrd", traj, {"dt": DT, "events": []}, series,
+                           every=every)  # fmt: skip
+    rows = sorted(set(range(0, T, every)) | {T - 1})  # and the run's last row
+    vt, ft = recording_table(read_recording(view)), recording_table(read_recording(full))
+    for entity, members in TRAJECTORY_ENTITIES.items():
+        for name, col in members:
+            times, values = vt[f"{entity}/{name}"]
+            np.testing.assert_array_equal(values, traj[col][rows])  # the same bits
+            np.testing.assert_array_equal(values, ft[f"{entity}/{name}"][1][rows])
+            np.testing.assert_array_equal(np.rint(times * 1e3), rows)  # at t = k dt
+    np.testing.assert_array_equal(vt["/log10/mismatch/shadow/omega_l"][1],
+                                  ft["/log10/mismatch/shadow/omega_l"][1][rows])  # fmt: skip
+    assert not any(k.startswith("/mismatch/") for k in vt)  # raw series: full rate only
+    assert view.stat().st_size * 5 < full.stat().st_size
+    for path, viewing in ((view, True), (full, False)):  # ftc inspect reads both kinds
+        assert main(["inspect", str(path)]) == 0
+        out = capsys.readouterr().out
+        assert ("viewing recording: every 10th row" in out) is viewing
+        assert ("0 .. 2.499 s" in out) and "/states/theta_l/plant" in out
+    with pytest.raises(FTCError, match="every"):
+        write_recording(tmp_path / "bad.rrd", traj, {"dt": DT}, every=0)

@@ -614,7 +614,7 @@ def phase_lanes(
     t0, lanes = float(t[0]), {}
     if meta.fault_windows:
         edges = {float(x) for a, b, _ in meta.fault_windows for x in (a, b)}
-        cuts = sorted({t0} | {x for x in edges if math.isfinite(x)})
+        cuts = sorted({t0} | {x for x in edges if t0 <= x <= float(t[-1])})
         lane, last = [], None
         for c in cuts:
             on = [lbl for a, b, lbl in meta.fault_windows if a <= c < b]
