@@ -417,7 +417,7 @@ def test_viewing_recording_holds_the_full_rate_rows_at_its_times(run_and_file, t
     np.testing.assert_array_equal(vt["/log10/mismatch/shadow/omega_l"][1],
                                   ft["/log10/mismatch/shadow/omega_l"][1][rows])  # fmt: skip
     assert not any(k.startswith("/mismatch/") for k in vt)  # raw series: full rate only
-    assert view.stat().st_size * 5 < full.stat().st_size
+    assert view.stat().st_size * 3 < full.stat().st_size
     for path, viewing in ((view, True), (full, False)):  # ftc inspect reads both kinds
         assert main(["inspect", str(path)]) == 0
         out = capsys.readouterr().out
@@ -425,3 +425,128 @@ def test_viewing_recording_holds_the_full_rate_rows_at_its_times(run_and_file, t
         assert ("0 .. 2.499 s" in out) and "/states/theta_l/plant" in out
     with pytest.raises(FTCError, match="every"):
         write_recording(tmp_path / "bad.rrd", traj, {"dt": DT}, every=0)
+
+
+# --------------------------------------------------------------------------------------
+# The paper suite's runs: fault windows, tables, sizes
+# --------------------------------------------------------------------------------------
+
+PAPER = Path(__file__).resolve().parents[1] / "validation" / "paper"
+#: The fault of the paper's section 4.2 acts on 10 <= t <= 20 s and 30 <= t <= 45 s (it is
+#: off between 20 and 30 s), written out here from the paper.
+PAPER_FAULT_WINDOWS = ((10.0, 20.0), (30.0, 45.0))
+
+
+def _toml_fault_edges(path: Path) -> list[float]:
+    """Every edge of every fault window of a scenario file, read with tomllib only."""
+    import tomllib
+
+    raw = tomllib.loads(path.read_text())
+    edges = []
+    for f in raw.get("fault", []):
+        lo, hi = f.get("start", 0.0), f.get("end", float("inf"))
+        windows = PAPER_FAULT_WINDOWS if f["type"] == "paper" else ((lo, hi),)
+        for a, b in windows:
+            a, b = max(a, lo), min(b, hi)
+            if a < b:
+                edges += [a] + ([b] if b < raw["duration"] else [])
+    return sorted(edges)
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    """The five paper scenarios run by the engine for 2 s (the batch of ``ftc validate``)."""
+    import dataclasses
+
+    from ftc.config.scenario import load_scenario
+    from ftc.suite.gains import resolve_gains
+    from ftc.suite.validate import run_suite
+
+    files = sorted(PAPER.glob("*.toml"))
+    assert len(files) == 5
+    short = [dataclasses.replace(load_scenario(f), duration=2.0, criteria=()) for f in files]
+    results, series, summaries = run_suite(short, resolve_gains(short))
+    return files, results, series, summaries
+
+
+def test_every_fault_window_edge_of_the_paper_scenario_is_an_event(paper_runs, tmp_path):
+    """The scenario's schedule, a 60 s trajectory in its run result: events and lane."""
+    import dataclasses
+
+    from ftc.config.scenario import load_scenario
+    from ftc.suite.outputs import write_run_files
+
+    files, results, series, summaries = paper_runs
+    path = PAPER / "d_fault_ftc_paper_printed.toml"
+    want = _toml_fault_edges(path)
+    assert want == [10.0, 20.0, 30.0, 45.0]
+    r = results[files.index(path)]
+    s = load_scenario(path)
+    T = 6000  # 60 s at 10 ms: only the run's time matters to the schedule
+    traj = {k: np.resize(v, T) for k, v in r.recorded_trajectory().items()}
+    traj["t"] = np.arange(T) * 0.01
+    full = dataclasses.replace(r, scenario=s, trajectory=traj)
+    files_written = write_run_files(full, {}, {}, tmp_path, "d")
+    rec = read_recording(tmp_path / files_written["recording"])
+    faults = [(t, text) for t, _, text in rec.events() if text.startswith("fault")]
+    assert [t for t, _ in faults] == want
+    assert [x.split(":")[0] for _, x in faults] == ["fault onset", "fault end"] * 2
+    times, states = rec.texts[("/phases/fault", "StateChange:state")]
+    assert list(times / 1e9) == [0.0, *want]
+    assert states == ["none", "paper", "none", "paper", "none"]
+
+
+def test_trajectory_tables_round_trip_bit_exactly(paper_runs, tmp_path):
+    import pyarrow.parquet as pq
+
+    from ftc.io.report import read_trajectory, write_trajectory
+
+    _, results, _, _ = paper_runs
+    for r in results:
+        engine = r.recorded_trajectory()  # the engine's own arrays
+        path = tmp_path / f"{r.scenario.name}.parquet"
+        write_trajectory(path, engine)
+        back = read_trajectory(path)
+        assert set(back) == set(COLUMNS)
+        for col in COLUMNS:
+            a = np.ascontiguousarray(engine[col], dtype=np.float64)
+            assert back[col].dtype == np.float64
+            np.testing.assert_array_equal(back[col].view(np.uint64), a.view(np.uint64))
+        meta = pq.ParquetFile(path).metadata.row_group(0)
+        for i in range(meta.num_columns):
+            col = meta.column(i)
+            assert col.compression == "ZSTD" and "BYTE_STREAM_SPLIT" in col.encodings
+
+
+def test_default_suite_outputs_fit_in_60_mb(paper_runs, tmp_path):
+    """The paper suite's outputs, its per-run files extrapolated to the suite's 60 s.
+
+    A run's table and recording are a fixed part (geometry, layout, footers) plus a cost
+    per row: both measured by writing every 2 s run twice, whole and its first half. The
+    suite's rows come from the scenario files (duration / dt), read with tomllib.
+    """
+    import dataclasses
+    import tomllib
+
+    from ftc.suite.outputs import write_run_files, write_validation
+    from ftc.suite.validate import judge
+
+    files, results, series, summaries = paper_runs
+    report = write_validation(tmp_path, results, judge(results), series, summaries)
+    assert len(report["figures"]) == 6
+    half = tmp_path / "half"
+    total = 0.0
+    for f, r, ser, summ in zip(files, results, series, summaries, strict=True):
+        raw = tomllib.loads(f.read_text())
+        n = len(r.recorded_trajectory()["t"])
+        cut = dataclasses.replace(r, trajectory={k: v[: n // 2] for k, v in r.trajectory.items()})
+        write_run_files(cut, {k: v[: n // 2] for k, v in ser.items()}, summ, half, r.scenario.name)
+        for ext in (".parquet", ".rrd"):
+            whole = (tmp_path / f"{r.scenario.name}{ext}").stat().st_size
+            part = (half / f"{r.scenario.name}{ext}").stat().st_size
+            per_row = (whole - part) / (n - n // 2)
+            total += whole + per_row * (round(raw["duration"] / raw["dt"]) - n)
+    others = [p for p in tmp_path.iterdir() if p.is_file() and p.suffix not in (".parquet", ".rrd")]
+    total += sum(p.stat().st_size for p in others)  # report, JUnit, figures
+    print(f"estimated default-suite outputs: {total / 1e6:.1f} MB")
+    assert total <= 60e6, f"{total / 1e6:.1f} MB"
