@@ -283,19 +283,20 @@ def assert_disk_full_error(proc: subprocess.CompletedProcess[str], command: str)
 
 
 @pytest.mark.parametrize(
-    ("duration", "keep"),
-    [(5.0, None), (12.0, None), (1.0, 40_000), (1.0, 400_000)],
+    ("duration", "keep", "flags"),
+    [(5.0, None, ["--full-rate-recordings"]), (20.0, None, []), (1.0, 40_000, []),
+     (1.0, 400_000, [])],
     ids=["recording-fails", "table-fails", "nearly-full", "report-or-recording"],
-)
+)  # fmt: skip
 def test_validate_on_a_full_disk(
-    tmp_path: Path, small_fs: Path, duration: float, keep: int | None
+    tmp_path: Path, small_fs: Path, duration: float, keep: int | None, flags: list[str]
 ) -> None:
     if keep is not None:
         fill(small_fs, keep)
     scen = scenario(tmp_path, "run", duration, 1.0)
     out = small_fs / "out"
     proc = subprocess.run(
-        [*CLI, "validate", str(scen), "--out", str(out), "--no-figures"],
+        [*CLI, "validate", str(scen), "--out", str(out), "--no-figures", *flags],
         capture_output=True,
         text=True,
         timeout=180,
