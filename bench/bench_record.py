@@ -3,8 +3,8 @@
 A 60 s run at dt = 1 ms (60,000 rows) of the MuJoCo plant is generated open loop with a
 seeded input and disturbance; its mismatch statistics are computed (against its own and
 a +10 % link-mass design model, so every mismatch entity is present) and it is recorded
-with :func:`ftc.io.recording.write_recording`. The recording's wall time (best of ``--repeat``)
-is compared with
+with :func:`ftc.io.recording.write_recording`, at full rate and as a viewing recording (every
+10th row). The full-rate recording's wall time (best of ``--repeat``) is compared with
 
 * stepping the MuJoCo plant 60,000 times in a plain Python loop
   (``data.ctrl[0] = u; mujoco.mj_step``), a lower bound on any run's wall time;
@@ -26,7 +26,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ftc.io.recording import write_recording
+from ftc.io.recording import viewing_every, write_recording
 from ftc.model.params import Params
 from ftc.model.plant import load_model
 from ftc.model.ts import PAPER_R
@@ -104,6 +104,11 @@ def main() -> None:
                 "events": [(10.0, "INFO", "fault onset"), (40.0, "INFO", "fault end")]}  # fmt: skip
         rec_best, rec_med = best(lambda: write_recording(out, traj, meta, series), args.repeat)
         size = os.path.getsize(out)
+        every = viewing_every(DT)
+        view_best, view_med = best(
+            lambda: write_recording(out, traj, meta, series, every=every), args.repeat
+        )
+        view_size = os.path.getsize(out)
 
     n_series = len(series) + sum(1 for _ in traj) - 1
     print(f"rows: {T} (dt = {DT} s, {T * DT:.0f} s run), {n_series} scalar series + 2 poses")
@@ -112,8 +117,10 @@ def main() -> None:
     print(f"open-loop plant trajectory (+ qfrc, increments, state copy): {t_traj * 1e3:8.1f} ms")
     print(f"mismatch_stats (plant + design model): best {mm_best * 1e3:8.1f} ms, "
           f"median {mm_med * 1e3:8.1f} ms")  # fmt: skip
-    print(f"write_recording: best {rec_best * 1e3:8.1f} ms, median {rec_med * 1e3:8.1f} ms, "
-          f"{size / 1e6:.1f} MB")  # fmt: skip
+    print(f"write_recording, full rate: best {rec_best * 1e3:8.1f} ms, median "
+          f"{rec_med * 1e3:8.1f} ms, {size / 1e6:.1f} MB")  # fmt: skip
+    print(f"write_recording, viewing (every {every}th row): best {view_best * 1e3:8.1f} ms, "
+          f"median {view_med * 1e3:8.1f} ms, {view_size / 1e6:.1f} MB")  # fmt: skip
     ratio = rec_best / loop_best
     print(f"recording / MuJoCo plain loop = {ratio:.1%} (target < {TARGET:.0%}: "
           f"{'met' if ratio < TARGET else 'NOT met'})")  # fmt: skip
