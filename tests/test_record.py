@@ -91,7 +91,9 @@ def test_robot_rotations_equal_the_joint_angles_to_float32(run_and_file):
     traj, _, path = run_and_file
     rec = read_recording(path)
     table = recording_table(rec)
-    for entity, col in (("/robot/rotor", "theta_m"), ("/robot/link", "theta_l")):
+    robots = [(f"/robot/{b}", c) for b, c in (("rotor", "theta_m"), ("link", "theta_l"))]
+    robots += [(e.replace("/robot", "/robot/reference"), f"ref_{c}") for e, c in robots]
+    for entity, col in robots:  # the plant's and the reference's robot
         _, angle = table[f"{entity}/angle"]
         err = np.abs(angle - traj[col]).max()
         assert err < 5e-7, (entity, err)  # quaternions are stored as float32
@@ -327,15 +329,11 @@ def test_errors_are_plotted_as_differences(run_and_file):
     assert -20 <= plant.min() and plant.max() < -12  # the plant's own model: round-off
 
 
-def test_reference_robot_moves_with_the_reference_angles(run_and_file):
+def test_reference_robot_is_a_translucent_sleeve_and_the_plant_solid(run_and_file):
     import rerun as rr
 
-    traj, _, path = run_and_file
+    _, _, path = run_and_file
     rec = read_recording(path)
-    table = recording_table(rec)
-    for body, col in (("rotor", "theta_m"), ("link", "theta_l")):
-        _, angle = table[f"/robot/reference/{body}/angle"]
-        assert np.abs(angle - traj[f"ref_{col}"]).max() < 5e-7  # float32 quaternions
     sleeve = rec.static["/robot/reference/link/link"]
     link = rec.static["/robot/link/link"]
     assert sleeve["Capsules3D:radii"][0] > link["Capsules3D:radii"][0]  # drawn around it

@@ -349,7 +349,7 @@ def _geom_archetype(
     typ = mujoco.mjtGeom(int(m.geom_type[g]))
     size = np.asarray(m.geom_size[g], dtype=float) + inflate
     color = [list(rgba) if rgba is not None else _rgba8(m.geom_rgba[g])]
-    solid = "solid"
+    solid = rr.components.FillMode.Solid
     if typ == mujoco.mjtGeom.mjGEOM_SPHERE:
         return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=color, fill_mode=solid)
     if typ == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
@@ -663,13 +663,14 @@ def _info_markdown(
 
     lines = [f"# {meta.scenario}", "", f"Recorded by ftc {__version__}.", ""]
     dur = (t_ns[-1] - t_ns[0]) / 1e9 if n_rows else 0.0
-    dt = meta.dt if meta.dt is not None else (dur / (n_rows - 1) if n_rows > 1 else None)
+    dt = meta.dt if meta.dt is not None else (dur / (table_rows - 1) if table_rows > 1 else None)
     lines += [f"- rows: {n_rows}", f"- dt: {dt} s", f"- duration: {dur} s"]
     if every > 1:
+        apart = f", {every * dt:g} s apart" if dt is not None else ""
         lines.append(
             f"- viewing recording: every {every}th of the trajectory's {table_rows} rows "
-            f"(and the last), {every * dt:g} s apart; the trajectory table (.parquet) holds "
-            "them all; `ftc validate --full-rate-recordings` records every row"
+            f"(and the last){apart}; the trajectory table (.parquet) holds them all; "
+            "`ftc validate --full-rate-recordings` records every row"
         )
     lines += [
         "- 3D: the solid robot is the MuJoCo plant; the translucent orange sleeve around it"
