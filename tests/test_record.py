@@ -382,7 +382,7 @@ def test_phase_lanes_and_saturation_events(tmp_path):
     events = saturation_events(traj, limit)
     assert [e[0] for e in events] == list(traj["t"][edges]) and edges.size > 2
     meta = RunMeta(dt=DT, voltage_limit=limit, fault_windows=[(0.5, 1.0, "step"), (2.0, 9.0, "x")])
-    lanes = phase_lanes(traj, meta)
+    lanes = phase_lanes(traj, meta.fault_windows, meta.voltage_limit)
     assert lanes["fault"] == [(0.0, "none"), (0.5, "step"), (1.0, "none"), (2.0, "x")]
     assert [t for t, _ in lanes["saturation"][1:]] == list(traj["t"][edges])
     p = write_recording(tmp_path / "s.rrd", traj, meta)
