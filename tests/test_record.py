@@ -548,3 +548,26 @@ def test_default_suite_outputs_fit_in_60_mb(paper_runs, tmp_path):
     total += sum(p.stat().st_size for p in others)  # report, JUnit, figures
     print(f"estimated default-suite outputs: {total / 1e6:.1f} MB")
     assert total <= 60e6, f"{total / 1e6:.1f} MB"
+
+
+def test_validate_writes_viewing_recordings_unless_asked_for_full_rate(tmp_path, capsys):
+    from ftc.cli import main
+
+    (tmp_path / "short.toml").write_text(
+        'name = "short"\nduration = 0.5\ndt = 0.001\nseed = 1\n'
+        '[controller]\ngains = "paper"\nobserver = "corrected"\n'
+        "[metrics]\nwindow_start = 0.1\n"
+        '[[criteria]]\nmetric = "track_rms.theta_l"\nmax = 1.0\n'
+    )
+    import pyarrow.parquet as pq
+
+    rows = {}
+    for flag in ([], ["--full-rate-recordings"]):
+        out = tmp_path / ("full" if flag else "view")
+        assert main(["validate", str(tmp_path / "short.toml"), "--out", str(out),
+                     "--no-figures", *flag]) == 0  # fmt: skip
+        table = recording_table(read_recording(out / "short.rrd"))
+        rows[bool(flag)] = table["/states/theta_l/plant"][0].size
+        assert pq.read_metadata(out / "short.parquet").num_rows == 500  # every row, always
+    capsys.readouterr()
+    assert rows == {False: 51, True: 500}  # rows 0, 10, ..., 490 and 499; every row
