@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.blueprint.encodings import TextLogColumn
 
 from ftc.sim.trajectory import STATE
 
@@ -193,6 +194,15 @@ def _title(entity: str) -> str:
     return entity.strip("/")
 
 
+#: The events table shows time, level and text (every event is on ``/events``).
+_EVENT_COLUMNS = rrb.archetypes.TextLogColumns(
+    text_log_columns=[
+        TextLogColumn(kind=kind, visible=kind != "EntityPath")
+        for kind in ("EntityPath", "LogLevel", "Body")
+    ]
+)
+
+
 def default_blueprint(
     layout: Iterable[str],
     eye: tuple[list[float], list[float]] | None = None,
@@ -252,7 +262,7 @@ def default_blueprint(
     left = rrb.Vertical(
         robot,
         rrb.Tabs(
-            rrb.TextLogView(origin="/events", name="events"),
+            rrb.TextLogView(origin="/events", name="events", columns=_EVENT_COLUMNS),
             rrb.TextDocumentView(origin="/run/info", name="run"),
         ),
         row_shares=[3, 2],
