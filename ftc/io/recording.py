@@ -6,14 +6,19 @@ the Rerun viewer opens offline (``rerun FILE.rrd``). Nothing is logged step by s
 series goes in with one ``send_columns`` call on a single ``time`` timeline of integer
 nanoseconds (``t = k dt`` rounded to the nanosecond, so no stamp is truncated).
 
-Entity paths (stable; see ``docs/recording.md`` for units and meaning)::
+Entity paths (stable; see ``docs/recording.md`` for units, colours and meaning)::
 
     /robot                      view coordinates (MuJoCo world: right-handed, z up)
     /robot/base/<geom>          static geoms of the world body (the motor housing)
     /robot/rotor, /robot/link   rotation about the joint axis (+y) by theta_m / theta_l
-    /robot/<body>/<geom>        each body's geoms (type, size, pose, colour from MuJoCo)
-    /states/<state>             plant, reference, estimate     (state in theta_m, omega_m,
-                                                                theta_l, omega_l)
+    /robot/<body>/<geom>        each body's geoms, solid (type, size, pose, colour: MuJoCo)
+    /robot/reference/...        the reference robot: translucent sleeve, ref_theta_m/_l
+    /robot/scale                arc with ticks every 0.1 rad of theta_l
+    /states/<state>             plant, reference, estimate     [rad] or [rad/s]
+    /errors/tracking/angles     theta_m, theta_l: plant - reference   [rad]
+    /errors/tracking/rates      omega_m, omega_l                      [rad/s]
+    /errors/estimation/...      the same for estimate - plant
+    /errors/fault               fhat - f                       [V]
     /fault                      f, fhat                        [V]
     /control                    u, u_f, u_act                  [V]
     /memberships                mu_1, mu_2                     [-]
@@ -22,10 +27,17 @@ Entity paths (stable; see ``docs/recording.md`` for units and meaning)::
     /mismatch/shadow            theta_m, omega_m, theta_l, omega_l  x_shadow - x
     /mismatch/residual          same, one-step prediction residuals
     /mismatch/design/shadow     same against the nominal design model
-    /mismatch/design/residual
+    /mismatch/design/residual   (the raw /mismatch series: full-rate recordings only)
+    /log10/mismatch/...         log10 max(|e|, 1e-20) of each /mismatch series
+    /phases/<lane>              state lanes: fault windows, sector, saturation, run
     /other/<column>             any further trajectory column
-    /events                     text log: fault onset / end, divergence, sector crossings
+    /events                     text log: fault windows, divergence, sector, saturation
     /run/info                   text document: scenario, dt, parameters, R, summary
+
+Series names carry their unit (``"plant [rad]"``); layout, units and colours are in
+:mod:`ftc.io.recording_layout`, the 3D robot in :mod:`ftc.io.recording_robot`, events and
+lanes in :mod:`ftc.io.recording_events`. With ``every > 1`` the recording is a viewing
+recording: every ``every``-th row of the trajectory and the last.
 
 An entity holding several series has one scalar per series in each row (a multi-instance
 ``Scalars``); the static ``SeriesLines`` names them, in the order listed. One entity per
@@ -49,7 +61,7 @@ from __future__ import annotations
 import math
 import os
 import uuid
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,36 +69,47 @@ from typing import Any
 import mujoco
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 from rerun.error_utils import catch_and_log_exceptions
 
 from ftc import FTCError, __version__
 from ftc.files.atomic import write_bytes_atomic
+from ftc.io.recording_events import (
+    PHASE_COLOURS,
+    phase_lanes,
+    saturation_events,
+    sector_events,
+)
+from ftc.io.recording_layout import (
+    ERROR_ENTITIES,
+    GREY,
+    LOG10_FLOOR,
+    TRAJECTORY_ENTITIES,
+    VERMILLION,
+    WIDTHS,
+    Line,
+    default_blueprint,
+    log10_ranges,
+    series_colours,
+    series_layout,
+)
+from ftc.io.recording_robot import (
+    REFERENCE_ROBOT,
+    ROBOT_BODIES,
+    SCALE_TICK,
+    body_poses,
+    joint_column,
+    log_robot_static,
+    robot_eye,
+)
 from ftc.model.params import Params
 from ftc.provenance import versions, viewer_requirement
-from ftc.sim.trajectory import COLUMNS, STATE
+from ftc.sim.trajectory import COLUMNS
 
 #: Name of the one timeline (a duration, integer nanoseconds).
 TIMELINE = "time"
 
 #: Suffix of temporary files; the full name is ``.<name>.<pid>.<hex>`` + this.
 TEMP_SUFFIX = ".rrd-partial"
-
-#: Entity path -> (series name, trajectory column), for the trajectory table.
-TRAJECTORY_ENTITIES: dict[str, tuple[tuple[str, str], ...]] = {
-    **{
-        f"/states/{s}": (("plant", s), ("reference", f"ref_{s}"), ("estimate", f"est_{s}"))
-        for s in STATE
-    },
-    "/fault": (("f", "f"), ("fhat", "fhat")),
-    "/control": (("u", "u"), ("u_f", "u_f"), ("u_act", "u_act")),
-    "/memberships": (("mu_1", "mu_1"), ("mu_2", "mu_2")),
-    "/premise": (("xi", "xi"), ("in_sector", "in_sector")),
-    "/disturbance": (("d", "d"),),
-}
-
-#: Bodies drawn in the 3D view, with the entity they are drawn under.
-ROBOT_BODIES = {"rotor": "/robot/rotor", "link": "/robot/link"}
 
 _LEVELS = {
     "WARNING": "WARN",
@@ -123,6 +146,12 @@ class RunMeta:
         Further key/value pairs shown in ``/run/info``.
     recording_id
         Rerun recording id (a fresh UUID when omitted).
+    fault_windows
+        ``(start, end, label)`` of every window in which a fault acts (the paper fault:
+        two), drawn as the ``/phases/fault`` lane.
+    voltage_limit
+        Actuator voltage limit [V] (inf: none); ``|u_act| >= voltage_limit`` is drawn as
+        saturated in the ``/phases/saturation`` lane.
     """
 
     scenario: str = "run"
@@ -135,6 +164,8 @@ class RunMeta:
     summary: dict[str, Any] | None = None
     info: dict[str, Any] = field(default_factory=dict)
     recording_id: str | None = None
+    fault_windows: list[tuple[float, float, str]] = field(default_factory=list)
+    voltage_limit: float = math.inf
 
     @classmethod
     def coerce(cls, meta: RunMeta | Mapping[str, Any] | None) -> RunMeta:
@@ -179,205 +210,34 @@ def _length(traj: Mapping[str, np.ndarray]) -> int:
     return next(iter(shapes))[0]
 
 
-def series_layout(
-    traj: Mapping[str, np.ndarray], mismatch_series: Mapping[str, np.ndarray] | None = None
-) -> dict[str, list[tuple[str, np.ndarray]]]:
-    """Entity path -> list of (series name, column) that a recording holds.
-
-    Trajectory columns follow :data:`TRAJECTORY_ENTITIES` (missing columns are left out);
-    any other column goes to ``/other/<name>``. Mismatch series ``"a/b/<name>"`` go to the
-    entity ``/mismatch/a/b`` as series ``<name>``.
-    """
-    layout: dict[str, list[tuple[str, np.ndarray]]] = {}
-    used = {"t"}
-    for entity, members in TRAJECTORY_ENTITIES.items():
-        cols = [(name, traj[col]) for name, col in members if col in traj]
-        used.update(col for _, col in members)
-        if cols:
-            layout[entity] = cols
-    for col in traj:
-        if col not in used:
-            layout[f"/other/{_path_part(col)}"] = [(col, traj[col])]
-    for key, values in (mismatch_series or {}).items():
-        head, _, name = key.rpartition("/")
-        entity = "/mismatch" + (f"/{head}" if head else "")
-        layout.setdefault(entity, []).append((name or key, values))
-    return layout
-
-
-def _path_part(name: str) -> str:
-    return rr.escape_entity_path_part(name)
-
-
-# --------------------------------------------------------------------------------------
-# Robot geometry
-# --------------------------------------------------------------------------------------
-
-
-def _xyzw(wxyz: np.ndarray) -> list[float]:
-    w, x, y, z = (float(v) for v in wxyz)
-    return [x, y, z, w]
-
-
-def _rgba8(rgba: np.ndarray) -> list[int]:
-    return [int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgba]
-
-
-def _geom_archetype(m: mujoco.MjModel, g: int) -> Any | None:
-    """The Rerun archetype drawing geom ``g`` in its own frame (None if unsupported)."""
-    typ = mujoco.mjtGeom(int(m.geom_type[g]))
-    size = np.asarray(m.geom_size[g], dtype=float)
-    color = [_rgba8(m.geom_rgba[g])]
-    if typ == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=color, fill_mode="solid")
-    if typ == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-        return rr.Ellipsoids3D(half_sizes=[size], colors=color, fill_mode="solid")
-    if typ == mujoco.mjtGeom.mjGEOM_BOX:
-        return rr.Boxes3D(half_sizes=[size], colors=color, fill_mode="solid")
-    if typ == mujoco.mjtGeom.mjGEOM_CYLINDER:  # MuJoCo and Rerun: centred, along +z
-        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=color,
-                              fill_mode="solid")  # fmt: skip
-    if typ == mujoco.mjtGeom.mjGEOM_CAPSULE:  # Rerun's capsule starts at the origin
-        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]],
-                             translations=[[0.0, 0.0, -size[1]]], colors=color)  # fmt: skip
-    return None
-
-
-def _geom_name(m: mujoco.MjModel, g: int) -> str:
-    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
-    return _path_part(name) if name else f"geom_{g}"
-
-
-def _log_robot_static(rec: rr.RecordingStream, m: mujoco.MjModel) -> list[str]:
-    """Static geometry of the world body and the robot bodies; returns skipped geoms."""
-    rec.log("/robot", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    skipped = []
-    bodies = {0: "/robot/base"}
-    for body, entity in ROBOT_BODIES.items():
-        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
-        if bid < 0:
-            raise FTCError(f"the MuJoCo model has no body named {body!r}")
-        bodies[bid] = entity
-    for g in range(m.ngeom):
-        parent = bodies.get(int(m.geom_bodyid[g]))
-        if parent is None:
-            continue
-        arch = _geom_archetype(m, g)
-        name = _geom_name(m, g)
-        if arch is None:
-            skipped.append(name)
-            continue
-        path = f"{parent}/{name}"
-        rec.log(
-            path,
-            rr.Transform3D(
-                translation=[float(v) for v in m.geom_pos[g]],
-                quaternion=rr.Quaternion(xyzw=_xyzw(m.geom_quat[g])),
-            ),
-            static=True,
-        )
-        rec.log(path, arch, static=True)
-    return skipped
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternions (..., 4) in (w, x, y, z) order."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors (..., 3) by unit quaternions (..., 4) (w, x, y, z)."""
-    qv = np.concatenate([np.zeros((*v.shape[:-1], 1)), v], axis=-1)
-    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
-    return _quat_mul(_quat_mul(q, qv), conj)[..., 1:]
-
-
-def body_poses(m: mujoco.MjModel, body: str, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of a one-hinge body relative to its parent for joint angles ``angle`` (T,).
-
-    Returns translations (T, 3) and quaternions (T, 4) in Rerun's (x, y, z, w) order:
-    ``body_pos + body_quat * (a - R(axis, angle) a)`` and ``body_quat * q(axis, angle)``
-    with the hinge anchor ``a`` and axis from the compiled model.
-    """
-    bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
-    if bid < 0:
-        raise FTCError(f"the MuJoCo model has no body named {body!r}")
-    if m.body_jntnum[bid] != 1 or m.jnt_type[m.body_jntadr[bid]] != mujoco.mjtJoint.mjJNT_HINGE:
-        raise FTCError(f"body {body!r} must have exactly one hinge joint to be drawn")
-    j = int(m.body_jntadr[bid])
-    axis = np.asarray(m.jnt_axis[j], dtype=float)
-    anchor = np.asarray(m.jnt_pos[j], dtype=float)
-    half = 0.5 * np.asarray(angle, dtype=float)
-    q = np.empty((half.size, 4))  # (x, y, z, w)
-    s_half = np.sin(half)
-    q[:, 0], q[:, 1], q[:, 2] = (s_half * axis[i] for i in range(3))
-    q[:, 3] = np.cos(half)
-    q0 = np.asarray(m.body_quat[bid], dtype=float)
-    pos = np.asarray(m.body_pos[bid], dtype=float)
-    if not anchor.any() and np.array_equal(q0, [1.0, 0.0, 0.0, 0.0]):
-        return np.broadcast_to(pos, (half.size, 3)), q  # the common case, no products
-    qj = q[:, [3, 0, 1, 2]]
-    qb = np.broadcast_to(q0, qj.shape)
-    tr = pos + _rotate(qb, anchor - _rotate(qj, np.broadcast_to(anchor, (half.size, 3))))
-    q = _quat_mul(qb, qj)
-    return tr, q[:, [1, 2, 3, 0]]
-
-
-def joint_column(m: mujoco.MjModel, body: str) -> str:
-    """Name of the (single) joint of a body: the trajectory column that drives it."""
-    bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
-    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.body_jntadr[bid]))
-    if not name:
-        raise FTCError(f"the joint of body {body!r} has no name")
-    return name
-
-
-# --------------------------------------------------------------------------------------
-# Events, info, blueprint
-# --------------------------------------------------------------------------------------
-
-
-def sector_events(traj: Mapping[str, np.ndarray]) -> list[tuple[float, str, str]]:
-    """Events where ``in_sector`` changes (NaN rows, e.g. after divergence, are skipped)."""
-    ins = traj.get("in_sector")
-    if ins is None:
-        return []
-    ins = np.asarray(ins, dtype=float)
-    t = np.asarray(traj["t"], dtype=float) if "t" in traj else np.arange(ins.size, dtype=float)
-    ok = np.isfinite(ins[1:]) & np.isfinite(ins[:-1])
-    ks = np.flatnonzero(ok & (ins[1:] != ins[:-1])) + 1
-    out = []
-    for k in ks:
-        left = ins[k] == 0
-        text = "left the sector |theta_l| <= pi/2" if left else "back in the sector"
-        out.append((float(t[k]), "WARN" if left else "INFO", text))
-    if ins.size and ins[0] == 0:
-        out.insert(0, (float(t[0]), "WARN", "starts outside the sector |theta_l| <= pi/2"))
-    return out
-
-
 def _level(level: str) -> str:
     lv = str(level).strip().upper()
     return _LEVELS.get(lv, lv)
 
 
-def _info_markdown(meta: RunMeta, n_rows: int, t_ns: np.ndarray, skipped: list[str]) -> str:
+def _info_markdown(
+    meta: RunMeta, n_rows: int, t_ns: np.ndarray, skipped: list[str], every: int, table_rows: int
+) -> str:
     import json
 
     lines = [f"# {meta.scenario}", "", f"Recorded by ftc {__version__}.", ""]
     dur = (t_ns[-1] - t_ns[0]) / 1e9 if n_rows else 0.0
-    dt = meta.dt if meta.dt is not None else (dur / (n_rows - 1) if n_rows > 1 else None)
+    dt = meta.dt if meta.dt is not None else (dur / (table_rows - 1) if table_rows > 1 else None)
     lines += [f"- rows: {n_rows}", f"- dt: {dt} s", f"- duration: {dur} s"]
+    if every > 1:
+        apart = f", {every * dt:g} s apart" if dt is not None else ""
+        lines.append(
+            f"- viewing recording: every {every}th of the trajectory's {table_rows} rows "
+            f"(and the last){apart}; the trajectory table (.parquet) holds them all; "
+            "`ftc validate --full-rate-recordings` records every row"
+        )
+    lines += [
+        "- 3D: the solid robot is the MuJoCo plant; the translucent orange sleeve around it"
+        " is the reference model (5) (where the plant pokes out, it does not track); the arc"
+        f" marks theta_l every {SCALE_TICK:g} rad",
+        "- errors tab: plant - reference, estimate - plant, fhat - f; model mismatch tab:"
+        f" log10 |error| (an exact 0 at {math.log10(LOG10_FLOOR):g})",
+    ]
     for key, value in meta.info.items():
         lines.append(f"- {key}: {value}")
     if skipped:
@@ -394,39 +254,38 @@ def _info_markdown(meta: RunMeta, n_rows: int, t_ns: np.ndarray, skipped: list[s
     return "\n".join(lines) + "\n"
 
 
-def recording_provenance() -> dict[str, str]:
-    """The ``/__properties/ftc`` property: who wrote the file and the viewer it needs."""
+def recording_provenance(every: int = 1, table_rows: int | None = None) -> dict[str, str]:
+    """The ``/__properties/ftc`` property: who wrote the file, the viewer it needs and
+    (``every``, ``table_rows``) which rows of the trajectory it holds."""
     v = versions()
-    return {"ftc": v["ftc"], "rerun_sdk": v["rerun-sdk"], "viewer": viewer_requirement()}
-
-
-def default_blueprint(layout: Iterable[str]) -> rrb.Blueprint:
-    """Viewer layout: the robot beside tabs of plots (states, fault/control, mismatch)."""
-    entities = set(layout)
-
-    def plots(paths: list[str]) -> list[rrb.TimeSeriesView]:
-        return [rrb.TimeSeriesView(origin=p, name=p.strip("/")) for p in paths if p in entities]
-
-    states = plots([f"/states/{s}" for s in STATE])
-    signals = plots(["/fault", "/control", "/memberships", "/premise", "/disturbance"])
-    mismatch = plots(sorted(p for p in entities if p.startswith("/mismatch")))
-    tabs = [rrb.Grid(*states, name="states")] if states else []
-    if signals:
-        tabs.append(rrb.Grid(*signals, name="fault & control"))
-    if mismatch:
-        tabs.append(rrb.Grid(*mismatch, name="model mismatch"))
-    left = rrb.Vertical(
-        rrb.Spatial3DView(origin="/robot", name="robot"),
-        rrb.TextLogView(origin="/events", name="events"),
-        rrb.TextDocumentView(origin="/run/info", name="run"),
-        row_shares=[3, 1, 1],
-    )
-    return rrb.Blueprint(rrb.Horizontal(left, rrb.Tabs(*tabs), column_shares=[1, 2]))
+    out = {"ftc": v["ftc"], "rerun_sdk": v["rerun-sdk"], "viewer": viewer_requirement()}
+    out["every"] = str(every)
+    if table_rows is not None:
+        out["table_rows"] = str(table_rows)
+    return out
 
 
 # --------------------------------------------------------------------------------------
 # Writing
 # --------------------------------------------------------------------------------------
+
+#: Viewing recordings hold rows at least this far apart [s] (``viewing_every``).
+VIEWING_STEP = 0.01
+
+
+def viewing_every(dt: float, step: float = VIEWING_STEP) -> int:
+    """Every how many rows of a trajectory with row spacing ``dt`` a viewing recording
+    keeps: ``round(step / dt)`` (1 when the rows are already ``step`` apart or more)."""
+    if not (math.isfinite(dt) and dt > 0):
+        return 1
+    return max(1, int(round(step / dt)))
+
+
+def viewing_rows(n: int, every: int) -> np.ndarray:
+    """Rows ``0, every, 2 every, ...`` of ``n``, and the last row (the run's end)."""
+    if every <= 1 or n <= 1:
+        return np.arange(n)
+    return np.unique(np.r_[np.arange(0, n, every), n - 1])
 
 
 def temporary_name(path: Path) -> Path:
@@ -449,6 +308,7 @@ def write_recording(
     *,
     blueprint: bool = True,
     progress: Callable[[str], None] | None = None,
+    every: int = 1,
 ) -> Path:
     """Write one run as a Rerun recording, atomically.
 
@@ -472,6 +332,10 @@ def write_recording(
     progress
         Called with each entity path once its data has been handed to the writer (for
         progress reports; an exception raised there aborts the write cleanly).
+    every
+        Keep rows ``0, every, 2 every, ...`` and the last one (:func:`viewing_rows`) of the
+        trajectory and the mismatch series: a viewing recording. 1 (default): every row.
+        Events and phase lanes keep the full-rate times.
 
     Returns
     -------
@@ -481,16 +345,26 @@ def write_recording(
     Raises
     ------
     FTCError
-        Inconsistent column shapes, no time information, or a robot body missing from the
-        model. Nothing is written then.
+        Inconsistent column shapes, no time information, ``every < 1``, or a robot body
+        missing from the model. Nothing is written then.
     """
     meta = RunMeta.coerce(meta)
     path = Path(path)
     T = _length({**traj, **(mismatch_series or {})})
     if T < 1:
         raise FTCError("the trajectory has no rows")
-    t_ns = time_ns(traj, meta.dt)
-    layout = series_layout(traj, mismatch_series)
+    if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
+        raise FTCError(f"every={every!r} must be an integer >= 1")
+    full_ns = time_ns(traj, meta.dt)
+    if "t" not in traj or not np.isfinite(np.asarray(traj["t"], dtype=float)).all():
+        traj = {**traj, "t": full_ns / 1e9}  # phases and events need times
+    rows = viewing_rows(T, int(every))
+    t_ns = full_ns[rows]
+    view = {k: np.asarray(v)[rows] for k, v in traj.items()}
+    view_mm = {k: np.asarray(v)[rows] for k, v in (mismatch_series or {}).items()}
+    # a viewing recording shows the mismatch as log10 only (the statistics are exact in
+    # report.json, the series in a full-rate recording)
+    layout = series_layout(view, view_mm, raw_mismatch=every == 1)
     if model is None:
         from ftc.model.plant import load_model
 
@@ -505,6 +379,8 @@ def write_recording(
     if derive:
         events += sector_events(traj)
     events.sort(key=lambda e: e[0])
+    phases = phase_lanes(traj, meta.fault_windows, meta.voltage_limit)
+    y_ranges = log10_ranges(layout)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(
@@ -516,17 +392,17 @@ def write_recording(
     stream = rr.binary_stream(recording=rec)
     try:
         if blueprint:
-            rr.send_blueprint(
-                default_blueprint(layout), make_active=False, make_default=True, recording=rec
-            )
+            bp = default_blueprint(layout, robot_eye(model), phases, y_ranges)
+            rr.send_blueprint(bp, make_active=True, make_default=True, recording=rec)
         # strict (this thread only): a rerun usage error raises instead of being logged
         # as a warning and silently leaving an entity out
         with catch_and_log_exceptions(strict=True):
             rec.send_recording_name(meta.scenario)
             # drop_untyped_nones given (its default) so the str-valued ** cannot fill it
-            prov = rr.AnyValues(drop_untyped_nones=True, **recording_provenance())
+            prov = rr.AnyValues(drop_untyped_nones=True, **recording_provenance(int(every), T))
             rec.send_property("ftc", prov)
-            _send_all(rec, traj, layout, drive, model, t_ns, events, meta, progress)
+            _send_all(rec, view, layout, drive, model, t_ns, events, phases, meta, progress,
+                      (int(every), T))  # fmt: skip
         rec.disconnect()  # ends the stream: flushes and writes the footer
         parts: list[bytes] = []
         while chunk := stream.read(flush=not parts):
@@ -541,62 +417,86 @@ def write_recording(
     return path
 
 
+def _ns_column(ns: np.ndarray) -> rr.TimeColumn:
+    return rr.TimeColumn(TIMELINE, duration=np.asarray(ns, np.int64).astype("timedelta64[ns]"))
+
+
 def _send_all(
     rec: rr.RecordingStream,
     traj: Mapping[str, np.ndarray],
-    layout: dict[str, list[tuple[str, np.ndarray]]],
+    layout: dict[str, list[Line]],
     drive: dict[str, str],
     model: mujoco.MjModel,
     t_ns: np.ndarray,
     events: list[tuple[float, str, str]],
+    phases: dict[str, list[tuple[float, str]]],
     meta: RunMeta,
     progress: Callable[[str], None] | None,
+    sampling: tuple[int, int],
 ) -> None:
     def done(entity: str) -> None:
         if progress is not None:
             progress(entity)
 
-    time_col = rr.TimeColumn(TIMELINE, duration=t_ns.astype("timedelta64[ns]"))
-    skipped = _log_robot_static(rec, model)
-    rec.log(
-        "/run/info",
-        rr.TextDocument(_info_markdown(meta, len(t_ns), t_ns, skipped), media_type="text/markdown"),
-        static=True,
-    )
+    time_col = _ns_column(t_ns)
+    reference = all(f"ref_{col}" in traj for col in drive.values())
+    skipped = log_robot_static(rec, model, reference)
+    info = _info_markdown(meta, len(t_ns), t_ns, skipped, *sampling)
+    rec.log("/run/info", rr.TextDocument(info, media_type="text/markdown"), static=True)
     done("/run/info")
-    for entity, col in drive.items():
+    poses = [(entity, col) for entity, col in drive.items()]
+    if reference:
+        poses += [(f"{REFERENCE_ROBOT}/{e.removeprefix('/robot/')}", f"ref_{c}")
+                  for e, c in drive.items()]  # fmt: skip
+    bodies = {e: b for b, e in ROBOT_BODIES.items()}
+    for entity, col in poses:
         if col not in traj:
             continue
         angle = np.asarray(traj[col], dtype=float)
         ok = np.isfinite(angle)
-        body = next(b for b, e in ROBOT_BODIES.items() if e == entity)
+        body = bodies["/robot/" + entity.rpartition("/")[2]]
         tr, q = body_poses(model, body, angle[ok])
-        idx = (
-            time_col
-            if ok.all()
-            else rr.TimeColumn(TIMELINE, duration=t_ns[ok].astype("timedelta64[ns]"))
-        )
         if ok.any():
             # the translation is left out when it is identically zero (hinge at the origin)
             cols = rr.Transform3D.columns(
                 translation=tr if np.any(tr != 0.0) else None, quaternion=q
             )
+            idx = time_col if ok.all() else _ns_column(t_ns[ok])
             rec.send_columns(entity, indexes=[idx], columns=cols)
         done(entity)
-    for entity, members in layout.items():
-        names = [name for name, _ in members]
-        if len(members) == 1:
-            values = np.asarray(members[0][1], dtype=np.float64)
+    for entity, lines in layout.items():
+        if len(lines) == 1:
+            values = np.asarray(lines[0].values, dtype=np.float64)
         else:
-            values = np.column_stack([np.asarray(v, dtype=np.float64) for _, v in members])
-        rec.log(entity, rr.SeriesLines(names=names), static=True)
+            values = np.column_stack([np.asarray(x.values, dtype=np.float64) for x in lines])
+        lines_style = rr.SeriesLines(
+            names=[x.name for x in lines],
+            colors=series_colours(x.key for x in lines),
+            widths=[WIDTHS.get(x.key, 1.5) for x in lines],
+        )
+        rec.log(entity, lines_style, static=True)
         rec.send_columns(entity, indexes=[time_col], columns=rr.Scalars.columns(scalars=values))
+        done(entity)
+    for lane, changes in phases.items():
+        entity = f"/phases/{lane}"
+        states = list(dict.fromkeys(s for _, s in changes))
+        rec.log(
+            entity,
+            rr.StateConfiguration(
+                values=states, colors=[PHASE_COLOURS.get(s, VERMILLION if s != "none" else GREY)
+                                       for s in states]  # fmt: skip
+            ),
+            static=True,
+        )
+        ns = np.rint(np.array([c[0] for c in changes]) * 1e9).astype(np.int64)
+        rec.send_columns(entity, indexes=[_ns_column(ns)],
+                         columns=rr.StateChange.columns(state=[c[1] for c in changes]))  # fmt: skip
         done(entity)
     if events:
         ev_ns = np.rint(np.array([e[0] for e in events]) * 1e9).astype(np.int64)
         rec.send_columns(
             "/events",
-            indexes=[rr.TimeColumn(TIMELINE, duration=ev_ns.astype("timedelta64[ns]"))],
+            indexes=[_ns_column(ev_ns)],
             columns=rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]),
         )
         done("/events")
@@ -604,15 +504,20 @@ def _send_all(
 
 __all__ = [
     "COLUMNS",
+    "ERROR_ENTITIES",
     "ROBOT_BODIES",
     "TIMELINE",
     "TRAJECTORY_ENTITIES",
     "RunMeta",
     "body_poses",
     "default_blueprint",
+    "phase_lanes",
+    "saturation_events",
     "sector_events",
     "series_layout",
     "stale_temporaries",
     "time_ns",
+    "viewing_every",
+    "viewing_rows",
     "write_recording",
 ]
