@@ -1,0 +1,399 @@
+"""Robust design: observer (7) and PID-FTTC gains (8) certified over a box of plants.
+
+Output-feedback synthesis over a box is not convex: the whole loop of
+:mod:`ftc.synthesis.robust` is bilinear in the Lyapunov matrix and the gains, and off the
+design model it is no longer block triangular. The method (``docs/design.md``, "Robust
+design") uses the one part that is convex and sound, and certifies the rest:
+
+1. **Tracking gains over the polytope (convex).** The tracking block of the loop off the
+   design model is ``A_p,c,i - B_p,c Kcal_j`` (full outputs, ``K_D = 0``; partial outputs
+   with ``omega_l`` realised by the D term on theta_l, whose model derivative ``omega_l``
+   is the same for every plant, so ``Delta = I`` and the state gain is exact), affine in
+   the plant. The state-feedback LMI of :func:`ftc.synthesis.design.state_feedback_lmi` is
+   written at every point ``c`` of the ratio polytope
+   (:func:`ftc.synthesis.robust.ratio_polytope`) times the plant label ``i`` times the
+   controller label ``j``, with one ``X`` (quadratic stabilisation of the tracking block
+   over the whole box): :func:`design_tracking_box`.
+2. **Observer on the design model.** The estimation block's diagonal, ``N_k`` (30), does
+   not see the plant (:mod:`ftc.synthesis.robust`, ``e_s' = N e_s + ...``); the observer
+   LMIs of :func:`ftc.synthesis.design.design_gains` are kept as they are.
+3. **Certify and retune.** The coupled loop (the model error feeds ``e_t`` into ``e_s`` and
+   ``e_f``) is certified by :func:`ftc.synthesis.robust.certify_box` over the polytope times
+   the membership vertices (common ``P``, re-checked in numpy). The tracking decay asked of
+   step 1 is raised along :data:`TRACKING_FACTORS` until the certified decay rate reaches
+   the target (the coupling costs decay rate), the first certified design is kept.
+4. **Largest box.** When no candidate reaches the target on the box, the box is scaled
+   (:meth:`ftc.config.box.ParamBox.scaled`) and the largest certified scale found by
+   bisection (:func:`largest_box`), with the constraint that binds at the next step.
+
+Departures from the paper: the paper designs on the nominal model only; the controller gain
+here is one gain for both rules (``Y_j`` may differ per rule, but the LMI runs over every
+plant and rule); nothing of Theorem 1 is used.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from ftc import DesignError, FTCError
+from ftc.config.box import ParamBox
+from ftc.control.gains import Gains
+from ftc.model.params import Params
+from ftc.model.ts import TSModel
+from ftc.synthesis import lmi
+from ftc.synthesis.certificate import KAPPA
+from ftc.synthesis.design import (
+    DEFAULTS,
+    REG,
+    _measured_split,
+    default_h_int,
+    derivative_rows,
+    design_gains,
+)
+from ftc.synthesis.robust import (
+    RatioPolytope,
+    RobustCertificate,
+    certify_box,
+    plant_from_ratios,
+    ratio_polytope,
+)
+
+#: Tracking decay asked of the box LMI, as multiples of the target decay rate (retuning).
+TRACKING_FACTORS = (1.2, 1.6, 2.2, 3.0)
+
+#: Default target: the tracking decay rate the box must certify [1/s].
+TARGET_DECAY = 0.3
+
+#: Bisection steps on the box scale when the target is not met on the whole box.
+SCALE_STEPS = 6
+
+
+def polytope_plants(ts: TSModel, pt: RatioPolytope) -> tuple[np.ndarray, np.ndarray]:
+    """Plant vertices ``A_p(r_c, xi_i)``, ``B_p(r_c)`` at every polytope point and rule,
+    shape ``(P * h, n, n)`` and ``(P * h, n, p)`` (point-major)."""
+    xis = (ts.hi, ts.lo)
+    A, B = [], []
+    for r in pt.points:
+        for xi in xis:
+            a, b = plant_from_ratios(r, xi)
+            A.append(a)
+            B.append(b)
+    return np.array(A), np.array(B)
+
+
+def design_tracking_box(
+    ts: TSModel, pt: RatioPolytope, H_int: np.ndarray, decay: float, kappa: float
+) -> dict[str, Any]:
+    """Tracking LMI over the polytope: ``KP``, ``KI``, ``KD`` (each ``(h, p, .)``), info.
+
+    ``He(Acal_{c,i} X - Bcal_c Y_j) + 2 decay X <= -eps I`` for every polytope point
+    ``c``, plant rule ``i`` and controller rule ``j``; ``I <= X <= kappa I``;
+    ``[[rho I, Y_j], [Y_j^T, X]] >= 0``; minimise ``rho + REG tr(X)/n``. ``Acal = [[A_p,
+    0], [H_int C, 0]]``, ``Bcal = [B_p; 0]``. Partial outputs: the ``omega_l`` column of the
+    state gain is realised by the D term on the outputs whose model derivative is
+    input-free and the same for every plant (:func:`ftc.synthesis.design.derivative_rows`).
+    The recovered gains are re-checked in numpy against the plant's tracking block.
+    """
+    C = ts.C
+    h, n, p = ts.B.shape
+    m = C.shape[0]
+    nI = H_int.shape[0]
+    meas, unmeas = _measured_split(C)
+    Ap, Bp = polytope_plants(ts, pt)
+    Acal = np.array(
+        [np.block([[a, np.zeros((n, nI))], [H_int @ C, np.zeros((nI, nI))]]) for a in Ap]
+    )
+    Bcal = np.array([np.vstack([b, np.zeros((nI, p))]) for b in Bp])
+    nt = n + nI
+    eps = lmi.margin(*Acal, *Bcal)
+    X = cp.Variable((nt, nt), symmetric=True)
+    Y = [cp.Variable((p, nt)) for _ in range(h)]
+    rho = cp.Variable(nonneg=True)
+    cons = [X >> np.eye(nt), X << kappa * np.eye(nt)]
+    for a, b in zip(Acal, Bcal, strict=True):
+        for j in range(h):
+            M = a @ X - b @ Y[j]
+            cons.append(lmi.sym(M + M.T + 2 * decay * X) << -eps * np.eye(nt))
+    for j in range(h):
+        cons.append(lmi.bmat_sym([[rho * np.eye(p), Y[j]], [None, X]]) >> 0)
+    what = (
+        f"box tracking LMI (decay {decay:.3g} 1/s, {Acal.shape[0]} plants x {h} controller rules)"
+    )
+    info = lmi.solve(
+        cp.Problem(cp.Minimize(rho + REG * cp.trace(X) / nt), cons),
+        what,
+        "lower the target decay rate or shrink the box",
+    )
+    Xs = lmi.solved(X)
+    Xv = (Xs + Xs.T) / 2
+    Kcal = [lmi.solved(Yj) @ np.linalg.inv(Xv) for Yj in Y]
+    worst = max(
+        lmi.max_eig_sym(
+            (a - b @ K) @ Xv + Xv @ (a - b @ K).T + 2 * decay * Xv
+        )
+        for a, b in zip(Acal, Bcal, strict=True)
+        for K in Kcal
+    )
+    if worst >= 0 or lmi.min_eig_sym(Xv) <= 0:
+        raise DesignError(f"{what} fails the numpy re-check (max eig {worst:.2e})")
+    Cp = np.linalg.pinv(C)
+    KP, KD = [], []
+    rows = derivative_rows(ts)
+    CA = C @ ts.A[0]
+    for Kc in Kcal:
+        Ks = Kc[:, :n]
+        Kd = np.zeros((p, m))
+        if unmeas.size:
+            if rows.size == 0 or np.linalg.matrix_rank(CA[np.ix_(rows, unmeas)]) < unmeas.size:
+                raise DesignError(
+                    "partial-output box design: the unmeasured states are not reached by the "
+                    "model derivative of any output; use --outputs full"
+                )
+            Kd[:, rows] = np.linalg.lstsq(
+                CA[np.ix_(rows, unmeas)].T, Ks[:, unmeas].T, rcond=None
+            )[0].T
+        KP.append((Ks - Kd @ CA) @ Cp)
+        KD.append(Kd)
+    # numpy re-check: K_P C + K_D C A_m equals the state gain (C A_m's derivative rows are
+    # plant-independent, C B = 0 on them, so Delta = I at every plant)
+    err = max(
+        float(np.abs(KP[j] @ C + KD[j] @ C @ ts.A[i] - Kcal[j][:, :n]).max())
+        for i in range(h)
+        for j in range(h)
+    )
+    if err > 1e-9 * max(1.0, max(float(np.abs(K).max()) for K in Kcal)):
+        raise DesignError(f"{what}: gain recovery failed (error {err:.1e}); use --outputs full")
+    return {
+        "KP": np.stack(KP),
+        "KI": np.stack([Kc[:, n:] for Kc in Kcal]),
+        "KD": np.stack(KD),
+        "X": Xv,
+        "info": info,
+        "lmi_max_eig": worst,
+        "rho": float(lmi.solved(rho)),
+        "plants": int(Acal.shape[0]),
+        "meas": meas,
+    }
+
+
+@dataclass(frozen=True)
+class RobustDesign:
+    """Result of :func:`design_box`.
+
+    Attributes
+    ----------
+    gains
+        The certified gains (None when no candidate was certified at the target).
+    certificate
+        The robust certificate of ``gains`` (or of the last candidate tried).
+    tried
+        One row per candidate: ``{"tracking_decay", "certified_decay", "frozen_bound",
+        "certified", "reason"}``.
+    scale
+        Scale of the box the gains are certified on (1: the box asked for).
+    scan
+        Bisection on the scale when the box itself is not certified at the target, one
+        row per step (``{"scale", "certified", "certified_decay", "frozen_bound"}``).
+    binding
+        Why the next larger scale fails (empty when the box itself is certified).
+    """
+
+    gains: Gains | None
+    certificate: RobustCertificate | None
+    tried: list[dict[str, Any]]
+    scale: float
+    scan: list[dict[str, Any]]
+    binding: str
+    wall_time: float
+
+    @property
+    def target_met(self) -> bool:
+        return self.gains is not None and self.scale == 1.0
+
+
+def _candidate(
+    ts: TSModel,
+    box: ParamBox,
+    nominal: Params,
+    polytope: str,
+    tracking_decay: float,
+    min_decay: float,
+    kappa: float,
+    l2: bool,
+    design: dict[str, Any],
+) -> tuple[Gains | None, RobustCertificate | None, dict[str, Any]]:
+    """One design (tracking over the polytope, observer on the model) and its certificate."""
+    pt = ratio_polytope(box, nominal, polytope)
+    base = design_gains(ts, params=nominal, **design)
+    H = base.H_int
+    row: dict[str, Any] = {"tracking_decay": tracking_decay}
+    try:
+        trk = design_tracking_box(ts, pt, H, tracking_decay, design.get("kappa", 1e4))
+    except DesignError as exc:
+        row.update(certified=False, certified_decay=None, frozen_bound=None, reason=str(exc))
+        return None, None, row
+    gains = replace(base, KP=trk["KP"], KI=trk["KI"], KD=trk["KD"])
+    cert = certify_box(ts, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2)
+    row.update(
+        certified=cert.certified,
+        certified_decay=cert.decay_rate,
+        frozen_bound=cert.frozen_bound,
+        reason=cert.reason,
+        tracking_status=trk["info"].status,
+        tracking_plants=trk["plants"],
+    )
+    return gains, cert, row
+
+
+def _search(
+    ts: TSModel,
+    box: ParamBox,
+    nominal: Params,
+    polytope: str,
+    min_decay: float,
+    kappa: float,
+    design: dict[str, Any],
+    factors: tuple[float, ...],
+    l2: bool = False,
+) -> tuple[Gains | None, RobustCertificate | None, list[dict[str, Any]]]:
+    """Retune the tracking decay along ``factors`` until the box certifies ``min_decay``."""
+    tried = []
+    last: RobustCertificate | None = None
+    for f in factors:
+        gains, cert, row = _candidate(
+            ts, box, nominal, polytope, f * min_decay, min_decay, kappa, l2, design
+        )
+        tried.append(row)
+        last = cert or last
+        if cert is not None and cert.certified:
+            return gains, cert, tried
+        if cert is None:  # the tracking LMI is infeasible: asking more will not help
+            break
+    return None, last, tried
+
+
+def design_box(
+    ts_model: TSModel,
+    box: ParamBox,
+    nominal: Params,
+    min_decay: float = TARGET_DECAY,
+    polytope: str = "hull",
+    kappa: float = KAPPA,
+    factors: tuple[float, ...] = TRACKING_FACTORS,
+    scale_steps: int = SCALE_STEPS,
+    name: str = "robust-design",
+    **design: Any,
+) -> RobustDesign:
+    """Gains certified over ``box`` with error-loop decay rate ``>= min_decay``.
+
+    Parameters
+    ----------
+    ts_model
+        Design model (C = I4 or [I3 0]); the observer is designed on it.
+    box, nominal
+        Relative box of physical parameters around the plant ``nominal``.
+    min_decay
+        Decay rate [1/s] the whole error loop must reach on every plant of the box.
+    polytope
+        Ratio polytope of the certificate and of the tracking LMI (``"hull"``, default, or
+        ``"box"``), :func:`ftc.synthesis.robust.ratio_polytope`.
+    kappa
+        Condition-number bound of the certificate's Lyapunov matrix.
+    factors
+        Tracking decay rates tried, as multiples of ``min_decay``.
+    scale_steps
+        Bisection steps on the box scale when the box itself is not certified.
+    design
+        Further keyword arguments of :func:`ftc.synthesis.design.design_gains` (observer
+        settings; the tracking settings are replaced by the box LMI).
+
+    Returns
+    -------
+    RobustDesign
+        With the certified gains (their provenance records the box, the scale, the
+        certificate and the retuning rows), or, when no scale is certified, ``gains=None``.
+    """
+    t0 = time.perf_counter()
+    if not (np.isfinite(min_decay) and min_decay > 0):
+        raise FTCError(f"min_decay={min_decay!r} must be a positive decay rate [1/s]")
+    for key in ("decay_tracking", "partial", "KD", "H_int"):
+        if key in design:
+            raise FTCError(f"{key} is set by the box design; do not pass it")
+    design.setdefault("kappa", DEFAULTS["kappa"])
+    gains, cert, tried = _search(ts_model, box, nominal, polytope, min_decay, kappa, design, factors)
+    scale, scan, binding = 1.0, [], ""
+    if gains is None:
+        binding = _why(tried)
+        lo, hi = 0.0, 1.0
+        best: tuple[Gains, RobustCertificate] | None = None
+        for _ in range(scale_steps):
+            mid = 0.5 * (lo + hi)
+            g, c, rows = _search(
+                ts_model, box.scaled(mid), nominal, polytope, min_decay, kappa, design, factors
+            )
+            scan.append(
+                {
+                    "scale": mid,
+                    "certified": g is not None,
+                    "certified_decay": rows[-1]["certified_decay"],
+                    "frozen_bound": rows[-1]["frozen_bound"],
+                    "reason": rows[-1]["reason"],
+                }
+            )
+            if g is not None and c is not None:
+                lo, best = mid, (g, c)
+            else:
+                hi, binding = mid, _why(rows)
+        if best is None:
+            return RobustDesign(None, cert, tried, 0.0, scan, binding, time.perf_counter() - t0)
+        gains, cert = best
+        scale = lo
+        box = box.scaled(lo)
+    assert gains is not None and cert is not None
+    # the final certificate with the L2 bounds (the verdict is the decay one, as before)
+    cert = certify_box(
+        ts_model, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=True
+    )
+    if not cert.certified:  # pragma: no cover - the same LMI as in the search
+        raise DesignError(f"box design: the final certificate fails: {cert.reason}")
+    gains = replace(gains, name=name)
+    gains.settings.update(
+        {
+            "method": "lmi-box",
+            "box": box.to_json(),
+            "box_scale": scale,
+            "polytope": polytope,
+            "min_decay": min_decay,
+            "decay_tracking": None,
+            "partial": "derivative" if gains.C.shape[0] < gains.C.shape[1] else None,
+        }
+    )
+    gains.provenance.update(
+        {
+            "method": "lmi-box",
+            "robust_certificate": cert.summary(),
+            "box_design": {"tried": tried, "scan": scan, "scale": scale, "binding": binding},
+        }
+    )
+    return RobustDesign(gains, cert, tried, scale, scan, binding, time.perf_counter() - t0)
+
+
+def _why(rows: list[dict[str, Any]]) -> str:
+    """The binding constraint of the last failed candidate, in words."""
+    last = rows[-1]
+    fb, cd = last.get("frozen_bound"), last.get("certified_decay")
+    if fb is None:
+        return f"the tracking LMI over the box: {last['reason']}"
+    target = last["tracking_decay"] / TRACKING_FACTORS[0] if False else None
+    del target
+    if cd is None:
+        return f"no common quadratic Lyapunov matrix for the coupled loop ({last['reason']})"
+    return (
+        f"the coupled loop's certified decay {cd:.4f} 1/s (frozen bound {fb:.4f} 1/s) at "
+        f"tracking decay {last['tracking_decay']:.3g} 1/s: {last['reason']}"
+    )
