@@ -8,6 +8,11 @@ certified with the requested decay rates; 3 when an LMI is infeasible or fails i
 re-check (nothing written), or when the design was computed but is not certified (the file
 is still written, so that it can be inspected); 2 on bad input; 4 when ``--out`` cannot be
 written.
+
+``--box SPEC`` (the syntax of ``ftc certify --box``) designs gains certified over a box of
+plants instead (:func:`ftc.synthesis.robust_design.design_box`): exit 0 when the whole box
+is certified at ``--min-decay``; 3 when only a smaller box is (the gains of the largest
+certified scale are written, and the scale and the binding constraint printed) or none.
 """
 
 from __future__ import annotations
@@ -118,6 +123,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="refuse designs with a larger gain entry (default %(default)g)",
     )
     parser.add_argument(
+        "--box",
+        metavar="SPEC",
+        help="design over a box of plants (TOML file or inline, as ftc certify --box): "
+        "tracking LMI over the ratio polytope, certified by the robust certificate",
+    )
+    parser.add_argument(
+        "--polytope",
+        choices=("hull", "box"),
+        default="hull",
+        help="with --box: ratio polytope of the design and its certificate (default hull)",
+    )
+    parser.add_argument(
+        "--min-decay",
+        type=float,
+        default=None,
+        metavar="RATE",
+        help="with --box: decay rate [1/s] the error loop must reach on every plant of the "
+        "box (default 0.3)",
+    )
+    parser.add_argument(
         "--margin",
         type=float,
         default=DEFAULTS["design_margin"],
@@ -132,6 +157,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out and args.params and same_file(args.out, args.params):
         raise FTCError(f"--out {args.out} is the --params file {args.params}; choose another file")
+    if args.box is not None:
+        return run_box(args)
+    if args.min_decay is not None:
+        raise FTCError("--min-decay applies to --box designs only")
     params = load_params(args.params)
     ts = build_ts_model(params, args.outputs)
     m = ts.C.shape[0]
@@ -182,3 +211,50 @@ def run(args: argparse.Namespace) -> int:
         save_gains(gains, args.out)
         print(f"gains written to {args.out}")
     return EXIT_OK if ok else EXIT_DESIGN
+
+
+def run_box(args: argparse.Namespace) -> int:
+    """``ftc design --box SPEC``: :func:`ftc.synthesis.robust_design.design_box`."""
+    from ftc.config.box import load_box
+    from ftc.model.ts import build_ts_model
+    from ftc.synthesis.robust_design import TARGET_DECAY, design_box, design_table
+
+    if args.method != "lmi":
+        raise FTCError("--box designs with --method lmi only")
+    for flag, val in (("--kd", args.kd), ("--h-int", args.h_int)):
+        if val is not None:
+            raise FTCError(
+                f"{flag} does not apply to --box (the box design sets the tracking gains)"
+            )
+    if args.partial_method != "derivative":
+        raise FTCError("--box designs partial outputs with --partial-method derivative only")
+    target = TARGET_DECAY if args.min_decay is None else args.min_decay
+    if not (np.isfinite(target) and target > 0):
+        raise FTCError(f"--min-decay {args.min_decay!r} must be a positive decay rate [1/s]")
+    if args.out:
+        for flag, src in (("--params", args.params), ("--box", args.box)):
+            if src and "=" not in src and same_file(args.out, src):
+                raise FTCError(f"--out {args.out} is the {flag} file {src}; choose another file")
+    box = load_box(args.box)
+    params = load_params(args.params)
+    ts = build_ts_model(params, args.outputs)
+    res = design_box(
+        ts,
+        box,
+        params,
+        min_decay=target,
+        polytope=args.polytope,
+        decay_observer=args.decay_observer,
+        design_margin=args.margin,
+        sigma=args.sigma,
+        Gamma=args.gamma,
+        kappa=args.kappa,
+        max_gain=args.max_gain,
+        observer_design=args.observer_design,
+        fault_bandwidth=args.fault_bandwidth,
+    )
+    print(design_table(res, target))
+    if res.gains is not None and args.out:
+        save_gains(res.gains, args.out)
+        print(f"gains written to {args.out}")
+    return EXIT_OK if res.target_met else EXIT_DESIGN

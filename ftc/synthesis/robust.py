@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import cvxpy as cp
@@ -483,19 +483,113 @@ def near_unique(*mats: np.ndarray, rel: float = 1e-7) -> np.ndarray:
     return np.array(kept, dtype=int)
 
 
+#: Vertices the active-set solves start with, and the most violated ones added per round.
+ACTIVE_START = 8
+ACTIVE_ADD = 16
+
+
+def lmi_worst(A: np.ndarray, P: np.ndarray, alpha: float) -> np.ndarray:
+    """Per-vertex largest eigenvalue of ``A_v^T P + P A_v + 2 alpha P`` (numpy, batched)."""
+    M = np.swapaxes(A, 1, 2) @ P + P @ A + 2 * alpha * P
+    return np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1]
+
+
+def _grow(active: np.ndarray, worst: np.ndarray, tol: float) -> np.ndarray | None:
+    """``active`` plus the :data:`ACTIVE_ADD` most violated vertices (``worst >= -tol``)
+    not in it; None when nothing new is violated (the solution holds everywhere)."""
+    viol = np.flatnonzero(worst >= -tol)
+    viol = viol[~np.isin(viol, active)]
+    if viol.size == 0:
+        return None
+    add = viol[np.argsort(worst[viol])[::-1][:ACTIVE_ADD]]
+    return np.sort(np.concatenate([active, add]))
+
+
+def _start(A: np.ndarray, B: np.ndarray | None = None) -> np.ndarray:
+    """The :data:`ACTIVE_START` vertices with the slowest frozen eigenvalues (with ``B``:
+    half of them, the other half those with the largest input matrix)."""
+    slow = np.argsort(np.linalg.eigvals(A).real.max(axis=1))[::-1]
+    if B is None:
+        return np.sort(slow[:ACTIVE_START])
+    big = np.argsort(np.linalg.norm(B, axis=(1, 2)))[::-1]
+    half = ACTIVE_START // 2
+    return np.unique(np.concatenate([slow[:half], big[: ACTIVE_START - half]]))
+
+
 def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> DecayResult:
-    """:func:`ftc.synthesis.certificate.max_decay` on the near-unique vertices, re-checked
-    at every vertex (:func:`ftc.synthesis.certificate.check_lyapunov`); if that re-check
-    fails, the bisection is repeated on all vertices."""
-    sel = near_unique(A)
-    res = max_decay(A[sel], kappa=kappa, rel_tol=rel_tol)
-    if res.decay_rate is None or res.P is None or sel.size == A.shape[0]:
-        return res
-    eps = lmi.margin(*A)
-    ok, worst = check_lyapunov(A, res.P, res.decay_rate, tol=0.5 * eps)
-    if ok:
-        return replace(res, lmi_max_eig=worst)
-    return max_decay(A, kappa=kappa, rel_tol=rel_tol)
+    """Largest decay rate with a common ``P`` over every vertex, by constraint generation.
+
+    The bisection of :func:`ftc.synthesis.certificate.max_decay` (top of the bracket first,
+    the same margins, ``I <= P <= kappa I``), but each point is solved on an active set of
+    vertices: start with the slowest frozen ones, solve, re-check the solution in numpy at
+    every near-unique vertex (:func:`near_unique`), add the most violated vertices and
+    solve again until the solution holds at all of them. A point the active set finds
+    infeasible is infeasible for all vertices (fewer constraints); a feasible point is
+    certified by the re-check at all vertices, not by the active set. The final ``P`` is
+    re-checked at every vertex (:func:`ftc.synthesis.certificate.check_lyapunov`); should
+    that fail, :func:`ftc.synthesis.certificate.max_decay` runs on all vertices.
+    """
+    t0 = time.perf_counter()
+    A = np.asarray(A, dtype=float)
+    Au = A[near_unique(A)]
+    upper = -float(np.linalg.eigvals(Au).real.max())
+    if upper <= 0:
+        return DecayResult(None, None, upper, 0, time.perf_counter() - t0)
+    N = A.shape[1]
+    eps = lmi.margin(*Au)
+    alpha = cp.Parameter(nonneg=True)
+    cache: dict[bytes, tuple[cp.Problem, cp.Variable]] = {}
+
+    def problem(active: np.ndarray) -> tuple[cp.Problem, cp.Variable]:
+        key = active.tobytes()
+        if key not in cache:
+            P = cp.Variable((N, N), symmetric=True)
+            cons = [P >> np.eye(N), P << kappa * np.eye(N)]
+            for a in Au[active]:
+                cons.append(lmi.sym(a.T @ P + P @ a + 2 * alpha * P) << -eps * np.eye(N))
+            cache[key] = (cp.Problem(cp.Minimize(0), cons), P)
+        return cache[key]
+
+    solves = 0
+    active = _start(Au)
+    best: tuple[float, np.ndarray] | None = None
+
+    def feasible(x: float) -> bool:
+        nonlocal solves, best, active
+        alpha.value = x
+        while True:
+            prob, P = problem(active)
+            solves += 1
+            info = lmi.try_solve(prob)
+            if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
+                return False
+            Pv = (P.value + P.value.T) / 2
+            grown = _grow(active, lmi_worst(Au, Pv, x), 0.5 * eps)
+            if grown is None:
+                if lmi.min_eig_sym(Pv) <= 0:
+                    return False
+                if best is None or x > best[0]:
+                    best = (x, Pv)
+                return True
+            active = grown
+
+    lo, hi = 0.0, upper
+    top = upper * (1 - rel_tol)
+    if not feasible(top):
+        if not feasible(lo):
+            return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
+        hi = top
+        while hi - lo > rel_tol * hi:
+            mid = 0.5 * (lo + hi)
+            if feasible(mid):
+                lo = mid
+            else:
+                hi = mid
+    assert best is not None
+    ok, worst = check_lyapunov(A, best[1], best[0], tol=0.5 * eps)
+    if not ok:
+        return max_decay(A, kappa=kappa, rel_tol=rel_tol)
+    return DecayResult(best[0], best[1], upper, solves, time.perf_counter() - t0, worst)
 
 
 @dataclass(frozen=True)
@@ -516,7 +610,9 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
     ``eps I <= P <= kappa I`` (:func:`_solve_bounded_real`, two forms); the returned gamma
     passes the numpy re-check of that inequality at every vertex (the solver's value
     inflated by at most 1 % until it does). The LMI is solved for
-    ``B / max|B|`` and the bound scaled back; ``P`` is that of the scaled problem.
+    ``B / max|B|`` and the bound scaled back; ``P`` is that of the scaled problem. Solved by
+    constraint generation as :func:`robust_decay`: on an active set of vertices, grown by
+    the most violated ones until the re-check holds at every vertex.
     """
     t0 = time.perf_counter()
     states = "error loop"
@@ -537,28 +633,47 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
     Au, Bu = A[sel], B[sel]
     nw = B.shape[2]
     CtC = Cz.T @ Cz
-    for form in ("squared", "linear"):
-        found = _solve_bounded_real(Au, Bu, Cz, kappa, form)
-        if found is None:
-            continue
-        Pv, g2v = found
-        eps = lmi.margin(*Au)
-        for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
-            g = g2v * (1 + inflate) + inflate * eps
-            ok = all(
-                lmi.max_eig_sym(
-                    np.block([[a.T @ Pv + Pv @ a + CtC, Pv @ b], [b.T @ Pv, -g * np.eye(nw)]])
-                )
-                < 0
-                for a, b in zip(A, B, strict=True)
-            )
-            if ok:
-                return L2Gain(float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0)
+    eps = lmi.margin(*Au)
+
+    def worst_at(a: np.ndarray, b: np.ndarray, Pv: np.ndarray, g: float) -> np.ndarray:
+        top = np.swapaxes(a, 1, 2) @ Pv + Pv @ a + CtC
+        PB = Pv @ b
+        M = np.block(
+            [
+                [top, PB],
+                [np.swapaxes(PB, 1, 2), np.broadcast_to(-g * np.eye(nw), (a.shape[0], nw, nw))],
+            ]
+        )
+        return np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1]
+
+    every = np.arange(Au.shape[0])
+    # an active set first; where Clarabel fails on it (it does on some degenerate subsets)
+    # or it stops growing, the whole vertex set in both forms, as without an active set
+    for form, active in (("squared", _start(Au, Bu)), ("squared", every), ("linear", every)):
+        while True:
+            found = _solve_bounded_real(Au[active], Bu[active], Cz, kappa, form, eps=eps)
+            if found is None:
+                break
+            Pv, g2v = found
+            for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
+                g = g2v * (1 + inflate) + inflate * eps
+                if np.all(worst_at(A, B, Pv, g) < 0):
+                    return L2Gain(float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0)
+            # the active set's solution fails elsewhere: add the most violated vertices
+            grown = _grow(active, worst_at(Au, Bu, Pv, g2v), 0.0)
+            if grown is None:
+                break
+            active = grown
     return L2Gain(None, None, states, time.perf_counter() - t0)
 
 
 def _solve_bounded_real(
-    A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float, form: str
+    A: np.ndarray,
+    B: np.ndarray,
+    Cz: np.ndarray,
+    kappa: float,
+    form: str,
+    eps: float | None = None,
 ) -> tuple[np.ndarray, float] | None:
     """One bounded-real LMI solve; returns ``(P, gamma^2)`` in the squared form (None: no
     solution). ``"squared"``: ``[[He(P A) + C^T C + eps I, P B], [B^T P, -g I]] <= 0``,
@@ -566,7 +681,7 @@ def _solve_bounded_real(
     ``[[He(P A), P B, C^T], [B^T P, -gamma I, 0], [C, 0, -gamma I]] <= -eps I``, minimise
     ``gamma``; its Schur complement times gamma is the squared form with ``gamma P``."""
     N, nw, nz = A.shape[1], B.shape[2], Cz.shape[0]
-    eps = lmi.margin(*A)
+    eps = lmi.margin(*A) if eps is None else eps
     P = cp.Variable((N, N), symmetric=True)
     g = cp.Variable(nonneg=True)
     cons = [P >> eps * np.eye(N), P << kappa * np.eye(N)]

@@ -21,7 +21,10 @@ design") uses the one part that is convex and sound, and certifies the rest:
    ``e_f``) is certified by :func:`ftc.synthesis.robust.certify_box` over the polytope times
    the membership vertices (common ``P``, re-checked in numpy). The tracking decay asked of
    step 1 is raised along :data:`TRACKING_FACTORS` until the certified decay rate reaches
-   the target (the coupling costs decay rate), the first certified design is kept.
+   the target together with the observer's along :data:`OBSERVER_FACTORS` (the coupling
+   through the model error costs decay rate on both sides); the first certified design is
+   kept. A tracking LMI that is infeasible ends the search (asking more cannot help); an
+   observer LMI that is infeasible keeps the last feasible observer decay.
 4. **Largest box.** When no candidate reaches the target on the box, the box is scaled
    (:meth:`ftc.config.box.ParamBox.scaled`) and the largest certified scale found by
    bisection (:func:`largest_box`), with the constraint that binds at the next step.
@@ -63,8 +66,10 @@ from ftc.synthesis.robust import (
     ratio_polytope,
 )
 
-#: Tracking decay asked of the box LMI, as multiples of the target decay rate (retuning).
-TRACKING_FACTORS = (1.2, 1.6, 2.2, 3.0)
+#: The retuning schedule: tracking decay asked of the box LMI (multiples of the target
+#: decay rate) and observer decay (multiples of the requested one), raised together.
+TRACKING_FACTORS = (1.2, 2.0, 2.8)
+OBSERVER_FACTORS = (1.0, 1.25, 1.5)
 
 #: Default target: the tracking decay rate the box must certify [1/s].
 TARGET_DECAY = 0.3
@@ -133,9 +138,7 @@ def design_tracking_box(
     Xv = (Xs + Xs.T) / 2
     Kcal = [lmi.solved(Yj) @ np.linalg.inv(Xv) for Yj in Y]
     worst = max(
-        lmi.max_eig_sym(
-            (a - b @ K) @ Xv + Xv @ (a - b @ K).T + 2 * decay * Xv
-        )
+        lmi.max_eig_sym((a - b @ K) @ Xv + Xv @ (a - b @ K).T + 2 * decay * Xv)
         for a, b in zip(Acal, Bcal, strict=True)
         for K in Kcal
     )
@@ -154,9 +157,9 @@ def design_tracking_box(
                     "partial-output box design: the unmeasured states are not reached by the "
                     "model derivative of any output; use --outputs full"
                 )
-            Kd[:, rows] = np.linalg.lstsq(
-                CA[np.ix_(rows, unmeas)].T, Ks[:, unmeas].T, rcond=None
-            )[0].T
+            Kd[:, rows] = np.linalg.lstsq(CA[np.ix_(rows, unmeas)].T, Ks[:, unmeas].T, rcond=None)[
+                0
+            ].T
         KP.append((Ks - Kd @ CA) @ Cp)
         KD.append(Kd)
     # numpy re-check: K_P C + K_D C A_m equals the state gain (C A_m's derivative rows are
@@ -228,15 +231,23 @@ def _candidate(
     design: dict[str, Any],
 ) -> tuple[Gains | None, RobustCertificate | None, dict[str, Any]]:
     """One design (tracking over the polytope, observer on the model) and its certificate."""
+    row: dict[str, Any] = {
+        "tracking_decay": tracking_decay,
+        "observer_decay": design.get("decay_observer", DEFAULTS["decay_observer"]),
+        "certified": False,
+        "certified_decay": None,
+        "frozen_bound": None,
+        "stage": "tracking",
+    }
     pt = ratio_polytope(box, nominal, polytope)
-    base = design_gains(ts, params=nominal, **design)
-    H = base.H_int
-    row: dict[str, Any] = {"tracking_decay": tracking_decay}
     try:
-        trk = design_tracking_box(ts, pt, H, tracking_decay, design.get("kappa", 1e4))
+        trk = design_tracking_box(ts, pt, default_h_int(ts.C), tracking_decay, design["kappa"])
+        row["stage"] = "observer"
+        base = design_gains(ts, params=nominal, **design)
     except DesignError as exc:
-        row.update(certified=False, certified_decay=None, frozen_bound=None, reason=str(exc))
+        row["reason"] = str(exc)
         return None, None, row
+    row["stage"] = "certificate"
     gains = replace(base, KP=trk["KP"], KI=trk["KI"], KD=trk["KD"])
     cert = certify_box(ts, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2)
     row.update(
@@ -244,8 +255,6 @@ def _candidate(
         certified_decay=cert.decay_rate,
         frozen_bound=cert.frozen_bound,
         reason=cert.reason,
-        tracking_status=trk["info"].status,
-        tracking_plants=trk["plants"],
     )
     return gains, cert, row
 
@@ -258,21 +267,45 @@ def _search(
     min_decay: float,
     kappa: float,
     design: dict[str, Any],
-    factors: tuple[float, ...],
-    l2: bool = False,
 ) -> tuple[Gains | None, RobustCertificate | None, list[dict[str, Any]]]:
-    """Retune the tracking decay along ``factors`` until the box certifies ``min_decay``."""
+    """Retune along :data:`TRACKING_FACTORS` x :data:`OBSERVER_FACTORS` until the box
+    certifies ``min_decay`` (see the module docstring)."""
     tried = []
     last: RobustCertificate | None = None
-    for f in factors:
+    obs0 = design.get("decay_observer", DEFAULTS["decay_observer"])
+    obs_ok = obs0
+    for ft, fo in zip(TRACKING_FACTORS, OBSERVER_FACTORS, strict=True):
+        obs = max(obs_ok, obs0 * fo)
         gains, cert, row = _candidate(
-            ts, box, nominal, polytope, f * min_decay, min_decay, kappa, l2, design
+            ts,
+            box,
+            nominal,
+            polytope,
+            ft * min_decay,
+            min_decay,
+            kappa,
+            False,
+            {**design, "decay_observer": obs},
         )
+        if row["stage"] == "observer" and obs > obs_ok:  # keep the last feasible observer
+            gains, cert, row = _candidate(
+                ts,
+                box,
+                nominal,
+                polytope,
+                ft * min_decay,
+                min_decay,
+                kappa,
+                False,
+                {**design, "decay_observer": obs_ok},
+            )
+        else:
+            obs_ok = obs if row["stage"] != "observer" else obs_ok
         tried.append(row)
         last = cert or last
         if cert is not None and cert.certified:
             return gains, cert, tried
-        if cert is None:  # the tracking LMI is infeasible: asking more will not help
+        if row["stage"] != "certificate":  # an LMI is infeasible: asking more cannot help
             break
     return None, last, tried
 
@@ -284,8 +317,8 @@ def design_box(
     min_decay: float = TARGET_DECAY,
     polytope: str = "hull",
     kappa: float = KAPPA,
-    factors: tuple[float, ...] = TRACKING_FACTORS,
     scale_steps: int = SCALE_STEPS,
+    l2: bool = True,
     name: str = "robust-design",
     **design: Any,
 ) -> RobustDesign:
@@ -304,10 +337,10 @@ def design_box(
         ``"box"``), :func:`ftc.synthesis.robust.ratio_polytope`.
     kappa
         Condition-number bound of the certificate's Lyapunov matrix.
-    factors
-        Tracking decay rates tried, as multiples of ``min_decay``.
     scale_steps
         Bisection steps on the box scale when the box itself is not certified.
+    l2
+        Add the L2-gain bounds to the final certificate (the verdict is the decay one).
     design
         Further keyword arguments of :func:`ftc.synthesis.design.design_gains` (observer
         settings; the tracking settings are replaced by the box LMI).
@@ -325,16 +358,16 @@ def design_box(
         if key in design:
             raise FTCError(f"{key} is set by the box design; do not pass it")
     design.setdefault("kappa", DEFAULTS["kappa"])
-    gains, cert, tried = _search(ts_model, box, nominal, polytope, min_decay, kappa, design, factors)
+    gains, cert, tried = _search(ts_model, box, nominal, polytope, min_decay, kappa, design)
     scale, scan, binding = 1.0, [], ""
     if gains is None:
-        binding = _why(tried)
+        binding = _why(tried, min_decay)
         lo, hi = 0.0, 1.0
         best: tuple[Gains, RobustCertificate] | None = None
         for _ in range(scale_steps):
             mid = 0.5 * (lo + hi)
             g, c, rows = _search(
-                ts_model, box.scaled(mid), nominal, polytope, min_decay, kappa, design, factors
+                ts_model, box.scaled(mid), nominal, polytope, min_decay, kappa, design
             )
             scan.append(
                 {
@@ -348,7 +381,7 @@ def design_box(
             if g is not None and c is not None:
                 lo, best = mid, (g, c)
             else:
-                hi, binding = mid, _why(rows)
+                hi, binding = mid, _why(rows, min_decay)
         if best is None:
             return RobustDesign(None, cert, tried, 0.0, scan, binding, time.perf_counter() - t0)
         gains, cert = best
@@ -357,7 +390,7 @@ def design_box(
     assert gains is not None and cert is not None
     # the final certificate with the L2 bounds (the verdict is the decay one, as before)
     cert = certify_box(
-        ts_model, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=True
+        ts_model, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2
     )
     if not cert.certified:  # pragma: no cover - the same LMI as in the search
         raise DesignError(f"box design: the final certificate fails: {cert.reason}")
@@ -383,17 +416,61 @@ def design_box(
     return RobustDesign(gains, cert, tried, scale, scan, binding, time.perf_counter() - t0)
 
 
-def _why(rows: list[dict[str, Any]]) -> str:
+def _why(rows: list[dict[str, Any]], target: float) -> str:
     """The binding constraint of the last failed candidate, in words."""
     last = rows[-1]
-    fb, cd = last.get("frozen_bound"), last.get("certified_decay")
-    if fb is None:
-        return f"the tracking LMI over the box: {last['reason']}"
-    target = last["tracking_decay"] / TRACKING_FACTORS[0] if False else None
-    del target
-    if cd is None:
-        return f"no common quadratic Lyapunov matrix for the coupled loop ({last['reason']})"
+    at = f"tracking decay {last['tracking_decay']:.3g}, observer decay {last['observer_decay']:.3g}"
+    if last["stage"] != "certificate":
+        return f"the {last['stage']} LMI ({at}): {last['reason']}"
+    fb, cd = last["frozen_bound"], last["certified_decay"]
+    if fb < target:
+        return (
+            f"the plants: a frozen loop in the box decays at {fb:.4f} 1/s < {target:g} 1/s, "
+            f"which no certificate can beat ({at})"
+        )
     return (
-        f"the coupled loop's certified decay {cd:.4f} 1/s (frozen bound {fb:.4f} 1/s) at "
-        f"tracking decay {last['tracking_decay']:.3g} 1/s: {last['reason']}"
+        "the common quadratic Lyapunov function of the coupled loop: certified "
+        + ("none" if cd is None else f"{cd:.4f} 1/s")
+        + f" with every frozen loop at {fb:.4f} 1/s or faster ({at})"
     )
+
+
+def design_table(res: RobustDesign, target: float) -> str:
+    """Human-readable report of :func:`design_box`: the retuning rows, the scale scan, the
+    verdict and the final robust certificate."""
+
+    def rate(x: float | None) -> str:
+        return "-" if x is None else f"{x:.4f}"
+
+    lines = [
+        f"robust design (target decay {target:g} 1/s), retuning:",
+        f"{'tracking':>9} {'observer':>9} {'certified':>10} {'frozen':>8}  verdict",
+    ]
+    for row in res.tried:
+        lines.append(
+            f"{row['tracking_decay']:9.3g} {row['observer_decay']:9.3g} "
+            f"{rate(row['certified_decay']):>10} {rate(row['frozen_bound']):>8}  "
+            + ("certified" if row["certified"] else row["reason"])
+        )
+    if res.scan:
+        lines.append("box scale bisection (factors lo^s, hi^s):")
+        for row in res.scan:
+            lines.append(
+                f"  s = {row['scale']:.4f}: "
+                + ("certified" if row["certified"] else "not certified")
+                + f", certified decay {rate(row['certified_decay'])}, frozen bound "
+                f"{rate(row['frozen_bound'])}"
+            )
+    if res.certificate is not None and res.gains is not None:
+        lines += ["", res.certificate.table()]
+    if res.target_met:
+        lines.append(f"robust design: the whole box is certified at {target:g} 1/s")
+    elif res.gains is not None:
+        lines.append(
+            f"robust design: the box is not certified at {target:g} 1/s; largest certified "
+            f"scale s = {res.scale:.4f} ({res.gains.settings['box']['factors']}); binding: "
+            f"{res.binding}"
+        )
+    else:
+        lines.append(f"robust design: no box scale certified; binding: {res.binding}")
+    return "\n".join(lines)
