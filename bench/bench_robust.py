@@ -1,11 +1,14 @@
-"""Wall time of the robust certificate over a parameter box (target: under 30 s).
+"""Wall time of the robust certificate and the robust design over a parameter box (target:
+under 30 s each).
 
 Run: ``.venv/bin/python bench/bench_robust.py [--box validation/boxes/all_20pct.toml]
-[--outputs full,partial] [--polytope box,hull]``. A script, not a timed test. For each case
-it prints the vertex count (polytope points times membership vertices), the number of
-distinct vertices the LMIs are solved on, the certified decay rate, the frozen-vertex bound,
-the L2-gain bounds and the wall time against the target. There is no robust design
-(``ftc design --box``) yet, so only the certificate is timed.
+[--outputs full,partial] [--polytope box,hull] [--no-design]``. A script, not a timed test.
+For each case it prints the vertex count (polytope points times membership vertices), the
+number of distinct vertices the LMIs are solved on, the certified decay rate, the
+frozen-vertex bound, the L2-gain bounds, the wall time and the process CPU time against the
+target (the machine is shared: CPU time is the load-independent measure), for the nominal
+design's certificate (:func:`ftc.synthesis.robust.certify_box`) and then for the robust
+design (:func:`ftc.synthesis.robust_design.design_box`, hull polytope, target 0.3 1/s).
 """
 
 from __future__ import annotations
@@ -24,8 +27,13 @@ from ftc.model.ts import build_ts_model  # noqa: E402
 from ftc.resources import VALIDATION_DIR  # noqa: E402
 from ftc.synthesis.design import design_gains  # noqa: E402
 from ftc.synthesis.robust import certify_box, near_unique  # noqa: E402
+from ftc.synthesis.robust_design import design_box  # noqa: E402
 
 TARGET_S = 30.0
+
+
+def _times(wall: float, cpu: float) -> str:
+    return f"wall {wall:.2f} s = {wall / TARGET_S:.2f} x target, cpu {cpu:.2f} s"
 
 
 def main() -> None:
@@ -33,6 +41,7 @@ def main() -> None:
     ap.add_argument("--box", default=str(VALIDATION_DIR / "boxes" / "all_20pct.toml"))
     ap.add_argument("--outputs", default="full,partial")
     ap.add_argument("--polytope", default="box,hull")
+    ap.add_argument("--no-design", action="store_true", help="time the certificate only")
     args = ap.parse_args()
     box = load_box(args.box)
     print(f"import cvxpy: {T_IMPORT:.3f} s (once per process)")
@@ -41,21 +50,36 @@ def main() -> None:
         ts = build_ts_model(Params(), outputs)
         gains = design_gains(ts, params=Params())
         for kind in args.polytope.split(","):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             cert = certify_box(ts, gains, box, Params(), polytope=kind)
-            wall = time.perf_counter() - t
+            wall, cpu = time.perf_counter() - t, time.process_time() - c
             rs = cert.system
             distinct = near_unique(rs.A).size
             rate = "none" if cert.decay_rate is None else f"{cert.decay_rate:.4f}"
             print(
-                f"{outputs:8} {kind:5} vertices {rs.index.shape[0]:4} "
+                f"certificate {outputs:8} {kind:5} vertices {rs.index.shape[0]:4} "
                 f"({rs.polytope.points.shape[0]} points x 8, {distinct} distinct)  "
                 f"decay {rate} 1/s (frozen bound {cert.frozen_bound:.4f})  "
-                f"certified {cert.certified}  wall {wall:.2f} s = {wall / TARGET_S:.2f} x target"
+                f"certified {cert.certified}  {_times(wall, cpu)}"
             )
             for out, row in cert.gains_l2.items():
                 cells = ", ".join(f"{w} {'-' if g is None else f'{g:.4g}'}" for w, g in row.items())
                 print(f"{'':15}L2 to {out}: {cells}")
+        if args.no_design:
+            continue
+        t, c = time.perf_counter(), time.process_time()
+        res = design_box(ts, box, Params(), min_decay=0.3, polytope="hull")
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        cert = res.certificate
+        rate = "none" if cert is None or cert.decay_rate is None else f"{cert.decay_rate:.4f}"
+        nv = 0 if cert is None else cert.system.index.shape[0]
+        print(
+            f"design      {outputs:8} hull  vertices {nv:4}  candidates {len(res.tried)} + "
+            f"scan {len(res.scan)}  scale {res.scale:.4f}  decay {rate} 1/s  "
+            f"target met {res.target_met}  {_times(wall, cpu)}"
+        )
+        if res.binding:
+            print(f"{'':15}binding: {res.binding}")
 
 
 if __name__ == "__main__":

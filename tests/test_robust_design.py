@@ -98,4 +98,6 @@ def test_cli_box_design_writes_certified_gains(tmp_path, capsys):
     g = load_gains(out)
     assert g.settings["box_scale"] == 1.0 and g.provenance["robust_certificate"]["certified"]
     # the written file is certified by ftc certify --box on the same box (exit 0)
-    assert main(["certify", str(out), "--box", SMALL, "--polytope", "hull", "--min-decay", "0.3"]) == 0
+    assert (
+        main(["certify", str(out), "--box", SMALL, "--polytope", "hull", "--min-decay", "0.3"]) == 0
+    )

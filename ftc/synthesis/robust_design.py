@@ -49,6 +49,7 @@ from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
 from ftc.synthesis import lmi
+from ftc.synthesis.assemble import gain_sizes
 from ftc.synthesis.certificate import KAPPA
 from ftc.synthesis.design import (
     DEFAULTS,
@@ -249,6 +250,21 @@ def _candidate(
         return None, None, row
     row["stage"] = "certificate"
     gains = replace(base, KP=trk["KP"], KI=trk["KI"], KD=trk["KD"])
+    prov = gains.provenance  # the tracking entries are the box LMI's, not section 3's
+    prov["status"]["tracking"] = trk["info"].status
+    prov["solve_time_s"]["tracking"] = trk["info"].to_json()
+    prov["lmi_max_eig"]["tracking"] = trk["lmi_max_eig"]
+    prov["design_decay"]["tracking"] = tracking_decay
+    prov["max_abs_gain"].update(gain_sizes(KP=trk["KP"], KI=trk["KI"], KD=trk["KD"]))
+    limit = design.get("max_gain", DEFAULTS["max_gain"])
+    big = max(prov["max_abs_gain"], key=prov["max_abs_gain"].__getitem__)
+    if prov["max_abs_gain"][big] > limit:
+        row["reason"] = (
+            f"the box design needs |{big}| up to {prov['max_abs_gain'][big]:.3g} > max_gain "
+            f"{limit:g}"
+        )
+        row["stage"] = "tracking"
+        return None, None, row
     cert = certify_box(ts, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2)
     row.update(
         certified=cert.certified,
@@ -316,7 +332,7 @@ def design_box(
     nominal: Params,
     min_decay: float = TARGET_DECAY,
     polytope: str = "hull",
-    kappa: float = KAPPA,
+    cert_kappa: float = KAPPA,
     scale_steps: int = SCALE_STEPS,
     l2: bool = True,
     name: str = "robust-design",
@@ -335,8 +351,9 @@ def design_box(
     polytope
         Ratio polytope of the certificate and of the tracking LMI (``"hull"``, default, or
         ``"box"``), :func:`ftc.synthesis.robust.ratio_polytope`.
-    kappa
-        Condition-number bound of the certificate's Lyapunov matrix.
+    cert_kappa
+        Condition-number bound of the certificate's Lyapunov matrix (the design LMIs'
+        own ``kappa`` is one of ``design``).
     scale_steps
         Bisection steps on the box scale when the box itself is not certified.
     l2
@@ -358,7 +375,7 @@ def design_box(
         if key in design:
             raise FTCError(f"{key} is set by the box design; do not pass it")
     design.setdefault("kappa", DEFAULTS["kappa"])
-    gains, cert, tried = _search(ts_model, box, nominal, polytope, min_decay, kappa, design)
+    gains, cert, tried = _search(ts_model, box, nominal, polytope, min_decay, cert_kappa, design)
     scale, scan, binding = 1.0, [], ""
     if gains is None:
         binding = _why(tried, min_decay)
@@ -367,7 +384,7 @@ def design_box(
         for _ in range(scale_steps):
             mid = 0.5 * (lo + hi)
             g, c, rows = _search(
-                ts_model, box.scaled(mid), nominal, polytope, min_decay, kappa, design
+                ts_model, box.scaled(mid), nominal, polytope, min_decay, cert_kappa, design
             )
             scan.append(
                 {
@@ -390,7 +407,7 @@ def design_box(
     assert gains is not None and cert is not None
     # the final certificate with the L2 bounds (the verdict is the decay one, as before)
     cert = certify_box(
-        ts_model, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2
+        ts_model, gains, box, nominal, polytope, kappa=cert_kappa, min_decay=min_decay, l2=l2
     )
     if not cert.certified:  # pragma: no cover - the same LMI as in the search
         raise DesignError(f"box design: the final certificate fails: {cert.reason}")
