@@ -482,10 +482,10 @@ def design_table(res: RobustDesign, target: float) -> str:
         lines += ["", res.certificate.table()]
     if res.target_met:
         lines.append(f"robust design: the whole box is certified at {target:g} 1/s")
-    elif res.gains is not None:
+    elif res.gains is not None and res.certificate is not None:
         lines.append(
             f"robust design: the box is not certified at {target:g} 1/s; largest certified "
-            f"scale s = {res.scale:.4f} ({res.gains.settings['box']['factors']}); binding: "
+            f"scale s = {res.scale:.4f} ({res.certificate.polytope.box.label()}); binding: "
             f"{res.binding}"
         )
     else:
