@@ -27,11 +27,11 @@ design") uses the one part that is convex and sound, and certifies the rest:
    observer LMI that is infeasible keeps the last feasible observer decay.
 4. **Largest box.** When no candidate reaches the target on the box, the box is scaled
    (:meth:`ftc.config.box.ParamBox.scaled`) and the largest certified scale found by
-   bisection (:func:`largest_box`), with the constraint that binds at the next step.
+   bisection (in :func:`design_box`), with the constraint that binds at the next step.
 
-Departures from the paper: the paper designs on the nominal model only; the controller gain
-here is one gain for both rules (``Y_j`` may differ per rule, but the LMI runs over every
-plant and rule); nothing of Theorem 1 is used.
+Departures from the paper: the paper designs on the nominal model only; here the controller
+gains ``Kcal_j = Y_j X^-1`` of both rules share one ``X`` over every plant of the polytope
+and every plant rule; nothing of Theorem 1 is used.
 """
 
 from __future__ import annotations
