@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 
@@ -150,6 +151,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings ``--method lmi`` and ``--box`` pass alike to the design."""
+    return {
+        "decay_observer": args.decay_observer,
+        "design_margin": args.margin,
+        "sigma": args.sigma,
+        "Gamma": args.gamma,
+        "kappa": args.kappa,
+        "max_gain": args.max_gain,
+        "observer_design": args.observer_design,
+        "fault_bandwidth": args.fault_bandwidth,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     from ftc.model.ts import build_ts_model
     from ftc.synthesis.certificate import certify
@@ -180,18 +195,11 @@ def run(args: argparse.Namespace) -> int:
         gains = design_gains(
             ts,
             decay_tracking=args.decay_tracking,
-            decay_observer=args.decay_observer,
-            design_margin=args.margin,
-            sigma=args.sigma,
-            Gamma=args.gamma,
-            kappa=args.kappa,
-            max_gain=args.max_gain,
             H_int=h_int,
             KD=kd,
             partial=args.partial_method,
-            observer_design=args.observer_design,
-            fault_bandwidth=args.fault_bandwidth,
             params=params,
+            **_observer_settings(args),
         )
         min_decay, min_obs = args.decay_tracking, args.decay_observer
     t_design = time.perf_counter() - t0
@@ -239,19 +247,7 @@ def run_box(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     ts = build_ts_model(params, args.outputs)
     res = design_box(
-        ts,
-        box,
-        params,
-        min_decay=target,
-        polytope=args.polytope,
-        decay_observer=args.decay_observer,
-        design_margin=args.margin,
-        sigma=args.sigma,
-        Gamma=args.gamma,
-        kappa=args.kappa,
-        max_gain=args.max_gain,
-        observer_design=args.observer_design,
-        fault_bandwidth=args.fault_bandwidth,
+        ts, box, params, min_decay=target, polytope=args.polytope, **_observer_settings(args)
     )
     print(design_table(res, target))
     if res.gains is not None and args.out:

@@ -292,29 +292,16 @@ def _search(
     obs_ok = obs0
     for ft, fo in zip(TRACKING_FACTORS, OBSERVER_FACTORS, strict=True):
         obs = max(obs_ok, obs0 * fo)
-        gains, cert, row = _candidate(
-            ts,
-            box,
-            nominal,
-            polytope,
-            ft * min_decay,
-            min_decay,
-            kappa,
-            False,
-            {**design, "decay_observer": obs},
-        )
+
+        def run(obs_decay: float, ft: float = ft) -> Any:
+            return _candidate(
+                ts, box, nominal, polytope, ft * min_decay, min_decay, kappa, False,
+                {**design, "decay_observer": obs_decay},
+            )  # fmt: skip
+
+        gains, cert, row = run(obs)
         if row["stage"] == "observer" and obs > obs_ok:  # keep the last feasible observer
-            gains, cert, row = _candidate(
-                ts,
-                box,
-                nominal,
-                polytope,
-                ft * min_decay,
-                min_decay,
-                kappa,
-                False,
-                {**design, "decay_observer": obs_ok},
-            )
+            gains, cert, row = run(obs_ok)
         else:
             obs_ok = obs if row["stage"] != "observer" else obs_ok
         tried.append(row)
