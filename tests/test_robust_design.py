@@ -41,11 +41,12 @@ def slowest_frozen(g, box, n_random: int, seed: int) -> float:
     return float(worst)
 
 
-def test_box_design_holds_at_frozen_points():
-    """Full outputs, a small box: certified at 0.3 1/s, and no frozen plant in the box
-    (corners, 100 seeded random points) is slower; the nominal design's is slower."""
+@pytest.mark.parametrize("outputs", ["full", "partial"])
+def test_box_design_holds_at_frozen_points(outputs):
+    """A small box: certified at 0.3 1/s, and no frozen plant in the box (corners, 100
+    seeded random points and memberships) is slower than the certified decay."""
     box = load_box(SMALL)
-    res = design_box(build_ts_model(Params(), "full"), box, Params(), min_decay=0.3, l2=False)
+    res = design_box(build_ts_model(Params(), outputs), box, Params(), min_decay=0.3, l2=False)
     assert res.target_met and res.gains is not None and res.certificate is not None
     rate = res.certificate.decay_rate
     assert rate is not None and rate >= 0.3
@@ -53,22 +54,31 @@ def test_box_design_holds_at_frozen_points():
     assert res.gains.settings["method"] == "lmi-box"
 
 
-@pytest.mark.parametrize(("outputs", "spec"), [("full", TOO_LARGE), ("partial", SMALL)])
-def test_box_too_large_reports_largest_scale(outputs, spec):
-    """Asked for a box where the target fails (full: the tracking LMI; partial: the coupled
-    loop's certificate), the design bisects the scale, and the gains of the largest
-    certified scale hold at frozen points of that scaled box."""
-    box = load_box(spec)
+def test_box_too_large_reports_largest_scale():
+    """Asked for a box where the target fails (the tracking LMI is infeasible), the design
+    bisects the scale, names the binding constraint, and the gains of the largest certified
+    scale hold at frozen points of that scaled box."""
+    box = load_box(TOO_LARGE)
     res = design_box(
-        build_ts_model(Params(), outputs), box, Params(), min_decay=0.3, scale_steps=2, l2=False
+        build_ts_model(Params(), "full"), box, Params(), min_decay=0.3, scale_steps=2, l2=False
     )
-    assert not res.target_met and res.scan and res.binding
+    assert not res.target_met and res.scan and "tracking LMI" in res.binding
     assert res.gains is not None and 0 < res.scale < 1
     assert res.gains.settings["box_scale"] == res.scale
     scaled = box.scaled(res.scale)
     rate = res.certificate.decay_rate
     assert rate >= 0.3
     assert slowest_frozen(res.gains, scaled, 30, seed=5) <= -rate
+
+
+def test_box_with_no_certified_scale_is_reported():
+    """Partial outputs on the same box: neither scale tried (0.5, 0.25) is certified, so no
+    gains are returned, and the binding constraint is named."""
+    res = design_box(
+        build_ts_model(Params(), "partial"), load_box(TOO_LARGE), Params(), scale_steps=2, l2=False
+    )
+    assert res.gains is None and res.scale == 0.0 and len(res.scan) == 2
+    assert not any(row["certified"] for row in res.scan) and res.binding
 
 
 @pytest.mark.parametrize(

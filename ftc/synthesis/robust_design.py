@@ -21,10 +21,13 @@ design") uses the one part that is convex and sound, and certifies the rest:
    ``e_f``) is certified by :func:`ftc.synthesis.robust.certify_box` over the polytope times
    the membership vertices (common ``P``, re-checked in numpy). The tracking decay asked of
    step 1 is raised along :data:`TRACKING_FACTORS` until the certified decay rate reaches
-   the target together with the observer's along :data:`OBSERVER_FACTORS` (the coupling
-   through the model error costs decay rate on both sides); the first certified design is
-   kept. A tracking LMI that is infeasible ends the search (asking more cannot help); an
-   observer LMI that is infeasible keeps the last feasible observer decay.
+   the target together with the observer's along :data:`OBSERVER_FACTORS` and its
+   ``sigma`` along :data:`SIGMA_FACTORS` (the coupling through the model error costs decay
+   rate on both sides; the matched observer puts ``N_k`` as close to ``-sigma I`` as it can,
+   so a larger ``sigma`` is a faster state estimate, which the D term on the unmeasured
+   ``omega_l`` needs off the model); the first certified design is kept. A tracking LMI
+   that is infeasible ends the search (asking more cannot help); an observer LMI that is
+   infeasible keeps the last feasible observer decay.
 4. **Largest box.** When no candidate reaches the target on the box, the box is scaled
    (:meth:`ftc.config.box.ParamBox.scaled`) and the largest certified scale found by
    bisection (in :func:`design_box`), with the constraint that binds at the next step.
@@ -67,10 +70,12 @@ from ftc.synthesis.robust import (
     ratio_polytope,
 )
 
-#: The retuning schedule: tracking decay asked of the box LMI (multiples of the target
-#: decay rate) and observer decay (multiples of the requested one), raised together.
+#: The retuning schedule, raised together: tracking decay asked of the box LMI (multiples
+#: of the target decay rate), observer decay and the observer's sigma (multiples of the
+#: requested ones).
 TRACKING_FACTORS = (1.2, 2.0, 2.8)
 OBSERVER_FACTORS = (1.0, 1.25, 1.5)
+SIGMA_FACTORS = (1.0, 5.0, 10.0)
 
 #: Default target: the tracking decay rate the box must certify [1/s].
 TARGET_DECAY = 0.3
@@ -235,6 +240,7 @@ def _candidate(
     row: dict[str, Any] = {
         "tracking_decay": tracking_decay,
         "observer_decay": design.get("decay_observer", DEFAULTS["decay_observer"]),
+        "sigma": design.get("sigma", DEFAULTS["sigma"]),
         "certified": False,
         "certified_decay": None,
         "frozen_bound": None,
@@ -289,14 +295,15 @@ def _search(
     tried = []
     last: RobustCertificate | None = None
     obs0 = design.get("decay_observer", DEFAULTS["decay_observer"])
+    sigma0 = design.get("sigma", DEFAULTS["sigma"])
     obs_ok = obs0
-    for ft, fo in zip(TRACKING_FACTORS, OBSERVER_FACTORS, strict=True):
+    for ft, fo, fs in zip(TRACKING_FACTORS, OBSERVER_FACTORS, SIGMA_FACTORS, strict=True):
         obs = max(obs_ok, obs0 * fo)
 
-        def run(obs_decay: float, ft: float = ft) -> Any:
+        def run(obs_decay: float, ft: float = ft, fs: float = fs) -> Any:
             return _candidate(
                 ts, box, nominal, polytope, ft * min_decay, min_decay, kappa, False,
-                {**design, "decay_observer": obs_decay},
+                {**design, "decay_observer": obs_decay, "sigma": sigma0 * fs},
             )  # fmt: skip
 
         gains, cert, row = run(obs)
@@ -423,7 +430,10 @@ def design_box(
 def _why(rows: list[dict[str, Any]], target: float) -> str:
     """The binding constraint of the last failed candidate, in words."""
     last = rows[-1]
-    at = f"tracking decay {last['tracking_decay']:.3g}, observer decay {last['observer_decay']:.3g}"
+    at = (
+        f"tracking decay {last['tracking_decay']:.3g}, observer decay "
+        f"{last['observer_decay']:.3g}, sigma {last['sigma']:g}"
+    )
     if last["stage"] != "certificate":
         return f"the {last['stage']} LMI ({at}): {last['reason']}"
     fb, cd = last["frozen_bound"], last["certified_decay"]
@@ -448,11 +458,11 @@ def design_table(res: RobustDesign, target: float) -> str:
 
     lines = [
         f"robust design (target decay {target:g} 1/s), retuning:",
-        f"{'tracking':>9} {'observer':>9} {'certified':>10} {'frozen':>8}  verdict",
+        f"{'tracking':>9} {'observer':>9} {'sigma':>6} {'certified':>10} {'frozen':>8}  verdict",
     ]
     for row in res.tried:
         lines.append(
-            f"{row['tracking_decay']:9.3g} {row['observer_decay']:9.3g} "
+            f"{row['tracking_decay']:9.3g} {row['observer_decay']:9.3g} {row['sigma']:6.3g} "
             f"{rate(row['certified_decay']):>10} {rate(row['frozen_bound']):>8}  "
             + ("certified" if row["certified"] else row["reason"])
         )
