@@ -12,6 +12,12 @@ the design method and its settings) and ``provenance`` (``method``, ``solver``, 
 the ``certificate`` summary); :data:`PROVENANCE_KEYS` lists the keys a design writes. Both are
 free-form JSON objects: loading checks that they are objects, not their contents.
 
+An optional ``anti_windup`` matrix ``E_aw`` (``nI x p``) is the static back-calculation
+gain of the integral state under a voltage limit, ``x_I' = H_int e_yr + E_aw (u_c - u_f)``
+with ``u_c = sat_V(u_f)`` (``docs/closed_loop.md``, "Actuator limits"); the paper has no
+limit and no such term. Absent, :func:`anti_windup_gain` derives the classical choice from
+``KI`` and :data:`TRACKING_TIME`.
+
 The paper's printed gains (section 4.2) ship as :func:`paper_gains`. Departures from the
 paper: K_I2 is not printed, K_I1 is used for both vertices; since then K_I1 = K_I2 the four
 integrators of x_t = int e_t collapse exactly into one, x_I = K_I1 int e_yr.
@@ -50,6 +56,11 @@ MATRIX_SHAPES: dict[str, tuple[str, ...]] = {
     "H_int": ("nI", "m"),
 }
 SCALAR_FIELDS = ("sigma",)
+#: Optional matrix fields, with their shape: absent from a file means None.
+OPTIONAL_SHAPES: dict[str, tuple[str, ...]] = {"anti_windup": ("nI", "p")}
+#: Tracking time constant T_t [s] of the default back-calculation gain
+#: (:func:`anti_windup_gain`): the integral's excess behind the limit decays as exp(-t/T_t).
+TRACKING_TIME = 0.1
 #: Largest magnitude of a gains entry (and of ``sigma``): the shipped and designed gains
 #: stay below 100; beyond this the loop's products overflow long before they mean anything.
 MAX_ENTRY = 1e9
@@ -78,7 +89,8 @@ class Gains:
     ``B_i fhat`` (printed form), ``xhat = z + T2 y``,
     ``fhat' = Gamma sum mu_i Phi_i (e_y' + sigma e_y)``.
     Controller: ``u_f = u + sum mu_j (KP_j e_yr + KI_j x_I + KD_j e_yr' - Kf_j fhat)``,
-    ``x_I' = H_int e_yr``.
+    ``x_I' = H_int e_yr`` (``+ anti_windup (u_c - u_f)`` under a voltage limit, see
+    :func:`anti_windup_gain`; None: the default gain).
     """
 
     C: np.ndarray
@@ -96,6 +108,7 @@ class Gains:
     Kf: np.ndarray
     H_int: np.ndarray
     name: str = "unnamed"
+    anti_windup: np.ndarray | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
 
@@ -116,6 +129,8 @@ class Gains:
         for key in MATRIX_SHAPES:
             out[key] = np.asarray(getattr(self, key)).tolist()
         out["sigma"] = float(self.sigma)
+        if self.anti_windup is not None:
+            out["anti_windup"] = np.asarray(self.anti_windup).tolist()
         out["settings"] = self.settings
         out["provenance"] = self.provenance
         return out
@@ -125,7 +140,10 @@ def check_gains(g: Gains) -> None:
     """Check shapes (consistent h, n, m, p, nI; none empty), entries (finite, at most
     :data:`MAX_ENTRY` in magnitude, not subnormal), ``sigma`` and nI <= p."""
     dims: dict[str, int] = {}
-    for key, names in MATRIX_SHAPES.items():
+    fields = {**MATRIX_SHAPES, **OPTIONAL_SHAPES}
+    for key, names in fields.items():
+        if getattr(g, key) is None:
+            continue
         arr = np.asarray(getattr(g, key))
         if arr.ndim != len(names):
             raise FTCError(
@@ -172,11 +190,14 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
     missing = [k for k in (*MATRIX_SHAPES, *SCALAR_FIELDS) if k not in data]
     if missing:
         raise FTCError(f"{source}: missing key {missing[0]!r}")
-    known = {*MATRIX_SHAPES, *SCALAR_FIELDS, "name", "settings", "provenance"}
+    known = {*MATRIX_SHAPES, *OPTIONAL_SHAPES, *SCALAR_FIELDS, "name", "settings", "provenance"}
     unknown = [k for k in data if k not in known]
     if unknown:
         raise FTCError(f"{source}: unknown key {unknown[0]!r}")
     kwargs: dict[str, Any] = {key: _numeric_array(source, key, data[key]) for key in MATRIX_SHAPES}
+    for key in OPTIONAL_SHAPES:
+        if key in data:
+            kwargs[key] = _numeric_array(source, key, data[key])
     for key in ("settings", "provenance"):
         if key in data and not isinstance(data[key], dict):
             raise FTCError(f"{source}: key {key!r} must be a JSON object")
@@ -249,6 +270,21 @@ def _check_settings(source: str, settings: Any) -> None:
             params_from_mapping(settings["params"])
         except FTCError as exc:
             raise FTCError(f"{source}: key 'settings.params': {exc}") from None
+
+
+def anti_windup_gain(g: Gains, tracking_time: float = TRACKING_TIME) -> np.ndarray:
+    """The back-calculation gain ``E_aw`` (nI x p) of ``x_I' = H_int e_yr + E_aw (u_c - u_f)``.
+
+    The gains file's ``anti_windup`` when it has one; otherwise the classical static
+    back-calculation (Astrom and Hagglund): the integral's share of the command, ``K_I x_I``,
+    tracks the saturation excess ``u_c - u_f`` with time constant ``T_t``,
+    ``K_I E_aw = I / T_t``, so ``E_aw = pinv(mean_j KI_j) / T_t`` (the vertex mean of
+    ``KI``; with the paper's ``KI_j = 1``, ``E_aw = 1 / T_t``). Not in the paper, which has
+    no voltage limit.
+    """
+    if g.anti_windup is not None:
+        return np.asarray(g.anti_windup, dtype=float)
+    return np.linalg.pinv(np.asarray(g.KI).mean(axis=0)) / tracking_time
 
 
 def max_abs_gains(g: Gains) -> dict[str, float]:
