@@ -197,11 +197,13 @@ def test_saturation_clips_the_actuator():
 
 
 def test_windup_behind_a_stuck_saturated_actuator_is_caught_as_divergence():
-    """A stuck actuator is an unbounded 'fault' to the observer: fhat and u_f wind up."""
+    """A stuck actuator is an unbounded 'fault' to the observer: fhat and u_f wind up
+    (the paper's law, ``anti_windup = "none"``; tests/test_antiwindup.py has the other)."""
     r = traj_of(
         scenario(
             fault=[{"type": "stuck", "start": 1.0, "value": -0.2}],
             actuator={"voltage_limit": 0.5},
+            controller={"anti_windup": "none"},
             duration=20.0,
         )
     )

@@ -33,6 +33,9 @@ from ftc.sim.trajectory import STATE
 
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal", "filtered")
+#: ``[controller] anti_windup``: the limit-aware law (docs/closed_loop.md, "Actuator
+#: limits") or the paper's unlimited law; the default is the first with a voltage limit.
+ANTI_WINDUP = ("back_calculation", "none")
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,9 @@ class ControllerSpec:
     observer: str = "corrected"
     derivative: str = "model"
     derivative_tau: float = 0.01
+    #: ``"back_calculation"`` or ``"none"``; None: the default, resolved by
+    #: :attr:`Scenario.anti_windup` (``"back_calculation"`` with a voltage limit).
+    anti_windup: str | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +79,14 @@ class Scenario:
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    @property
+    def anti_windup(self) -> str:
+        """The law that runs: ``controller.anti_windup``, or by default
+        ``"back_calculation"`` when a voltage limit is set and ``"none"`` without one."""
+        if self.controller.anti_windup is not None:
+            return self.controller.anti_windup
+        return ANTI_WINDUP[0] if math.isfinite(self.voltage_limit) else ANTI_WINDUP[1]
 
 
 TOP_KEYS = {
@@ -172,6 +186,11 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
         derivative=choice("controller.derivative", c.get("derivative", "model"), DERIVATIVES),
         derivative_tau=number(
             "controller.derivative_tau", c.get("derivative_tau", 0.01), positive=True
+        ),
+        anti_windup=(
+            choice("controller.anti_windup", c["anti_windup"], ANTI_WINDUP)
+            if "anti_windup" in c
+            else None
         ),
     )
     if ctrl.gains not in ("design", "paper"):

@@ -1,5 +1,8 @@
 """Batched laws of the closed loop: reference model (5), observer (7), PID-FTTC law (8).
 
+The limit-aware parts (saturated command, back-calculation, stuck detector) are in
+:mod:`ftc.control.antiwindup`.
+
 Everything works on a leading batch axis ``B`` (one row per scenario). All vertex matrices
 of a scenario are packed into one flat vector per vertex, so that blending them with the
 memberships is a single einsum per step, with no Python loop over vertices or scenarios.
@@ -12,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ftc import FTCError, InternalError
-from ftc.control.gains import Gains
+from ftc.control.gains import Gains, anti_windup_gain
 from ftc.model.ts import TSModel
 
 
@@ -78,6 +81,8 @@ class LoopMatrices:
     model: TSModel
     KD_all: np.ndarray  # (B, h, p, m), for the Assumption 4 check
     B_all: np.ndarray  # (B, h, n, p)
+    #: (B, nI, p) back-calculation gains E_aw (:func:`ftc.control.gains.anti_windup_gain`).
+    E_aw: np.ndarray | None = None
 
     @classmethod
     def stack(cls, models: list[TSModel], gains: list[Gains], observers: list[str]) -> LoopMatrices:
@@ -107,6 +112,7 @@ class LoopMatrices:
             model=models[0],
             KD_all=np.stack([g.KD for g in gains]),
             B_all=np.stack([m.B for m in models]),
+            E_aw=np.stack([anti_windup_gain(g) for g in gains]),
         )
 
     def blend(self, mu: np.ndarray) -> Blended:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ftc.control.antiwindup import StuckDetector, integral_step, saturate
 from ftc.control.laws import LoopMatrices, matvec, rk4_affine, solve_p
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
@@ -111,6 +112,8 @@ class BatchInputs:
     #: (D (B, n), b (B,)) of the equivalent actuator-channel fault
     #: (:class:`ftc.sim.metrics.MetricAccumulator`); None: the plant is the design model.
     fault_map: tuple[np.ndarray, np.ndarray] | None = None
+    #: (B,) bool: the limit-aware law (:mod:`ftc.control.antiwindup`) runs; None: none does.
+    anti_windup: np.ndarray | None = None
 
     def source(self) -> SignalSource:
         if self.signals is not None:
@@ -131,6 +134,15 @@ class BatchOutput:
     trajectory: dict[str, np.ndarray] | None  # columns (B, T) when recorded
     #: Why each run was stopped ("" when it completed), see :func:`divergence_cause`.
     diverged_cause: list[str] = field(default_factory=list)
+    #: Per run, what the limit-aware law recorded as (t, level, text): the fault exceeding
+    #: the actuator's authority, a stuck actuator detected.
+    events: list[list[tuple[float, str, str]]] = field(default_factory=list)
+
+
+#: At most this many "fault exceeds actuator authority" events per run (then one note).
+MAX_AUTHORITY_EVENTS = 10
+#: An excess of authority closer than this [s] to the previous one continues it.
+AUTHORITY_GAP = 0.5
 
 
 def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> BatchOutput:
@@ -173,6 +185,19 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     w_filt = np.zeros((B, m))
     eyr_prev = gphi_prev = None
     held = np.zeros(B)
+    # the limit-aware law (docs/closed_loop.md, "Actuator limits")
+    aw = np.zeros(B, dtype=bool) if inp.anti_windup is None else inp.anti_windup.astype(bool)
+    aw &= inp.controller_on.astype(bool)
+    any_aw = bool(aw.any())
+    nI = mats.H.shape[1]
+    E_aw = mats.E_aw if mats.E_aw is not None else np.zeros((B, nI, p))
+    frozen = np.zeros(B, dtype=bool)  # stuck detected: adaptation, integral frozen, u_c held
+    any_frozen = False
+    s_hold = np.zeros(B)
+    last_exceed = np.full(B, -np.inf)
+    n_exceed = np.zeros(B, dtype=int)
+    events: list[list[tuple[float, str, str]]] = [[] for _ in range(B)]
+    detector: StuckDetector | None = None
     was_stuck = np.zeros(B, dtype=bool)
     alive = np.ones(B, dtype=bool)
     all_alive = True
@@ -218,6 +243,8 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         ey = y - xhat @ C.T
         # fault estimate, the exact sum of (7) over the last step (see docs/closed_loop.md)
         fhat = w[:, 2 * n :] + (matvec(gphi_prev, ey) if gphi_prev is not None else 0.0)
+        if any_frozen:  # a stuck actuator: the fault estimate is frozen at 0 (u_c = s held)
+            fhat = np.where(frozen[:, None], 0.0, fhat)
         eyr = xr @ C.T - y
         u = ch.u[:, j]
 
@@ -240,43 +267,76 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         KD = bl.K[:, :, -m:]
         v = solve_p(eye_p + KD @ gain, matvec(bl.K, np.concatenate([eyr, xI, fhat, rhs], axis=1)))
         u_f = u + on * v[:, 0]
+        u_c = u_f  # the command sent: u_f itself in the paper's law
+        if any_aw:
+            limit = ch.actuator.limit
+            u_c = saturate(u_f, limit, aw)
+            if any_frozen:
+                u_c = np.where(frozen, s_hold, u_c)
+            # authority: the input and the fault compensation need |u - Kf fhat| > V
+            need = u + matvec(bl.K[:, :, m + nI : m + nI + p], fhat)[:, 0]
+            exceeded = aw & alive & (np.abs(need) > limit)
+            acc.add_limits(dt, exceeded, aw & alive & (np.abs(u_f) > limit))
+            for b in np.flatnonzero(exceeded & (t - last_exceed > AUTHORITY_GAP)):
+                n_exceed[b] += 1
+                if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
+                    events[b].append((t, "WARN", "fault exceeds actuator authority: |u + "
+                                      f"compensation| = {abs(need[b]):.3g} V > {limit[b]:g} V"))
+            last_exceed = np.where(exceeded, t, last_exceed)
+            if detector is None:
+                detector = StuckDetector(B, dt, aw, limit)
+            new = detector.update(t, u, u_c + fhat[:, 0], alive)
+            for b in np.flatnonzero(new):
+                v_s = detector.stuck_value[b]
+                events[b].append((t, "ERROR", f"actuator stuck at {v_s:.3g} V from {t:.3f} s "
+                                  "(detected; integral and adaptation frozen, command held)"))
+            if new.any():  # from the next step on
+                frozen |= new
+                any_frozen = True
+                s_hold = np.where(new, detector.stuck_value, s_hold)
 
         stuck_now = ch.actuator.stuck[:, j]
         if stuck_now.any() or was_stuck.any():
             onset = stuck_now & ~was_stuck
             sv = ch.actuator.stuck_value[:, j]
-            held = np.where(onset, np.where(np.isnan(sv), u_f, sv), held)
+            held = np.where(onset, np.where(np.isnan(sv), u_c, sv), held)
             was_stuck = stuck_now
-        u_act = ch.actuator.apply(j, np.where(alive, u_f, 0.0), held)
+        u_act = ch.actuator.apply(j, np.where(alive, u_c, 0.0), held)
 
         if rows is not None and k % every == 0:  # rows is None unless record
             rows[:, k // every] = np.concatenate(
                 [np.full((B, 1), t), x, xr, xhat,
-                 np.stack([u, u_f, u_act, u_act - u_f, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
-                 mu, (np.abs(theta_l) <= np.pi / 2)[:, None]],
+                 np.stack([u, u_f, u_act, u_act - u_c, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
+                 mu, (np.abs(theta_l) <= np.pi / 2)[:, None], u_c[:, None]],
                 axis=1,
             )  # fmt: skip
-        acc.add(t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l)
+        acc.add(t, alive, x, xr, xhat, u, u_c, u_act, fhat, theta_l)
 
         # a stopped run's plant gets no input (a fault would keep MuJoCo resetting it)
         u_plant = u_act if all_alive else np.where(alive, u_act, 0.0)
         new_state = plant.step(state, u_plant, qfrc_w[:, j])
         new_state[:, _QPOS] += inc_w[:, j]
 
-        # [x_r; z; q] over the step with y, u, u_f held and fhat = q + Gamma Phi e_y(z):
-        # z' = N z + G u_f + L y + F fhat, q' = sigma Gamma Phi e_y(z)
+        # [x_r; z; q] over the step with y, u, u_c held and fhat = q + Gamma Phi e_y(z):
+        # z' = N z + G u_c + L y + F fhat, q' = sigma Gamma Phi e_y(z) (u_c = u_f in the
+        # paper's law); a run with a stuck actuator detected has fhat frozen at 0
         F = bl.Cin[:, n:, -p:]
+        sigma = mats.sigma
         np.matmul(bl.GPhi, C, out=GPhiC)
         ey_y = matvec(bl.GPhi, matvec(ICT2, y))  # Gamma Phi (I - C T2) y
+        if any_frozen:
+            keep = (~frozen).astype(float)
+            F, sigma, ey_y = F * keep[:, None, None], sigma * keep, ey_y * keep[:, None]
         Mfull[:, : 2 * n, : 2 * n] = bl.M
         Mfull[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
         Mfull[:, n : 2 * n, 2 * n :] = F
-        Mfull[:, 2 * n :, n : 2 * n] = -mats.sigma[:, None, None] * GPhiC
-        c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_f[:, None], y, ey_y], axis=1))
+        Mfull[:, 2 * n :, n : 2 * n] = -sigma[:, None, None] * GPhiC
+        c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_c[:, None], y, ey_y], axis=1))
         w[:, 2 * n :] = fhat - matvec(bl.GPhi, ey)  # q at the start of the step
-        c = np.concatenate([c_in, mats.sigma[:, None] * ey_y], axis=1)
+        c = np.concatenate([c_in, sigma[:, None] * ey_y], axis=1)
         w = rk4_affine(Mfull, c, w, dt)
-        xI = xI + dt * matvec(mats.H, eyr)
+        xI_new = integral_step(xI, eyr, (u_c - u_f)[:, None], mats.H, E_aw, dt, aw & ~frozen)
+        xI = np.where(frozen[:, None], xI, xI_new) if any_frozen else xI_new
         gphi_prev, eyr_prev = bl.GPhi, eyr
 
         ok = (np.abs(new_state[:, _XI]) <= bound).all(axis=1) & (np.abs(u_f) <= COMMAND_BOUND)
@@ -306,7 +366,12 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         for b in np.flatnonzero(~np.isnan(diverged_at)):
             rows[b, -(-int(round(diverged_at[b] / dt)) // every) :, 1:] = np.nan
         traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
-    return BatchOutput(acc.results(diverged_at), diverged_at, traj, causes)
+    if detector is not None:
+        acc.stuck_at, acc.stuck_value = detector.at, detector.stuck_value
+    for b in np.flatnonzero(n_exceed > MAX_AUTHORITY_EVENTS):
+        events[b].append((events[b][-1][0], "INFO", f"{n_exceed[b] - MAX_AUTHORITY_EVENTS} "
+                          "further excesses of actuator authority not listed"))
+    return BatchOutput(acc.results(diverged_at), diverged_at, traj, causes, events)
 
 
 def divergence_cause(

@@ -14,7 +14,15 @@ Metric names (all over the evaluation window ``t >= window_start`` unless noted)
 * ``track_growth.<y>``: RMS tracking error over the last fifth of the window divided by
   that over the first fifth; ``track_growth_rate.<y>`` = ln(growth) / (time between the
   two fifths' centres) [1/s], an estimate of a slow unstable mode's rate (drift);
-* ``diverged`` (0/1) and ``diverged_at`` [s] (NaN when the run completed).
+* ``diverged`` (0/1) and ``diverged_at`` [s] (NaN when the run completed);
+* with the limit-aware law (:mod:`ftc.control.antiwindup`; 0 or NaN without it):
+  ``saturated_time`` [s] with ``|u_f| > V`` (the command clipped),
+  ``authority_exceeded_time`` [s] with ``|u - K_f fhat| > V`` (the input and the fault
+  compensation need more than the limit) and ``authority_exceeded_at``, its first time
+  (NaN: never), ``stuck_detected_at`` [s] and ``stuck_value`` [V] (NaN: no stuck actuator
+  detected). These are kept for a diverged run.
+
+The fault ``f`` is taken against the command sent, ``u_c`` (``= u_f`` in the paper's law).
 """
 
 from __future__ import annotations
@@ -53,7 +61,18 @@ def metric_names(C: np.ndarray) -> tuple[str, ...]:
         "time_out_of_sector",
         "diverged",
         "diverged_at",
+        *LIMIT_METRICS,
     )
+
+
+#: Metrics of the limit-aware law (see the module docstring).
+LIMIT_METRICS = (
+    "saturated_time",
+    "authority_exceeded_time",
+    "authority_exceeded_at",
+    "stuck_detected_at",
+    "stuck_value",
+)
 
 
 class MetricAccumulator:
@@ -108,9 +127,25 @@ class MetricAccumulator:
         self.growth_span = end - span / 2 - (self.ws + span / 2)
         self.first_sq = np.zeros((B, m))
         self.last_sq = np.zeros((B, m))
+        self.sat_time = np.zeros(B)
+        self.exceed_time = np.zeros(B)
+        self.exceed_at = np.full(B, np.nan)
+        self.t_now = 0.0
+        #: Set by the engine: when a stuck actuator was detected, and its value (NaN: not).
+        self.stuck_at = np.full(B, np.nan)
+        self.stuck_value = np.full(B, np.nan)
+
+    def add_limits(self, dt: float, exceeded: np.ndarray, saturated: np.ndarray) -> None:
+        """Accumulate one step of the limit-aware law's flags (B,) bool, at the time of the
+        last :meth:`add`."""
+        self.sat_time += dt * saturated
+        self.exceed_time += dt * exceeded
+        first = exceeded & np.isnan(self.exceed_at)
+        self.exceed_at[first] = self.t_now
 
     def add(self, t, alive, x, xr, xhat, u, u_f, u_act, fhat, theta_l) -> None:
         """Accumulate one step (arrays with a leading batch axis)."""
+        self.t_now = t
         live = alive.astype(float)
         win = live * (t >= self.ws)
         f = u_act - u_f
@@ -179,5 +214,10 @@ class MetricAccumulator:
                 r = {k: math.nan for k in r}
             r["diverged"] = float(dead)
             r["diverged_at"] = float(diverged_at[b])
+            r["saturated_time"] = float(self.sat_time[b])
+            r["authority_exceeded_time"] = float(self.exceed_time[b])
+            r["authority_exceeded_at"] = float(self.exceed_at[b])
+            r["stuck_detected_at"] = float(self.stuck_at[b])
+            r["stuck_value"] = float(self.stuck_value[b])
             out.append(r)
         return out

@@ -19,11 +19,12 @@ COLUMNS: dict[str, str] = {
     "u": "nominal input u(t) [V]",
     "u_f": "PID-FTTC law (8) output [V] (equals u when the controller is off)",
     "u_act": "actuator input the plant received [V] (after fault and saturation)",
-    "f": "effective additive actuator fault u_act - u_f [V]",
+    "f": "effective additive actuator fault u_act - u_c [V] (u_c = u_f without anti-windup)",
     "fhat": "observer fault estimate [V]",
     "d": "disturbance d(t) (held over its period)",
     "xi": "premise sin(theta_l)/theta_l from the measured link angle",
     "mu_1": "membership of vertex 1 (xi at its upper bound), clipped to [0, 1]",
     "mu_2": "membership of vertex 2",
     "in_sector": "1 when |theta_l| <= pi/2 (the T-S model is exact), else 0",
+    "u_c": "command sent to the actuator [V]: sat_V(u_f) with anti-windup, else u_f",
 }

@@ -8,7 +8,7 @@ resolved (:class:`ftc.suite.gains.GainsResolver`): nothing here designs or reads
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,6 +35,8 @@ class RunResult:
     trajectory: dict[str, np.ndarray] | None
     #: Why the run was stopped ("" when it completed; :func:`ftc.sim.engine.divergence_cause`).
     diverged_cause: str = ""
+    #: What the limit-aware law recorded, (t, level, text) (:class:`ftc.sim.engine.BatchOutput`).
+    events: list[tuple[float, str, str]] = field(default_factory=list)
 
     def recorded_trajectory(self) -> dict[str, np.ndarray]:
         """The trajectory columns, which only runs made with ``record=True`` have.
@@ -144,6 +146,7 @@ def prepare(
         dt=s0.dt,
         window_start=np.array([s.window_start for s in scenarios]),
         fault_map=fault_map(scenarios, models),
+        anti_windup=np.array([s.anti_windup == "back_calculation" for s in scenarios]),
     )
     return inp, gains, models
 
@@ -177,6 +180,7 @@ def run_scenarios(
                 diverged_at=float(out.diverged_at[b]),
                 trajectory=traj,
                 diverged_cause=out.diverged_cause[b] if out.diverged_cause else "",
+                events=out.events[b] if out.events else [],
             )
     return [r for r in results if r is not None]
 

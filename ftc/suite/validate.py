@@ -141,8 +141,9 @@ def judge(results: list[RunResult]) -> list[dict[str, Any]]:
 
 
 def events_of(r: RunResult) -> list[tuple[float, str, str]]:
-    """Fault onset/end, divergence and sector crossings of a run, time-ordered."""
-    ev = list(fault_events(r.scenario))
+    """Fault onset/end, divergence, sector crossings and the limit-aware law's events (the
+    fault exceeding the actuator's authority, a stuck actuator detected), time-ordered."""
+    ev = list(fault_events(r.scenario)) + list(r.events)
     if not math.isnan(r.diverged_at):
         why = f" ({r.diverged_cause})" if r.diverged_cause else ""
         ev.append((r.diverged_at, "ERROR", f"run diverged: stopped{why}"))
