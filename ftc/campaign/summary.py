@@ -67,6 +67,7 @@ def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
         g.label: {
             "unit": [],
             "sample": [],
+            "family": [],
             "passed": [],
             "diverged": [],
             "diverged_at": [],
@@ -83,6 +84,7 @@ def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
             continue
         c["unit"].append(row["unit"])
         c["sample"].append(row["sample"])
+        c["family"].append(row.get("family"))
         c["passed"].append(bool(row["passed"]))
         c["diverged"].append(bool(row["diverged"]))
         c["diverged_at"].append(_nan(row["diverged_at"]))
@@ -109,6 +111,7 @@ def load_columns(camp: Campaign, out: Path) -> dict[str, dict[str, Any]]:
         d["passed"] = np.asarray(c["passed"], dtype=bool)
         d["diverged"] = np.asarray(c["diverged"], dtype=bool)
         d["error"] = c["error"]
+        d["family"] = c["family"]
         d["crit"] = np.asarray(c["crit"], dtype=bool).reshape(len(c["unit"]), -1)
         d["crit_desc"] = crit_desc
         res[label] = d
@@ -270,6 +273,18 @@ def worst_units(c: dict[str, Any], metric: str, k: int) -> list[int]:
     return [int(i) for i in order[:k]]
 
 
+def _family_rate(c: dict[str, Any], family: str) -> dict[str, Any]:
+    """Pass rate (with its interval) and divergences of one gains set's runs of a family."""
+    sel = np.array([f == family for f in c["family"]], dtype=bool)
+    n, npass = int(sel.sum()), int(c["passed"][sel].sum()) if sel.any() else 0
+    crit = c["crit"][sel] if sel.any() else np.zeros((0, len(c["crit_desc"])), dtype=bool)
+    return {"runs": n, "passed": npass, **_rate(npass, n),
+            "diverged": int(c["diverged"][sel].sum()) if sel.any() else 0,
+            "criteria": [{"criterion": d, "passed": int(crit[:, i].sum()),
+                          **_rate(int(crit[:, i].sum()), n)}
+                         for i, d in enumerate(c["crit_desc"])]}  # fmt: skip
+
+
 def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, dict]]:
     """The JSON summary (without recordings) and the columns it was built from."""
     cols = load_columns(camp, out)
@@ -320,6 +335,12 @@ def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, 
             }
             for i in worst_units(c, metric, camp.record.worst)
         ]
+    by_family = {
+        g.label: {
+            f.name: _family_rate(cols[g.label], f.name) for f in camp.fault_families
+        }
+        for g in camp.gains
+    }
     summary = {
         "campaign": camp.name,
         "description": camp.description,
@@ -337,6 +358,7 @@ def build_summary(camp: Campaign, out: Path) -> tuple[dict[str, Any], dict[str, 
         },
         "pass_rate": pass_rate,
         "passed": all(v["met"] is not False for v in pass_rate.values()),
+        "pass_rate_by_family": by_family if camp.fault_families else {},
         "metrics": stats,
         "sensitivity": {
             "x": {p.name: "factor" if p.relative else "value" for p in camp.parameters},

@@ -106,6 +106,15 @@ def print_table(s: dict[str, Any]) -> None:
             for cr in pr["criteria"]:
                 print(f"{'':<23} {cr['passed']:>7}  {format_rate(cr['passed'], pr['runs']):<22} "
                       f"{'':>8}  {cr['criterion']}")  # fmt: skip
+    by_family = s.get("pass_rate_by_family") or {}
+    if by_family:  # the families side by side (e.g. unlimited, voltage limit, stuck)
+        print(f"\n{'gains':<16} {'fault family':<20} {'runs':>6} {'passed':>7}  "
+              f"{'rate (' + ci + ')':<22} {'diverged':>8}")  # fmt: skip
+        for label, fams in by_family.items():
+            for fam, pr in fams.items():
+                rate = format_rate(pr["passed"], pr["runs"])
+                print(f"{label:<16} {fam:<20} {pr['runs']:>6} {pr['passed']:>7}  "
+                      f"{rate:<22} {pr['diverged']:>8}")  # fmt: skip
     frac = f"{100 * s['verdict']['cvar_worst_fraction']:g} %"
     print(f"\n{'metric':<22} {'gains':<16} {'mean':>10} {'p95':>10}  CVaR (worst {frac})")
     for label in s["gains"]:

@@ -157,18 +157,23 @@ class ParameterSpec:
 
 @dataclass(frozen=True)
 class FaultFamily:
-    """An alternative fault list; numeric fault keys may be distributions."""
+    """An alternative fault list; numeric fault keys may be distributions. A family may
+    also set the actuator's ``voltage_limit`` (None: the base scenario's)."""
 
     name: str
     weight: float
     faults: tuple[dict[str, Any], ...]
+    voltage_limit: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         faults = [
             {k: (v.to_json() if isinstance(v, Distribution) else v) for k, v in f.items()}
             for f in self.faults
         ]
-        return {"name": self.name, "weight": self.weight, "fault": faults}
+        out = {"name": self.name, "weight": self.weight, "fault": faults}
+        if self.voltage_limit is not None:
+            out["voltage_limit"] = self.voltage_limit
+        return out
 
 
 @dataclass(frozen=True)
@@ -206,6 +211,8 @@ class Sample:
     seed: int
     family: str | None
     faults: tuple[FaultSpec, ...]
+    #: The family's voltage limit (None: the base scenario's).
+    voltage_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -289,12 +296,12 @@ class Campaign:
         factors = {
             k: v / getattr(base, k) if getattr(base, k) else math.nan for k, v in values.items()
         }
-        family, faults = None, self.base.faults
+        family, faults, limit = None, self.base.faults, None
         if self.fault_families:
             w = np.array([f.weight for f in self.fault_families])
             k = int(self._rng(s, _STREAM_FAMILY).choice(len(w), p=w / w.sum()))
             fam = self.fault_families[k]
-            family = fam.name
+            family, limit = fam.name, fam.voltage_limit
             faults = tuple(
                 self._fault(s, i, raw, self._rng(s, _STREAM_FAULT, i))
                 for i, raw in enumerate(fam.faults)
@@ -302,7 +309,7 @@ class Campaign:
         seed = self.base.seed
         if self.scenario_seed == "per-sample":
             seed = int(self._rng(s, _STREAM_SEED).integers(2**31 - 1))
-        return Sample(s, params, values, factors, seed, family, faults)
+        return Sample(s, params, values, factors, seed, family, faults, limit)
 
     def _fault(self, s: int, i: int, raw: dict[str, Any], rng: np.random.Generator) -> FaultSpec:
         where = f"sample {s}: fault {i}"
@@ -333,6 +340,9 @@ class Campaign:
             faults=smp.faults,
             controller=ctrl,
             criteria=self.criteria,
+            voltage_limit=(
+                self.base.voltage_limit if smp.voltage_limit is None else smp.voltage_limit
+            ),
         )
 
     def check_all_samples(self) -> None:
@@ -446,7 +456,7 @@ def _parameter(i: int, raw: Any) -> ParameterSpec:
 
 def _fault_family(i: int, raw: Any, base: Scenario, notes: list[str]) -> FaultFamily:
     where = f"fault_family[{i}]"
-    fam = table(where, raw, {"name", "weight", "fault"})
+    fam = table(where, raw, {"name", "weight", "fault", "voltage_limit"})
     name = fam.get("name", f"family{i}")
     if not isinstance(name, str) or not name:
         raise FTCError(f"{where}.name={name!r} must be a non-empty string")
@@ -469,7 +479,10 @@ def _fault_family(i: int, raw: Any, base: Scenario, notes: list[str]) -> FaultFa
         drawn = frozenset(k for k, v in parsed.items() if isinstance(v, Distribution))
         check_fault(spec, base.duration, base.dt, fw, notes, drawn)
         faults.append(parsed)
-    return FaultFamily(name, weight, tuple(faults))
+    limit = None
+    if "voltage_limit" in fam:
+        limit = float(number(f"{where}.voltage_limit", fam["voltage_limit"], positive=True))
+    return FaultFamily(name, weight, tuple(faults), limit)
 
 
 def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:

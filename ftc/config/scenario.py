@@ -251,6 +251,11 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
         kw["voltage_limit"] = float(
             number("actuator.voltage_limit", act["voltage_limit"], positive=True)
         )
+    if ctrl.anti_windup == ANTI_WINDUP[0] and "voltage_limit" not in act:
+        raise FTCError(
+            "controller.anti_windup='back_calculation' needs the limit it works against: "
+            "give [actuator] voltage_limit"
+        )
 
     met = table("metrics", data.get("metrics", {}), {"window_start"})
     ws = float(number("metrics.window_start", met.get("window_start", 10.0)))
@@ -351,6 +356,8 @@ def _does_nothing(spec: FaultSpec) -> bool:
         return g("offset") == 0 and still
     if spec.type == "loss":
         return g("rho") == 0
+    if spec.type == "paper":
+        return g("scale", 1.0) == 0
     return False
 
 

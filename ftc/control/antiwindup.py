@@ -99,7 +99,8 @@ class StuckDetector:
         self.stuck_value = np.full(B, np.nan)
 
     def update(self, t: float, u: np.ndarray, a: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """Feed one step (B,); returns the runs detected at this step (a bool mask)."""
+        """Feed one step (B,): the input ``u`` and the estimate ``a`` of the applied
+        voltage; returns the runs detected at this step (a bool mask)."""
         if not self.started:
             self.lp_u[:], self.lp_a[:], self.value[:] = u, a, a
             self.started = True

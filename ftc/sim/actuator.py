@@ -3,7 +3,8 @@
 Every fault component acts on ``[start, end)`` and is one of
 
 * ``paper``: the additive fault of section 4.2,
-  ``f = 1e-2 (-0.05 t + 1.5)`` on [10, 20] s and ``1e-2 (2 + sin(0.1 t))`` on [30, 45] s;
+  ``f = 1e-2 (-0.05 t + 1.5)`` on [10, 20] s and ``1e-2 (2 + sin(0.1 t))`` on [30, 45] s,
+  times ``scale`` (default 1; not in the paper: to drive the actuator into its limit);
 * ``step`` / ``bias``: additive constant ``value`` [V];
 * ``ramp``: additive ``offset + slope (t - start)``;
 * ``sinusoid``: additive ``offset + amplitude sin(frequency (t - start) + phase)``;
@@ -12,7 +13,9 @@ Every fault component acts on ``[start, end)`` and is one of
 
 The actuator model is affine in the command, ``u_act = gain(t) u_f + add(t)``, except for
 stuck windows, and is evaluated for a whole batch of scenarios from precomputed arrays.
-A voltage limit (saturation), when set, clips ``u_act`` last.
+A voltage limit (saturation), when set, clips ``u_act`` last. The command the faults act on
+is the controller's ``u_c`` (``= u_f`` in the paper's law; ``sat_V(u_f)`` with the
+limit-aware law of :mod:`ftc.control.antiwindup`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ KINDS = (*ADDITIVE, "loss", "stuck")
 
 #: Keys each kind accepts (besides type, start, end).
 KIND_KEYS: dict[str, tuple[str, ...]] = {
-    "paper": (),
+    "paper": ("scale",),
     "step": ("value",),
     "bias": ("value",),
     "ramp": ("slope", "offset"),
@@ -104,7 +107,7 @@ def fault_arrays(
             on = (t >= spec.start) & (t < spec.end)
             tau = t - spec.start
             if spec.type == "paper":
-                add[b] += np.where(on, paper_fault(t), 0.0)
+                add[b] += np.where(on, spec.get("scale", 1.0) * paper_fault(t), 0.0)
             elif spec.type in ("step", "bias"):
                 add[b] += np.where(on, spec.get("value"), 0.0)
             elif spec.type == "ramp":

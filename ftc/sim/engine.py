@@ -137,7 +137,15 @@ class BatchOutput:
     #: Per run, what the limit-aware law recorded as (t, level, text): the fault exceeding
     #: the actuator's authority, a stuck actuator detected.
     events: list[list[tuple[float, str, str]]] = field(default_factory=list)
+    #: (B, 3n + 2p + nI + m): per run, the largest magnitude over the run of every internal
+    #: state of the controller, in the order of :data:`INTERNAL_STATES` (up to its stop).
+    internal_max: np.ndarray | None = None
 
+
+#: The blocks of :attr:`BatchOutput.internal_max`: the reference model x_r (n), the
+#: observer state z (n), q = fhat - Gamma Phi e_y (p), the integral x_I (nI), the
+#: derivative filter (m), the fault estimate fhat (p) and the estimate xhat (n).
+INTERNAL_STATES = ("x_r", "z", "q", "x_I", "derivative_filter", "fhat", "xhat")
 
 #: At most this many "fault exceeds actuator authority" events per run (then one note).
 MAX_AUTHORITY_EVENTS = 10
@@ -198,6 +206,8 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     n_exceed = np.zeros(B, dtype=int)
     events: list[list[tuple[float, str, str]]] = [[] for _ in range(B)]
     detector: StuckDetector | None = None
+    no_run = np.zeros(B, dtype=bool)
+    internal_max = np.zeros((B, 3 * n + 2 * p + nI + m))
     was_stuck = np.zeros(B, dtype=bool)
     alive = np.ones(B, dtype=bool)
     all_alive = True
@@ -268,6 +278,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
         v = solve_p(eye_p + KD @ gain, matvec(bl.K, np.concatenate([eyr, xI, fhat, rhs], axis=1)))
         u_f = u + on * v[:, 0]
         u_c = u_f  # the command sent: u_f itself in the paper's law
+        exceeded = saturated = no_run
         if any_aw:
             limit = ch.actuator.limit
             u_c = saturate(u_f, limit, aw)
@@ -276,7 +287,7 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
             # authority: the input and the fault compensation need |u - Kf fhat| > V
             need = u + matvec(bl.K[:, :, m + nI : m + nI + p], fhat)[:, 0]
             exceeded = aw & alive & (np.abs(need) > limit)
-            acc.add_limits(dt, exceeded, aw & alive & (np.abs(u_f) > limit))
+            saturated = aw & alive & (np.abs(u_f) > limit)
             for b in np.flatnonzero(exceeded & (t - last_exceed > AUTHORITY_GAP)):
                 n_exceed[b] += 1
                 if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
@@ -311,6 +322,9 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
                 axis=1,
             )  # fmt: skip
         acc.add(t, alive, x, xr, xhat, u, u_c, u_act, fhat, theta_l)
+        acc.add_limits(dt, alive, exceeded, saturated, u_f, fhat)
+        internal = np.abs(np.concatenate([w, xI, w_filt, fhat, xhat], axis=1))
+        np.maximum(internal_max, np.where(alive[:, None], internal, 0.0), out=internal_max)
 
         # a stopped run's plant gets no input (a fault would keep MuJoCo resetting it)
         u_plant = u_act if all_alive else np.where(alive, u_act, 0.0)
@@ -371,7 +385,9 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
     for b in np.flatnonzero(n_exceed > MAX_AUTHORITY_EVENTS):
         events[b].append((events[b][-1][0], "INFO", f"{n_exceed[b] - MAX_AUTHORITY_EVENTS} "
                           "further excesses of actuator authority not listed"))
-    return BatchOutput(acc.results(diverged_at), diverged_at, traj, causes, events)
+    return BatchOutput(
+        acc.results(diverged_at), diverged_at, traj, causes, events, internal_max
+    )
 
 
 def divergence_cause(

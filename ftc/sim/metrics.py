@@ -20,7 +20,10 @@ Metric names (all over the evaluation window ``t >= window_start`` unless noted)
   ``authority_exceeded_time`` [s] with ``|u - K_f fhat| > V`` (the input and the fault
   compensation need more than the limit) and ``authority_exceeded_at``, its first time
   (NaN: never), ``stuck_detected_at`` [s] and ``stuck_value`` [V] (NaN: no stuck actuator
-  detected). These are kept for a diverged run.
+  detected), ``stuck_detected`` (0/1); for every run ``command_max`` = max |u_f| (the
+  law's output before any saturation) and ``fault_est_max`` = max |fhat| over the run,
+  which stay bounded when nothing winds up. These are kept for a diverged run (up to
+  its stop).
 
 The fault ``f`` is taken against the command sent, ``u_c`` (``= u_f`` in the paper's law).
 """
@@ -67,9 +70,12 @@ def metric_names(C: np.ndarray) -> tuple[str, ...]:
 
 #: Metrics of the limit-aware law (see the module docstring).
 LIMIT_METRICS = (
+    "command_max",
+    "fault_est_max",
     "saturated_time",
     "authority_exceeded_time",
     "authority_exceeded_at",
+    "stuck_detected",
     "stuck_detected_at",
     "stuck_value",
 )
@@ -130,14 +136,28 @@ class MetricAccumulator:
         self.sat_time = np.zeros(B)
         self.exceed_time = np.zeros(B)
         self.exceed_at = np.full(B, np.nan)
+        self.u_f_max = np.zeros(B)
+        self.fhat_max = np.zeros(B)
         self.t_now = 0.0
         #: Set by the engine: when a stuck actuator was detected, and its value (NaN: not).
         self.stuck_at = np.full(B, np.nan)
         self.stuck_value = np.full(B, np.nan)
 
-    def add_limits(self, dt: float, exceeded: np.ndarray, saturated: np.ndarray) -> None:
-        """Accumulate one step of the limit-aware law's flags (B,) bool, at the time of the
-        last :meth:`add`."""
+    def add_limits(
+        self,
+        dt: float,
+        alive: np.ndarray,
+        exceeded: np.ndarray,
+        saturated: np.ndarray,
+        u_f: np.ndarray,
+        fhat: np.ndarray,
+    ) -> None:
+        """Accumulate one step of the limit-aware law's flags (B,) bool and of the law's
+        output ``u_f`` and fault estimate ``fhat`` (B, p), at the time of the last
+        :meth:`add`."""
+        live = alive.astype(float)
+        np.maximum(self.u_f_max, live * np.abs(u_f), out=self.u_f_max)
+        np.maximum(self.fhat_max, live * np.abs(fhat).max(axis=1), out=self.fhat_max)
         self.sat_time += dt * saturated
         self.exceed_time += dt * exceeded
         first = exceeded & np.isnan(self.exceed_at)
@@ -214,9 +234,12 @@ class MetricAccumulator:
                 r = {k: math.nan for k in r}
             r["diverged"] = float(dead)
             r["diverged_at"] = float(diverged_at[b])
+            r["command_max"] = float(self.u_f_max[b])
+            r["fault_est_max"] = float(self.fhat_max[b])
             r["saturated_time"] = float(self.sat_time[b])
             r["authority_exceeded_time"] = float(self.exceed_time[b])
             r["authority_exceeded_at"] = float(self.exceed_at[b])
+            r["stuck_detected"] = float(not math.isnan(self.stuck_at[b]))
             r["stuck_detected_at"] = float(self.stuck_at[b])
             r["stuck_value"] = float(self.stuck_value[b])
             out.append(r)
