@@ -196,7 +196,7 @@ def test_bad_gains_and_campaign_values_are_one_line_errors(tmp_path: Path):
         with pytest.raises(FTCError) as exc:
             gains_from_json({**data, "anti_windup": bad}, "g.json")
         assert msg in str(exc.value) and "\n" not in str(exc.value)
-    camp = {"base": {"duration": 2.0}, "samples": 1,
+    camp = {"base": {"duration": 2.0, "metrics": {"window_start": 0.5}}, "samples": 1,
             "fault_family": [{"name": "lim", "voltage_limit": -1.0, "fault": []}]}  # fmt: skip
     with pytest.raises(FTCError) as exc:
         parse_campaign(camp, str(tmp_path / "c.toml"))
