@@ -12,7 +12,7 @@
     integrator and the same cores (``Rollout(nthread=workers)``). Target: ratio >= 0.5.
     Both are measured ``--repeat-a`` times, alternating, and the best of each compared
     (other processes on a shared machine only ever slow a measurement down).
-(b) The shipped campaign ``validation/campaigns/robustness.toml`` (256 runs of 60 s at
+(b) The shipped campaign ``validation/campaigns/robustness.toml`` (384 runs of 60 s at
     1 ms) end to end through the ``ftc campaign`` command (a subprocess: start-up, the
     gains design, the simulation, table, summary, plots and the worst cases re-run with
     recordings). Target: under 5 minutes.

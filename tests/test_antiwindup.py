@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from test_engine import scenario  # a 4 s scenario on the paper's gains, keys merged
 
 from ftc import FTCError
 from ftc.config.campaign import parse_campaign
@@ -29,22 +30,6 @@ from ftc.sim.engine import run_batch
 from ftc.sim.trajectory import STATE
 from ftc.suite.batch import prepare, run_scenarios
 from ftc.suite.gains import resolve_gains
-
-
-def scenario(**kw):
-    base = {
-        "name": "t",
-        "duration": 4.0,
-        "seed": 3,
-        "metrics": {"window_start": 1.0},
-        "controller": {"gains": "paper"},
-    }
-    for key, val in kw.items():
-        if isinstance(val, dict) and isinstance(base.get(key), dict):
-            base[key] = {**base[key], **val}
-        else:
-            base[key] = val
-    return parse_scenario(base)
 
 
 def run(scenarios, record=True):

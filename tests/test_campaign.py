@@ -117,7 +117,15 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[int,
 def test_shipped_campaigns_load_with_their_plans() -> None:
     rob = load_campaign(CAMPAIGNS / "robustness.toml")
     assert [g.label for g in rob.gains] == ["design", "paper"]
-    assert rob.n_samples == 128 and rob.n_units == 256 and rob.base.duration == 60.0
+    assert rob.n_samples == 192 and rob.n_units == 384 and rob.base.duration == 60.0
+    # the unlimited drive in two thirds of the samples, limits and a stuck actuator beside
+    fams = {f.name: f.voltage_limit for f in rob.fault_families}
+    assert fams == {"unlimited": None, "paper_x6_limit_0.12": 0.12, "loss_limit_0.15": 0.15,
+                    "stuck_limit_0.5": 0.5}  # fmt: skip
+    drawn = [rob.sample(s) for s in range(rob.n_samples)]
+    assert sum(d.family == "unlimited" for d in drawn) == 128
+    limited = next(u for u in range(rob.n_units) if rob.sample(rob.unit(u)[0]).voltage_limit)
+    assert rob.scenario(limited).anti_windup == "back_calculation"
     assert {p.name for p in rob.parameters} == {"Jm", "Jl", "h", "m", "k", "Bv", "Ktau"}
     for p in rob.parameters:
         assert p.relative and (p.dist.kind, p.dist.low, p.dist.high) == ("uniform", 0.8, 1.2)
@@ -262,7 +270,7 @@ def test_cli_bad_input_exits_2_with_one_line(
 def test_dry_run_prints_the_plan(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["campaign", str(CAMPAIGNS / "robustness.toml"), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "128 samples x 2 gains sets (design, paper) = 256 runs of 60 s" in out
+    assert "192 samples x 2 gains sets (design, paper) = 384 runs of 60 s" in out
 
 
 # --------------------------------------------------------------------------------------
