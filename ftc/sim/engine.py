@@ -291,16 +291,18 @@ def run_batch(inp: BatchInputs, record: bool = False, record_every: int = 1) -> 
             for b in np.flatnonzero(exceeded & (t - last_exceed > AUTHORITY_GAP)):
                 n_exceed[b] += 1
                 if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
-                    events[b].append((t, "WARN", "fault exceeds actuator authority: |u + "
-                                      f"compensation| = {abs(need[b]):.3g} V > {limit[b]:g} V"))
+                    events[b].append((float(t), "WARN", "fault exceeds actuator authority: "
+                                      f"|u + compensation| = {abs(need[b]):.5g} V, beyond the "
+                                      f"{limit[b]:g} V limit"))
             last_exceed = np.where(exceeded, t, last_exceed)
             if detector is None:
                 detector = StuckDetector(B, dt, aw, limit)
             new = detector.update(t, u, u_c + fhat[:, 0], alive)
             for b in np.flatnonzero(new):
                 v_s = detector.stuck_value[b]
-                events[b].append((t, "ERROR", f"actuator stuck at {v_s:.3g} V from {t:.3f} s "
-                                  "(detected; integral and adaptation frozen, command held)"))
+                text = (f"actuator stuck at {v_s:.3g} V from {t:.3f} s (detected; integral "
+                        "and adaptation frozen, command held)")  # fmt: skip
+                events[b].append((float(t), "ERROR", text))
             if new.any():  # from the next step on
                 frozen |= new
                 any_frozen = True
