@@ -17,6 +17,12 @@ One call runs a batch of scenarios together. Each control step (= one physics st
    held, the fault estimate coupled inside the step (``q = fhat - Gamma Phi e_y``), and
    the integral state ``x_I += dt H_int e_yr``.
 
+With a voltage limit the limit-aware law of :mod:`ftc.control.antiwindup` runs (by
+default): the command sent is ``u_c = sat_V(u_f)``, the observer and the fault estimate get
+``u_c``, the integral state has back-calculation, the fault exceeding the actuator's
+authority and a detected stuck actuator are recorded as events (:attr:`BatchOutput.events`);
+without one ``u_c = u_f`` and the loop is the paper's law.
+
 Metrics accumulate online (:mod:`ftc.sim.metrics`) and the exogenous signals (input,
 disturbance, noise, actuator model) arrive in windows of :data:`CHUNK` steps
 (:class:`SignalSource`), so memory does not grow with the run unless the full trajectory
