@@ -33,6 +33,9 @@ from ftc.sim.trajectory import STATE
 
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal", "filtered")
+#: ``[controller] anti_windup``: the limit-aware law (docs/closed_loop.md, "Actuator
+#: limits") or the paper's unlimited law; the default is the first with a voltage limit.
+ANTI_WINDUP = ("back_calculation", "none")
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,9 @@ class ControllerSpec:
     observer: str = "corrected"
     derivative: str = "model"
     derivative_tau: float = 0.01
+    #: ``"back_calculation"`` or ``"none"``; None: the default, resolved by
+    #: :attr:`Scenario.anti_windup` (``"back_calculation"`` with a voltage limit).
+    anti_windup: str | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +79,14 @@ class Scenario:
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    @property
+    def anti_windup(self) -> str:
+        """The law that runs: ``controller.anti_windup``, or by default
+        ``"back_calculation"`` when a voltage limit is set and ``"none"`` without one."""
+        if self.controller.anti_windup is not None:
+            return self.controller.anti_windup
+        return ANTI_WINDUP[0] if math.isfinite(self.voltage_limit) else ANTI_WINDUP[1]
 
 
 TOP_KEYS = {
@@ -173,6 +187,11 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
         derivative_tau=number(
             "controller.derivative_tau", c.get("derivative_tau", 0.01), positive=True
         ),
+        anti_windup=(
+            choice("controller.anti_windup", c["anti_windup"], ANTI_WINDUP)
+            if "anti_windup" in c
+            else None
+        ),
     )
     if ctrl.gains not in ("design", "paper"):
         p = Path(ctrl.gains)
@@ -231,6 +250,11 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
     if "voltage_limit" in act:
         kw["voltage_limit"] = float(
             number("actuator.voltage_limit", act["voltage_limit"], positive=True)
+        )
+    if ctrl.anti_windup == ANTI_WINDUP[0] and "voltage_limit" not in act:
+        raise FTCError(
+            "controller.anti_windup='back_calculation' needs the limit it works against: "
+            "give [actuator] voltage_limit"
         )
 
     met = table("metrics", data.get("metrics", {}), {"window_start"})
@@ -330,6 +354,8 @@ def _does_nothing(spec: FaultSpec) -> bool:
         return g("offset") == 0 and still
     if spec.type == "loss":
         return g("rho") == 0
+    if spec.type == "paper":
+        return g("scale", 1.0) == 0
     return False
 
 
