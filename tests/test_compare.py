@@ -226,3 +226,23 @@ def test_column_difference_by_hand() -> None:
     # inf; 100 vs 101: 1 <= 0.1 + 1.01
     assert diff.tolist() == [0.0, 0.5, 0.0, inf, 0.0, inf, inf, 1.0]
     assert beyond.tolist() == [False, True, False, True, False, True, True, False]
+
+
+def test_a_new_column_is_an_addition_a_lost_one_moves(
+    tmp_path: Path, validated: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A column only in the report's table (a new trajectory column) is an addition, like a
+    new metric; a column of the baseline missing from the report is a difference."""
+    import pyarrow.parquet as pq
+
+    rep = validated / "report.json"
+    fewer = copy_of(validated, tmp_path / "fewer")
+    pq.write_table(pq.read_table(fewer / "a.parquet").drop_columns(["u_f"]), fewer / "a.parquet")
+
+    code, out, _ = run(capsys, str(rep), str(fewer / "report.json"))  # the baseline lacks u_f
+    assert code == 0
+    assert "new      a: table column u_f (not in the baseline)" in out
+    assert out.splitlines()[-1].startswith("SAME: ") and "1 new table column(s)" in out
+
+    code, out, _ = run(capsys, str(fewer / "report.json"), str(rep))  # the report lacks u_f
+    assert code == 1 and "table    a: columns only in the baseline: u_f" in out

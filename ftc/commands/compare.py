@@ -67,8 +67,9 @@ def run(args: argparse.Namespace) -> int:
     tol = f"rtol={args.rtol:g}, atol={args.atol:g}"
     tables = "" if args.no_trajectories else f", {c.tables} trajectory table(s)"
     if c.same:
-        new = len(c.metrics_only_in_report)
+        new, cols = len(c.metrics_only_in_report), len(c.columns_only_in_report)
         added = f"; {new} new metric(s), additions" if new else ""
+        added += f"; {cols} new table column(s), additions" if cols else ""
         print(f"SAME: {c.compared} metrics of {len(report)} run(s){tables} agree ({tol}{added})")
         return EXIT_OK
     moved_tables = len({m.run for m in c.columns} | {run for run, _ in c.shapes})
@@ -84,6 +85,8 @@ def print_trajectories(c: Comparison) -> None:
     whose tables were not compared."""
     for run_name, what in c.shapes:
         print(f"table    {run_name}: {what}")
+    for run_name, col in c.columns_only_in_report:
+        print(f"new      {run_name}: table column {col} (not in the baseline)")
     for m in c.columns:
         print(
             f"column   {m.run}: {m.column} max |diff| {m.max_abs:.6g}, first beyond the "

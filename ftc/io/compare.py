@@ -14,7 +14,8 @@ Trajectories (:func:`compare_trajectories`): where both reports name a run's Par
 share is compared row by row with the same tolerance (NaN equal to NaN, an infinity only to
 itself). Per run and column that differs: the largest absolute difference, the time (the
 baseline's ``t``) of the first row beyond the tolerance, and how many rows are. A table with
-another number of rows or other columns differs too (the common rows are still compared). A
+another number of rows, or a column of the baseline missing, differs too (the common rows
+are still compared); a column only in the report is an addition, like a new metric. A
 run whose table is missing on either side is listed as not compared, which is not a
 difference: reports written with ``--no-recordings`` keep their tables, but a copied
 report.json may travel alone.
@@ -83,6 +84,8 @@ class Comparison:
     tables: int = 0
     columns: list[ColumnMoved] = field(default_factory=list)
     shapes: list[tuple[str, str]] = field(default_factory=list)
+    #: Columns only in the report's tables (run, column): additions, not differences.
+    columns_only_in_report: list[tuple[str, str]] = field(default_factory=list)
     not_compared: list[tuple[str, str]] = field(default_factory=list)
 
     @property
@@ -237,8 +240,7 @@ def compare_trajectories(
         if na != nb:
             out.shapes.append((name, f"{na} rows, the baseline {nb}"))
         only_a, only_b = sorted(set(ta) - set(tb)), sorted(set(tb) - set(ta))
-        if only_a:
-            out.shapes.append((name, f"columns not in the baseline: {', '.join(only_a)}"))
+        out.columns_only_in_report += [(name, col) for col in only_a]
         if only_b:
             out.shapes.append((name, f"columns only in the baseline: {', '.join(only_b)}"))
         n = min(na, nb)
