@@ -64,7 +64,7 @@ from ftc.config.box import ParamBox, check_corners
 from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
-from ftc.synthesis import lmi
+from ftc.synthesis import lmi, lmi_direct
 from ftc.synthesis.certificate import KAPPA, DecayResult, check_lyapunov, max_decay
 from ftc.synthesis.error_system import phi_is_common, state_order
 
@@ -677,29 +677,27 @@ def _solve_bounded_real(
 ) -> tuple[np.ndarray, float] | None:
     """One bounded-real LMI solve; returns ``(P, gamma^2)`` in the squared form (None: no
     solution). ``"squared"``: ``[[He(P A) + C^T C + eps I, P B], [B^T P, -g I]] <= 0``,
-    minimise ``g = gamma^2``. ``"linear"`` (the fallback when Clarabel fails on the first):
+    minimise ``g = gamma^2``, assembled for Clarabel directly
+    (:func:`ftc.synthesis.lmi_direct.bounded_real`). ``"linear"`` (cvxpy, the fallback when
+    Clarabel fails on the first):
     ``[[He(P A), P B, C^T], [B^T P, -gamma I, 0], [C, 0, -gamma I]] <= -eps I``, minimise
     ``gamma``; its Schur complement times gamma is the squared form with ``gamma P``."""
     N, nw, nz = A.shape[1], B.shape[2], Cz.shape[0]
     eps = lmi.margin(*A) if eps is None else eps
+    if form == "squared":
+        return lmi_direct.bounded_real(A, B, Cz, kappa, eps)
     P = cp.Variable((N, N), symmetric=True)
     g = cp.Variable(nonneg=True)
     cons = [P >> eps * np.eye(N), P << kappa * np.eye(N)]
     for a, b in zip(A, B, strict=True):
-        if form == "squared":
-            M = lmi.bmat_sym(
-                [[a.T @ P + P @ a + Cz.T @ Cz + eps * np.eye(N), P @ b], [None, -g * np.eye(nw)]]
-            )
-            cons.append(M << 0)
-        else:
-            M = lmi.bmat_sym(
-                [
-                    [a.T @ P + P @ a, P @ b, Cz.T],
-                    [None, -g * np.eye(nw), np.zeros((nw, nz))],
-                    [None, None, -g * np.eye(nz)],
-                ]
-            )
-            cons.append(M << -eps * np.eye(N + nw + nz))
+        M = lmi.bmat_sym(
+            [
+                [a.T @ P + P @ a, P @ b, Cz.T],
+                [None, -g * np.eye(nw), np.zeros((nw, nz))],
+                [None, None, -g * np.eye(nz)],
+            ]
+        )
+        cons.append(M << -eps * np.eye(N + nw + nz))
     info = lmi.try_solve(cp.Problem(cp.Minimize(g), cons))
     if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
         return None
@@ -707,7 +705,7 @@ def _solve_bounded_real(
     gv = float(lmi.solved(g))
     if lmi.min_eig_sym(Pv) <= 0:
         return None
-    return (Pv, gv) if form == "squared" else (gv * Pv, gv * gv)
+    return gv * Pv, gv * gv
 
 
 @dataclass(frozen=True)
