@@ -28,6 +28,7 @@ exactly the vertex sum reproduces the blended loop
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import cvxpy as cp
@@ -234,20 +235,31 @@ def max_decay(
             best = (x, Pv, worst)
         return ok
 
-    lo, hi = 0.0, upper
-    top = upper * (1 - rel_tol)
-    if not feasible(top):
-        if not feasible(lo):
-            return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
-        hi = top
-        while hi - lo > rel_tol * hi:
-            mid = 0.5 * (lo + hi)
-            if feasible(mid):
-                lo = mid
-            else:
-                hi = mid
+    if not bisect_rate(feasible, upper, rel_tol):
+        return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
     assert best is not None
     return DecayResult(best[0], best[1], upper, solves, time.perf_counter() - t0, best[2])
+
+
+def bisect_rate(feasible: Callable[[float], bool], upper: float, rel_tol: float) -> bool:
+    """Bisection of a decay rate on ``[0, upper]``: the top of the bracket
+    ``upper (1 - rel_tol)`` first, then ``0``, then halving until the bracket is
+    ``rel_tol`` relative. The caller's ``feasible`` records its best point; returns False
+    when not even ``0`` is feasible."""
+    lo, hi = 0.0, upper
+    top = upper * (1 - rel_tol)
+    if feasible(top):
+        return True
+    if not feasible(lo):
+        return False
+    hi = top
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            lo = mid
+        else:
+            hi = mid
+    return True
 
 
 def certify(

@@ -52,6 +52,42 @@ def sym_basis(n: int) -> np.ndarray:
     return E
 
 
+def _he_svec(E: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``(V, m, nb, nb)`` blocks of ``He(E_k A_v)`` padded to ``nb`` (top-left), per vertex
+    and basis element."""
+    EA = np.einsum("kij,vjl->vkil", E, A)
+    return EA + np.swapaxes(EA, 2, 3)
+
+
+def _bounds_rows(N: int, nx: int, lower: float, kappa: float) -> tuple[list, list]:
+    """Rows of ``lower I <= P <= kappa I`` for ``x = (svec P, ...)`` of length ``nx``."""
+    m = N * (N + 1) // 2
+    Ep = np.zeros((m, nx))
+    Ep[:, :m] = np.eye(m)
+    # lower I <= P: s = P - lower I;  P <= kappa I: s = kappa I - P
+    return [-Ep, Ep], [-svec(lower * np.eye(N)), svec(kappa * np.eye(N))]
+
+
+def _solve(
+    rows: list[np.ndarray], b: list[np.ndarray], sizes: list[int], q: np.ndarray
+) -> tuple[np.ndarray, str]:
+    """Clarabel on ``min q^T x``, ``A x + s = b``, ``s`` in PSD cones of ``sizes``."""
+    nx = q.size
+    cones = [clarabel.PSDTriangleConeT(n) for n in sizes]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(
+        sp.csc_matrix((nx, nx)), q, sp.csc_matrix(np.vstack(rows)), np.concatenate(b), cones,
+        settings,
+    )  # fmt: skip
+    sol = solver.solve()
+    return np.asarray(sol.x), str(sol.status)
+
+
+def _usable(x: np.ndarray, status: str, nx: int) -> bool:
+    return status in ACCEPTED and x.size == nx and bool(np.all(np.isfinite(x)))
+
+
 def bounded_real(
     A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float, eps: float
 ) -> tuple[np.ndarray, float] | None:
@@ -68,8 +104,7 @@ def bounded_real(
     nb = N + nw
     # linear part of each vertex block in x = (svec P, g): (V, m + 1, nb, nb)
     lin = np.zeros((V, m + 1, nb, nb))
-    EA = np.einsum("kij,vjl->vkil", E, A)  # E A_v
-    lin[:, :m, :N, :N] = EA + np.swapaxes(EA, 2, 3)
+    lin[:, :m, :N, :N] = _he_svec(E, A)
     EB = np.einsum("kij,vjl->vkil", E, B)
     lin[:, :m, :N, N:] = EB
     lin[:, :m, N:, :N] = np.swapaxes(EB, 2, 3)
@@ -77,24 +112,40 @@ def bounded_real(
     const = np.zeros((nb, nb))
     const[:N, :N] = Cz.T @ Cz + eps * np.eye(N)
     # M(x) = const + sum x_k lin_k <= 0  <=>  s = -M(x) in PSD: b = -svec(const), A = svec(lin)
-    blocks = [svec(lin).transpose(0, 2, 1).reshape(-1, m + 1)]
-    b = [np.tile(-svec(const), V)]
-    # eps I <= P: s = P - eps I;  P <= kappa I: s = kappa I - P
-    Ep = np.zeros((m, m + 1))
-    Ep[:, :m] = np.eye(m)
-    blocks += [-Ep, Ep]
-    b += [-svec(eps * np.eye(N)), svec(kappa * np.eye(N))]
-    Amat = sp.csc_matrix(np.vstack(blocks))
-    bvec = np.concatenate(b)
+    rows, b = _bounds_rows(N, m + 1, eps, kappa)
+    rows.append(svec(lin).transpose(0, 2, 1).reshape(-1, m + 1))
+    b.append(np.tile(-svec(const), V))
     q = np.zeros(m + 1)
     q[m] = 1.0
-    cones = [clarabel.PSDTriangleConeT(nb)] * V + [clarabel.PSDTriangleConeT(N)] * 2
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    solver = clarabel.DefaultSolver(sp.csc_matrix((m + 1, m + 1)), q, Amat, bvec, cones, settings)
-    sol = solver.solve()
-    x = np.asarray(sol.x)
-    if str(sol.status) not in ACCEPTED or x.size != m + 1 or not np.all(np.isfinite(x)):
+    x, status = _solve(rows, b, [N, N] + [nb] * V, q)
+    if not _usable(x, status, m + 1):
         return None
     P = np.einsum("k,kij->ij", x[:m], E)
     return (P + P.T) / 2, float(x[m])
+
+
+class LyapunovDecay:
+    """Feasibility of ``A_v^T P + P A_v + 2 alpha P <= -eps I``, ``I <= P <= kappa I`` on
+    subsets of the vertices ``A`` (the decay LMI of
+    :func:`ftc.synthesis.robust.robust_decay`), the per-vertex rows assembled once."""
+
+    def __init__(self, A: np.ndarray, kappa: float, eps: float) -> None:
+        self.N = A.shape[1]
+        self.E = sym_basis(self.N)
+        m = self.E.shape[0]
+        self.he = svec(_he_svec(self.E, A)).transpose(0, 2, 1)  # (V, svec rows, m)
+        self.two_e = 2 * svec(self.E).T  # svec rows of 2 E_k, (svec rows, m)
+        self.kappa, self.eps, self.m = kappa, eps, m
+
+    def solve(self, active: np.ndarray, alpha: float) -> np.ndarray | None:
+        """``P`` (None: no usable iterate) for the vertices ``active`` at rate ``alpha``."""
+        N, m = self.N, self.m
+        rows, b = _bounds_rows(N, m, 1.0, self.kappa)
+        # s = -eps I - M(x) in PSD, M(x) = sum x_k (He(E_k A_v) + 2 alpha E_k)
+        rows.append((self.he[active] + alpha * self.two_e).reshape(-1, m))
+        b.append(np.tile(-svec(self.eps * np.eye(N)), active.size))
+        x, status = _solve(rows, b, [N, N] + [N] * active.size, np.zeros(m))
+        if not _usable(x, status, m):
+            return None
+        P = np.einsum("k,kij->ij", x, self.E)
+        return (P + P.T) / 2

@@ -65,7 +65,7 @@ from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
 from ftc.synthesis import lmi, lmi_direct
-from ftc.synthesis.certificate import KAPPA, DecayResult, check_lyapunov, max_decay
+from ftc.synthesis.certificate import KAPPA, DecayResult, bisect_rate, check_lyapunov, max_decay
 from ftc.synthesis.error_system import phi_is_common, state_order
 
 #: The five ratios the vertex matrices are affine in.
@@ -519,8 +519,10 @@ def _start(A: np.ndarray, B: np.ndarray | None = None) -> np.ndarray:
 def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> DecayResult:
     """Largest decay rate with a common ``P`` over every vertex, by constraint generation.
 
-    The bisection of :func:`ftc.synthesis.certificate.max_decay` (top of the bracket first,
-    the same margins, ``I <= P <= kappa I``), but each point is solved on an active set of
+    The bisection of :func:`ftc.synthesis.certificate.max_decay`
+    (:func:`ftc.synthesis.certificate.bisect_rate`, the same margins, ``I <= P <= kappa
+    I``, assembled for Clarabel directly: :class:`ftc.synthesis.lmi_direct.LyapunovDecay`),
+    but each point is solved on an active set of
     vertices: start with the slowest frozen ones, solve, re-check the solution in numpy at
     every near-unique vertex (:func:`near_unique`), add the most violated vertices and
     solve again until the solution holds at all of them. A point the active set finds
@@ -535,56 +537,32 @@ def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> 
     upper = -float(np.linalg.eigvals(Au).real.max())
     if upper <= 0:
         return DecayResult(None, None, upper, 0, time.perf_counter() - t0)
-    N = A.shape[1]
     eps = lmi.margin(*Au)
-    alpha = cp.Parameter(nonneg=True)
-    cache: dict[bytes, tuple[cp.Problem, cp.Variable]] = {}
-
-    def problem(active: np.ndarray) -> tuple[cp.Problem, cp.Variable]:
-        key = active.tobytes()
-        if key not in cache:
-            P = cp.Variable((N, N), symmetric=True)
-            cons = [P >> np.eye(N), P << kappa * np.eye(N)]
-            for a in Au[active]:
-                cons.append(lmi.sym(a.T @ P + P @ a + 2 * alpha * P) << -eps * np.eye(N))
-            cache[key] = (cp.Problem(cp.Minimize(0), cons), P)
-        return cache[key]
-
+    lyap = lmi_direct.LyapunovDecay(Au, kappa, eps)
     solves = 0
     active = _start(Au)
     best: tuple[float, np.ndarray] | None = None
 
     def feasible(x: float) -> bool:
         nonlocal solves, best, active
-        alpha.value = x
         while True:
-            prob, P = problem(active)
             solves += 1
-            info = lmi.try_solve(prob)
-            if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
+            Pv = lyap.solve(active, x)
+            if Pv is None:
                 return False
-            Pv = (P.value + P.value.T) / 2
-            grown = _grow(active, lmi_worst(Au, Pv, x), 0.5 * eps)
+            worst = lmi_worst(Au, Pv, x)
+            grown = _grow(active, worst, 0.5 * eps)
             if grown is None:
-                if lmi.min_eig_sym(Pv) <= 0:
+                # violated only inside the active set (an inaccurate iterate): not certified
+                if worst.max() >= -0.5 * eps or lmi.min_eig_sym(Pv) <= 0:
                     return False
                 if best is None or x > best[0]:
                     best = (x, Pv)
                 return True
             active = grown
 
-    lo, hi = 0.0, upper
-    top = upper * (1 - rel_tol)
-    if not feasible(top):
-        if not feasible(lo):
-            return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
-        hi = top
-        while hi - lo > rel_tol * hi:
-            mid = 0.5 * (lo + hi)
-            if feasible(mid):
-                lo = mid
-            else:
-                hi = mid
+    if not bisect_rate(feasible, upper, rel_tol):
+        return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
     assert best is not None
     ok, worst = check_lyapunov(A, best[1], best[0], tol=0.5 * eps)
     if not ok:
