@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cvxpy as cp
@@ -579,9 +579,17 @@ class L2Gain:
     P: np.ndarray | None
     states: str
     solve_time: float
+    #: Vertices (indices into ``A``) of the last active set: a start for the next input.
+    active: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
-def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) -> L2Gain:
+def l2_gain(
+    A: np.ndarray,
+    B: np.ndarray,
+    Cz: np.ndarray,
+    kappa: float = KAPPA,
+    start: np.ndarray | None = None,
+) -> L2Gain:
     """Smallest certified ``gamma`` with a common ``P`` (bounded real lemma, every vertex).
 
     ``[[He(P A_v) + C_z^T C_z, P B_v], [B_v^T P, -gamma^2 I]] < 0``,
@@ -590,7 +598,9 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
     inflated by at most 1 % until it does). The LMI is solved for
     ``B / max|B|`` and the bound scaled back; ``P`` is that of the scaled problem. Solved by
     constraint generation as :func:`robust_decay`: on an active set of vertices, grown by
-    the most violated ones until the re-check holds at every vertex.
+    the most violated ones until the re-check holds at every vertex; ``start`` (indices into
+    ``A``, such as the :attr:`L2Gain.active` of another input) joins the first active set
+    (the binding vertices of the inputs are much the same: fewer rounds).
     """
     t0 = time.perf_counter()
     states = "error loop"
@@ -625,9 +635,12 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
         return np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1]
 
     every = np.arange(Au.shape[0])
+    first = _start(Au, Bu)
+    if start is not None and start.size:
+        first = np.union1d(first, np.flatnonzero(np.isin(sel, start)))
     # an active set first; where Clarabel fails on it (it does on some degenerate subsets)
     # or it stops growing, the whole vertex set in both forms, as without an active set
-    for form, active in (("squared", _start(Au, Bu)), ("squared", every), ("linear", every)):
+    for form, active in (("squared", first), ("squared", every), ("linear", every)):
         while True:
             found = _solve_bounded_real(Au[active], Bu[active], Cz, kappa, form, eps=eps)
             if found is None:
@@ -636,7 +649,9 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
             for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
                 g = g2v * (1 + inflate) + inflate * eps
                 if np.all(worst_at(A, B, Pv, g) < 0):
-                    return L2Gain(float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0)
+                    return L2Gain(
+                        float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0, sel[active]
+                    )
             # the active set's solution fails elsewhere: add the most violated vertices
             grown = _grow(active, worst_at(Au, Bu, Pv, g2v), 0.0)
             if grown is None:
@@ -838,15 +853,6 @@ def certify_box(
     frozen = -float(eig_max[worst])
     dec = robust_decay(rs.A, kappa=kappa)
     ref = max_decay(ts_model.A, kappa=kappa)
-    gl2: dict[str, dict[str, float | None]] = {}
-    l2res: dict[str, dict[str, L2Gain]] = {}
-    if l2 and dec.decay_rate is not None:
-        for out, cz in rs.output_rows().items():
-            gl2[out], l2res[out] = {}, {}
-            for w in INPUTS:
-                res = l2_gain(rs.A, getattr(rs, "B" + w), cz, kappa)
-                gl2[out][w], l2res[out][w] = res.gamma, res
-    infeasible = [f"{o}<-{w}" for o, row in gl2.items() for w, g in row.items() if g is None]
     c, i, j, k = (int(x) for x in rs.index[worst])
     if frozen <= 0:
         reason = (
@@ -869,19 +875,17 @@ def certify_box(
             f"common P over {rs.index.shape[0]} vertices, decay rate {dec.decay_rate:.4f} 1/s, "
             "re-checked in numpy"
         )
-        if infeasible:
-            reason += f"; no L2 bound found for {', '.join(infeasible)} (solver)"
     certified = (
         frozen > 0 and dec.decay_rate is not None and dec.decay_rate >= min_decay and resid <= 1e-9
     )
-    return RobustCertificate(
+    cert = RobustCertificate(
         certified=bool(certified),
         decay_rate=dec.decay_rate,
         reference_decay=ref.decay_rate,
         reference_slowest=float(max(np.linalg.eigvals(a).real.max() for a in ts_model.A)),
         frozen_bound=frozen,
         slowest_vertex=(c, i, j, k),
-        gains_l2=gl2,
+        gains_l2={},
         P=dec.P,
         representation_residual=resid,
         reason=reason,
@@ -889,7 +893,35 @@ def certify_box(
         min_decay=min_decay,
         solve_time=time.perf_counter() - t0,
         system=rs,
+    )
+    return add_l2(cert) if l2 and dec.decay_rate is not None else cert
+
+
+def add_l2(cert: RobustCertificate) -> RobustCertificate:
+    """``cert`` with the L2-gain bounds of :func:`l2_gain` from every input of
+    :data:`INPUTS` to every output of :data:`OUTPUTS` (the robust design adds them to the
+    certificate of its search instead of certifying the decay again)."""
+    t0 = time.perf_counter()
+    rs = cert.system
+    gl2: dict[str, dict[str, float | None]] = {}
+    l2res: dict[str, dict[str, L2Gain]] = {}
+    for out, cz in rs.output_rows().items():
+        gl2[out], l2res[out] = {}, {}
+        start = np.zeros(0, dtype=int)
+        for w in INPUTS:
+            res = l2_gain(rs.A, getattr(rs, "B" + w), cz, cert.kappa, start)
+            gl2[out][w], l2res[out][w] = res.gamma, res
+            start = np.union1d(start, res.active)
+    infeasible = [f"{o}<-{w}" for o, row in gl2.items() for w, g in row.items() if g is None]
+    reason = cert.reason
+    if cert.certified and infeasible:
+        reason += f"; no L2 bound found for {', '.join(infeasible)} (solver)"
+    return replace(
+        cert,
+        gains_l2=gl2,
         l2=l2res,
+        reason=reason,
+        solve_time=cert.solve_time + time.perf_counter() - t0,
     )
 
 

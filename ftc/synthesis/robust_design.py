@@ -65,6 +65,7 @@ from ftc.synthesis.design import (
 from ftc.synthesis.robust import (
     RatioPolytope,
     RobustCertificate,
+    add_l2,
     certify_box,
     plant_from_ratios,
     ratio_polytope,
@@ -399,12 +400,12 @@ def design_box(
         scale = lo
         box = box.scaled(lo)
     assert gains is not None and cert is not None
-    # the final certificate with the L2 bounds (the verdict is the decay one, as before)
-    cert = certify_box(
-        ts_model, gains, box, nominal, polytope, kappa=cert_kappa, min_decay=min_decay, l2=l2
-    )
-    if not cert.certified:  # pragma: no cover - the same LMI as in the search
+    # the search's certificate of these gains on this box, with the L2 bounds added (the
+    # verdict is the decay one, as before; the decay is not certified again)
+    if not cert.certified:  # pragma: no cover - the search keeps certified candidates only
         raise DesignError(f"box design: the final certificate fails: {cert.reason}")
+    if l2:
+        cert = add_l2(cert)
     gains = replace(gains, name=name)
     gains.settings.update(
         {
