@@ -5,10 +5,12 @@ Run: ``.venv/bin/python bench/bench_robust.py [--box validation/boxes/all_20pct.
 [--outputs full,partial] [--polytope box,hull] [--no-design]``. A script, not a timed test.
 For each case it prints the vertex count (polytope points times membership vertices), the
 number of distinct vertices the LMIs are solved on, the certified decay rate, the
-frozen-vertex bound, the L2-gain bounds, the wall time and the process CPU time against the
-target (the machine is shared: CPU time is the load-independent measure), for the nominal
-design's certificate (:func:`ftc.synthesis.robust.certify_box`) and then for the robust
-design (:func:`ftc.synthesis.robust_design.design_box`, hull polytope, target 0.3 1/s).
+frozen-vertex bound, the L2-gain bounds (and, for comparison, the fixed-P bounds of
+:func:`ftc.synthesis.robust.l2_gain_fixed_p` with the decay certificate's P), the wall time
+and the process CPU time against the target (the machine is shared: CPU time is the
+load-independent measure), for the nominal design's certificate
+(:func:`ftc.synthesis.robust.certify_box`) and then for the robust design
+(:func:`ftc.synthesis.robust_design.design_box`, hull polytope, target 0.3 1/s).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from ftc.model.params import Params  # noqa: E402
 from ftc.model.ts import build_ts_model  # noqa: E402
 from ftc.resources import VALIDATION_DIR  # noqa: E402
 from ftc.synthesis.design import design_gains  # noqa: E402
-from ftc.synthesis.robust import certify_box, near_unique  # noqa: E402
+from ftc.synthesis.robust import INPUTS, certify_box, l2_gain_fixed_p, near_unique  # noqa: E402
 from ftc.synthesis.robust_design import design_box  # noqa: E402
 
 TARGET_S = 30.0
@@ -34,6 +36,10 @@ TARGET_S = 30.0
 
 def _times(wall: float, cpu: float) -> str:
     return f"wall {wall:.2f} s = {wall / TARGET_S:.2f} x target, cpu {cpu:.2f} s"
+
+
+def _cells(row: dict[str, float | None]) -> str:
+    return ", ".join(f"{w} {'-' if g is None else f'{g:.4g}'}" for w, g in row.items())
 
 
 def main() -> None:
@@ -63,8 +69,13 @@ def main() -> None:
                 f"certified {cert.certified}  {_times(wall, cpu)}"
             )
             for out, row in cert.gains_l2.items():
-                cells = ", ".join(f"{w} {'-' if g is None else f'{g:.4g}'}" for w, g in row.items())
-                print(f"{'':15}L2 to {out}: {cells}")
+                print(f"{'':15}L2 to {out}: {_cells(row)}")
+            if cert.P is not None and cert.gains_l2:  # the no-SDP bound, for comparison
+                c, P = time.process_time(), cert.P
+                for out, cz in rs.output_rows().items():
+                    fp = {w: l2_gain_fixed_p(rs.A, getattr(rs, f"B{w}"), cz, P) for w in INPUTS}
+                    print(f"{'':15}fixed-P (decay's P) to {out}: {_cells(fp)}")
+                print(f"{'':15}fixed-P bounds: cpu {time.process_time() - c:.2f} s")
         if args.no_design:
             continue
         t, c = time.perf_counter(), time.process_time()

@@ -1,6 +1,6 @@
 """The bounded-real LMI assembled for Clarabel directly, against the same LMI written in
-cvxpy, and its bound against the H-infinity norm of every vertex (a frequency sweep of
-``C_z (j w I - A_v)^-1 B_v``, no LMI involved)."""
+cvxpy, and its bound and the fixed-P (GEVP) bound against the H-infinity norm of every
+vertex (a frequency sweep of ``C_z (j w I - A_v)^-1 B_v``, no LMI involved)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import cvxpy as cp
 import numpy as np
 
 from ftc.synthesis.lmi_direct import bounded_real, svec, sym_basis
+from ftc.synthesis.robust import l2_gain_fixed_p
 
 
 def _vertices(seed: int, V: int = 4, n: int = 4, nw: int = 2):
@@ -61,3 +62,23 @@ def test_direct_bounded_real_matches_cvxpy_and_bounds_hinf():
         assert np.linalg.eigvalsh(M).max() < 0
         # the common-P bound is at least every vertex's own H-infinity norm
         assert _hinf(a, b, Cz) <= np.sqrt(gam2)
+
+
+def test_fixed_p_bound_bounds_hinf_and_matches_sdp_at_its_p():
+    """The fixed-P (GEVP) bound: at the SDP's own P it gives the SDP's bound (no larger);
+    with a P from one vertex's Lyapunov equation it is larger, and never below any
+    vertex's H-infinity norm."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    A, B, Cz = _vertices(5)
+    P_d, g_d = bounded_real(A, B, Cz, 1e6, 1e-6)
+    at_sdp = l2_gain_fixed_p(A, B, Cz, P_d)
+    assert at_sdp is not None and at_sdp <= np.sqrt(g_d) * (1 + 1e-6)
+    assert at_sdp >= 0.99 * np.sqrt(g_d)
+    P0 = solve_continuous_lyapunov(A[0].T, -np.eye(A.shape[1]))
+    other = l2_gain_fixed_p(A, B, Cz, P0)
+    assert other is not None and other >= at_sdp * (1 - 1e-6)
+    for a, b in zip(A, B, strict=True):
+        assert _hinf(a, b, Cz) <= at_sdp
+    # an input that enters nowhere has gain 0
+    assert l2_gain_fixed_p(A, 0 * B, Cz, P0) == 0.0

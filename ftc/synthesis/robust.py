@@ -660,6 +660,65 @@ def l2_gain(
     return L2Gain(None, None, states, time.perf_counter() - t0)
 
 
+def l2_gain_fixed_p(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, P0: np.ndarray) -> float | None:
+    """L2-gain bound with the Lyapunov matrix fixed up to scale, ``P = t P0`` (no SDP).
+
+    With ``P`` fixed the bounded-real inequality of :func:`l2_gain` at vertex ``v`` holds
+    iff ``Q_v = -(t He(P0 A_v) + C_z^T C_z) > 0`` and ``gamma^2 > t^2 lambda_max(B_v^T P0
+    Q_v^-1 P0 B_v)`` (Schur complement): a generalised eigenvalue problem per vertex,
+    solved with numpy. The feasible set in ``(t, gamma^2)`` is convex (an LMI), so the
+    smallest bound over ``t`` is found by a scalar search on ``log t``; the result passes
+    the same numpy re-check of the whole block at every vertex (inflated by at most 1 %),
+    else None. Sound for any ``P0``; with the decay certificate's ``P`` it costs a fraction
+    of a second and on the +-20 % hull is 1.3-2.5 times the SDP bound (``docs/design.md``,
+    "Speed").
+    """
+    from scipy.optimize import minimize_scalar
+
+    tol = 1e-12 * max(1.0, float(np.abs(A).max()))
+    enters = np.abs(B).max(axis=(0, 1)) > tol
+    if not enters.any():
+        return 0.0
+    B = B[:, :, enters]
+    CtC = Cz.T @ Cz
+    H = np.swapaxes(A, 1, 2) @ P0 + P0 @ A
+    H = (H + np.swapaxes(H, 1, 2)) / 2
+    PB = P0 @ B
+
+    def g2(logt: float) -> float:
+        t = float(np.exp(logt))
+        Q = -(t * H + CtC)
+        if np.linalg.eigvalsh(Q)[:, 0].min() <= 0:
+            return np.inf
+        M = t * t * np.swapaxes(PB, 1, 2) @ np.linalg.solve(Q, PB)
+        return float(np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1].max())
+
+    grid = np.linspace(-30.0, 30.0, 121)
+    vals = np.array([g2(x) for x in grid])
+    if not np.isfinite(vals).any():
+        return None
+    i = int(np.argmin(vals))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    best = minimize_scalar(g2, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6})
+    logt, g = (best.x, best.fun) if best.fun <= vals[i] else (grid[i], vals[i])
+    t = float(np.exp(logt))
+    nw = B.shape[2]
+    for inflate in (1e-6, 1e-4, 1e-3, 1e-2):
+        gi = g * (1 + inflate)
+        M = np.block(
+            [
+                [t * H + CtC, t * PB],
+                [
+                    t * np.swapaxes(PB, 1, 2),
+                    np.broadcast_to(-gi * np.eye(nw), (A.shape[0], nw, nw)),
+                ],
+            ]
+        )
+        if np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1].max() < 0:
+            return float(np.sqrt(gi))
+    return None
+
+
 def _solve_bounded_real(
     A: np.ndarray,
     B: np.ndarray,
@@ -900,7 +959,9 @@ def certify_box(
 def add_l2(cert: RobustCertificate) -> RobustCertificate:
     """``cert`` with the L2-gain bounds of :func:`l2_gain` from every input of
     :data:`INPUTS` to every output of :data:`OUTPUTS` (the robust design adds them to the
-    certificate of its search instead of certifying the decay again)."""
+    certificate of its search instead of certifying the decay again). Where the SDP finds
+    no re-checked bound, the fixed-P bound of :func:`l2_gain_fixed_p` with the decay
+    certificate's ``P`` is reported (``states`` says so; more conservative, still sound)."""
     t0 = time.perf_counter()
     rs = cert.system
     gl2: dict[str, dict[str, float | None]] = {}
@@ -909,7 +970,12 @@ def add_l2(cert: RobustCertificate) -> RobustCertificate:
         gl2[out], l2res[out] = {}, {}
         start = np.zeros(0, dtype=int)
         for w in INPUTS:
+            t0_w = time.perf_counter()
             res = l2_gain(rs.A, getattr(rs, "B" + w), cz, cert.kappa, start)
+            if res.gamma is None and cert.P is not None:  # the decay's P, scaled (sound)
+                g = l2_gain_fixed_p(rs.A, getattr(rs, "B" + w), cz, cert.P)
+                dt = time.perf_counter() - t0_w
+                res = replace(res, gamma=g, states="error loop, fixed P", solve_time=dt)
             gl2[out][w], l2res[out][w] = res.gamma, res
             start = np.union1d(start, res.active)
     infeasible = [f"{o}<-{w}" for o, row in gl2.items() for w, g in row.items() if g is None]
