@@ -222,18 +222,18 @@ def max_decay(
     solves = 0
     best: tuple[float, np.ndarray, np.ndarray] | None = None
 
-    def feasible(x: float) -> bool:
+    def feasible(x: float) -> float | None:
         nonlocal solves, best
         alpha.value = x
         solves += 1
         info = lmi.try_solve(prob)
         if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
-            return False
+            return None
         Pv = (P.value + P.value.T) / 2
         ok, worst = check_lyapunov(A_all, P.value, x, tol=0.5 * eps)
         if ok and (best is None or x > best[0]):
             best = (x, Pv, worst)
-        return ok
+        return x if ok else None
 
     if not bisect_rate(feasible, upper, rel_tol):
         return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
@@ -241,22 +241,28 @@ def max_decay(
     return DecayResult(best[0], best[1], upper, solves, time.perf_counter() - t0, best[2])
 
 
-def bisect_rate(feasible: Callable[[float], bool], upper: float, rel_tol: float) -> bool:
+def bisect_rate(
+    feasible: Callable[[float], float | None], upper: float, rel_tol: float
+) -> bool:
     """Bisection of a decay rate on ``[0, upper]``: the top of the bracket
     ``upper (1 - rel_tol)`` first, then ``0``, then halving until the bracket is
-    ``rel_tol`` relative. The caller's ``feasible`` records its best point; returns False
-    when not even ``0`` is feasible."""
+    ``rel_tol`` relative. ``feasible(x)`` returns None (not certified) or a certified rate
+    ``>= x`` (the rate its Lyapunov matrix actually gives, which moves the bracket's lower
+    end past ``x``) and records its best point; returns False when not even ``0`` is
+    certified."""
     lo, hi = 0.0, upper
     top = upper * (1 - rel_tol)
-    if feasible(top):
+    if feasible(top) is not None:
         return True
-    if not feasible(lo):
+    got = feasible(lo)
+    if got is None:
         return False
-    hi = top
+    lo, hi = got, top
     while hi - lo > rel_tol * hi:
         mid = 0.5 * (lo + hi)
-        if feasible(mid):
-            lo = mid
+        got = feasible(mid)
+        if got is not None:
+            lo = got
         else:
             hi = mid
     return True

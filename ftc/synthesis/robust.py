@@ -516,6 +516,18 @@ def _start(A: np.ndarray, B: np.ndarray | None = None) -> np.ndarray:
     return np.unique(np.concatenate([slow[:half], big[: ACTIVE_START - half]]))
 
 
+def rate_of(A: np.ndarray, P: np.ndarray, margin: float) -> float:
+    """Largest ``alpha`` with ``A_v^T P + P A_v + 2 alpha P <= -margin I`` at every vertex
+    for a fixed ``P > 0``: the smallest eigenvalue of the pencil ``(-(He(P A_v) + margin
+    I), 2 P)`` over the vertices (``scipy.linalg.eigh``), shrunk by 1e-9 relative."""
+    from scipy.linalg import eigh
+
+    He = np.swapaxes(A, 1, 2) @ P + P @ A
+    He = (He + np.swapaxes(He, 1, 2)) / 2 + margin * np.eye(P.shape[0])
+    rate = min(float(eigh(-h, 2 * P, eigvals_only=True)[0]) for h in He)
+    return rate - 1e-9 * abs(rate)
+
+
 def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> DecayResult:
     """Largest decay rate with a common ``P`` over every vertex, by constraint generation.
 
@@ -527,7 +539,9 @@ def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> 
     every near-unique vertex (:func:`near_unique`), add the most violated vertices and
     solve again until the solution holds at all of them. A point the active set finds
     infeasible is infeasible for all vertices (fewer constraints); a feasible point is
-    certified by the re-check at all vertices, not by the active set. The final ``P`` is
+    certified by the re-check at all vertices, not by the active set; its rate is then
+    raised to the one that ``P`` gives at every vertex (:func:`rate_of`, a generalised
+    eigenvalue problem), which moves the bracket's lower end further. The final ``P`` is
     re-checked at every vertex (:func:`ftc.synthesis.certificate.check_lyapunov`); should
     that fail, :func:`ftc.synthesis.certificate.max_decay` runs on all vertices.
     """
@@ -543,22 +557,24 @@ def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> 
     active = _start(Au)
     best: tuple[float, np.ndarray] | None = None
 
-    def feasible(x: float) -> bool:
+    def feasible(x: float) -> float | None:
         nonlocal solves, best, active
         while True:
             solves += 1
             Pv = lyap.solve(active, x)
             if Pv is None:
-                return False
+                return None
             worst = lmi_worst(Au, Pv, x)
             grown = _grow(active, worst, 0.5 * eps)
             if grown is None:
                 # violated only inside the active set (an inaccurate iterate): not certified
                 if worst.max() >= -0.5 * eps or lmi.min_eig_sym(Pv) <= 0:
-                    return False
-                if best is None or x > best[0]:
-                    best = (x, Pv)
-                return True
+                    return None
+                # the rate this P gives at every vertex (at least x, often more)
+                rate = max(x, rate_of(A, Pv, 0.75 * eps))
+                if best is None or rate > best[0]:
+                    best = (rate, Pv)
+                return rate
             active = grown
 
     if not bisect_rate(feasible, upper, rel_tol):
