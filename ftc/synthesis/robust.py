@@ -858,9 +858,17 @@ class RobustCertificate:
             "L2-gain bounds of the error loop (rows: outputs, columns: inputs):",
             f"{'output':>12} " + " ".join(f"{w:>10}" for w in INPUTS),
         ]
+        fixed = False
         for out, row in self.gains_l2.items():
-            cells = ["no bound" if g is None else f"{g:10.4g}" for g in row.values()]
+            cells = []
+            for w, g in row.items():
+                res = self.l2.get(out, {}).get(w)
+                mark = "*" if res is not None and "fixed P" in res.states else ""
+                fixed = fixed or bool(mark)
+                cells.append("no bound" if g is None else f"{g:.4g}{mark}")
             lines.append(f"{out:>12} " + " ".join(f"{c:>10}" for c in cells))
+        if fixed:
+            lines.append("* fixed-P bound (the decay certificate's P scaled; the SDP found none)")
         lines += [
             f"kappa={self.kappa:g} time={self.solve_time:.2f} s",
             ("verdict: certified: " if self.certified else "verdict: not certified: ")
