@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cvxpy as cp
@@ -64,8 +64,8 @@ from ftc.config.box import ParamBox, check_corners
 from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
-from ftc.synthesis import lmi
-from ftc.synthesis.certificate import KAPPA, DecayResult, check_lyapunov, max_decay
+from ftc.synthesis import lmi, lmi_direct
+from ftc.synthesis.certificate import KAPPA, DecayResult, bisect_rate, check_lyapunov, max_decay
 from ftc.synthesis.error_system import phi_is_common, state_order
 
 #: The five ratios the vertex matrices are affine in.
@@ -516,16 +516,32 @@ def _start(A: np.ndarray, B: np.ndarray | None = None) -> np.ndarray:
     return np.unique(np.concatenate([slow[:half], big[: ACTIVE_START - half]]))
 
 
+def rate_of(A: np.ndarray, P: np.ndarray, margin: float) -> float:
+    """Largest ``alpha`` with ``A_v^T P + P A_v + 2 alpha P <= -margin I`` at every vertex
+    for a fixed ``P > 0``: the smallest eigenvalue of the pencil ``(-(He(P A_v) + margin
+    I), 2 P)`` over the vertices (``scipy.linalg.eigh``), shrunk by 1e-9 relative."""
+    from scipy.linalg import eigh
+
+    He = np.swapaxes(A, 1, 2) @ P + P @ A
+    He = (He + np.swapaxes(He, 1, 2)) / 2 + margin * np.eye(P.shape[0])
+    rate = min(float(eigh(-h, 2 * P, eigvals_only=True)[0]) for h in He)
+    return rate - 1e-9 * abs(rate)
+
+
 def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> DecayResult:
     """Largest decay rate with a common ``P`` over every vertex, by constraint generation.
 
-    The bisection of :func:`ftc.synthesis.certificate.max_decay` (top of the bracket first,
-    the same margins, ``I <= P <= kappa I``), but each point is solved on an active set of
+    The bisection of :func:`ftc.synthesis.certificate.max_decay`
+    (:func:`ftc.synthesis.certificate.bisect_rate`, the same margins, ``I <= P <= kappa
+    I``, assembled for Clarabel directly: :class:`ftc.synthesis.lmi_direct.LyapunovDecay`),
+    but each point is solved on an active set of
     vertices: start with the slowest frozen ones, solve, re-check the solution in numpy at
     every near-unique vertex (:func:`near_unique`), add the most violated vertices and
     solve again until the solution holds at all of them. A point the active set finds
     infeasible is infeasible for all vertices (fewer constraints); a feasible point is
-    certified by the re-check at all vertices, not by the active set. The final ``P`` is
+    certified by the re-check at all vertices, not by the active set; its rate is then
+    raised to the one that ``P`` gives at every vertex (:func:`rate_of`, a generalised
+    eigenvalue problem), which moves the bracket's lower end further. The final ``P`` is
     re-checked at every vertex (:func:`ftc.synthesis.certificate.check_lyapunov`); should
     that fail, :func:`ftc.synthesis.certificate.max_decay` runs on all vertices.
     """
@@ -535,56 +551,34 @@ def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> 
     upper = -float(np.linalg.eigvals(Au).real.max())
     if upper <= 0:
         return DecayResult(None, None, upper, 0, time.perf_counter() - t0)
-    N = A.shape[1]
     eps = lmi.margin(*Au)
-    alpha = cp.Parameter(nonneg=True)
-    cache: dict[bytes, tuple[cp.Problem, cp.Variable]] = {}
-
-    def problem(active: np.ndarray) -> tuple[cp.Problem, cp.Variable]:
-        key = active.tobytes()
-        if key not in cache:
-            P = cp.Variable((N, N), symmetric=True)
-            cons = [P >> np.eye(N), P << kappa * np.eye(N)]
-            for a in Au[active]:
-                cons.append(lmi.sym(a.T @ P + P @ a + 2 * alpha * P) << -eps * np.eye(N))
-            cache[key] = (cp.Problem(cp.Minimize(0), cons), P)
-        return cache[key]
-
+    lyap = lmi_direct.LyapunovDecay(Au, kappa, eps)
     solves = 0
     active = _start(Au)
     best: tuple[float, np.ndarray] | None = None
 
-    def feasible(x: float) -> bool:
+    def feasible(x: float) -> float | None:
         nonlocal solves, best, active
-        alpha.value = x
         while True:
-            prob, P = problem(active)
             solves += 1
-            info = lmi.try_solve(prob)
-            if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
-                return False
-            Pv = (P.value + P.value.T) / 2
-            grown = _grow(active, lmi_worst(Au, Pv, x), 0.5 * eps)
+            Pv = lyap.solve(active, x)
+            if Pv is None:
+                return None
+            worst = lmi_worst(Au, Pv, x)
+            grown = _grow(active, worst, 0.5 * eps)
             if grown is None:
-                if lmi.min_eig_sym(Pv) <= 0:
-                    return False
-                if best is None or x > best[0]:
-                    best = (x, Pv)
-                return True
+                # violated only inside the active set (an inaccurate iterate): not certified
+                if worst.max() >= -0.5 * eps or lmi.min_eig_sym(Pv) <= 0:
+                    return None
+                # the rate this P gives at every vertex (at least x, often more)
+                rate = max(x, rate_of(A, Pv, 0.75 * eps))
+                if best is None or rate > best[0]:
+                    best = (rate, Pv)
+                return rate
             active = grown
 
-    lo, hi = 0.0, upper
-    top = upper * (1 - rel_tol)
-    if not feasible(top):
-        if not feasible(lo):
-            return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
-        hi = top
-        while hi - lo > rel_tol * hi:
-            mid = 0.5 * (lo + hi)
-            if feasible(mid):
-                lo = mid
-            else:
-                hi = mid
+    if not bisect_rate(feasible, upper, rel_tol):
+        return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
     assert best is not None
     ok, worst = check_lyapunov(A, best[1], best[0], tol=0.5 * eps)
     if not ok:
@@ -601,9 +595,17 @@ class L2Gain:
     P: np.ndarray | None
     states: str
     solve_time: float
+    #: Vertices (indices into ``A``) of the last active set: a start for the next input.
+    active: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
-def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) -> L2Gain:
+def l2_gain(
+    A: np.ndarray,
+    B: np.ndarray,
+    Cz: np.ndarray,
+    kappa: float = KAPPA,
+    start: np.ndarray | None = None,
+) -> L2Gain:
     """Smallest certified ``gamma`` with a common ``P`` (bounded real lemma, every vertex).
 
     ``[[He(P A_v) + C_z^T C_z, P B_v], [B_v^T P, -gamma^2 I]] < 0``,
@@ -612,7 +614,9 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
     inflated by at most 1 % until it does). The LMI is solved for
     ``B / max|B|`` and the bound scaled back; ``P`` is that of the scaled problem. Solved by
     constraint generation as :func:`robust_decay`: on an active set of vertices, grown by
-    the most violated ones until the re-check holds at every vertex.
+    the most violated ones until the re-check holds at every vertex; ``start`` (indices into
+    ``A``, such as the :attr:`L2Gain.active` of another input) joins the first active set
+    (the binding vertices of the inputs are much the same: fewer rounds).
     """
     t0 = time.perf_counter()
     states = "error loop"
@@ -647,9 +651,12 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
         return np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1]
 
     every = np.arange(Au.shape[0])
+    first = _start(Au, Bu)
+    if start is not None and start.size:
+        first = np.union1d(first, np.flatnonzero(np.isin(sel, start)))
     # an active set first; where Clarabel fails on it (it does on some degenerate subsets)
     # or it stops growing, the whole vertex set in both forms, as without an active set
-    for form, active in (("squared", _start(Au, Bu)), ("squared", every), ("linear", every)):
+    for form, active in (("squared", first), ("squared", every), ("linear", every)):
         while True:
             found = _solve_bounded_real(Au[active], Bu[active], Cz, kappa, form, eps=eps)
             if found is None:
@@ -658,13 +665,74 @@ def l2_gain(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float = KAPPA) 
             for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
                 g = g2v * (1 + inflate) + inflate * eps
                 if np.all(worst_at(A, B, Pv, g) < 0):
-                    return L2Gain(float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0)
+                    return L2Gain(
+                        float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0, sel[active]
+                    )
             # the active set's solution fails elsewhere: add the most violated vertices
             grown = _grow(active, worst_at(Au, Bu, Pv, g2v), 0.0)
             if grown is None:
                 break
             active = grown
     return L2Gain(None, None, states, time.perf_counter() - t0)
+
+
+def l2_gain_fixed_p(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, P0: np.ndarray) -> float | None:
+    """L2-gain bound with the Lyapunov matrix fixed up to scale, ``P = t P0`` (no SDP).
+
+    With ``P`` fixed the bounded-real inequality of :func:`l2_gain` at vertex ``v`` holds
+    iff ``Q_v = -(t He(P0 A_v) + C_z^T C_z) > 0`` and ``gamma^2 > t^2 lambda_max(B_v^T P0
+    Q_v^-1 P0 B_v)`` (Schur complement): a generalised eigenvalue problem per vertex,
+    solved with numpy. The feasible set in ``(t, gamma^2)`` is convex (an LMI), so the
+    smallest bound over ``t`` is found by a scalar search on ``log t``; the result passes
+    the same numpy re-check of the whole block at every vertex (inflated by at most 1 %),
+    else None. Sound for any ``P0``; with the decay certificate's ``P`` it costs a fraction
+    of a second and on the +-20 % hull is 1.3-2.5 times the SDP bound (``docs/design.md``,
+    "Speed").
+    """
+    from scipy.optimize import minimize_scalar
+
+    tol = 1e-12 * max(1.0, float(np.abs(A).max()))
+    enters = np.abs(B).max(axis=(0, 1)) > tol
+    if not enters.any():
+        return 0.0
+    B = B[:, :, enters]
+    CtC = Cz.T @ Cz
+    H = np.swapaxes(A, 1, 2) @ P0 + P0 @ A
+    H = (H + np.swapaxes(H, 1, 2)) / 2
+    PB = P0 @ B
+
+    def g2(logt: float) -> float:
+        t = float(np.exp(logt))
+        Q = -(t * H + CtC)
+        if np.linalg.eigvalsh(Q)[:, 0].min() <= 0:
+            return np.inf
+        M = t * t * np.swapaxes(PB, 1, 2) @ np.linalg.solve(Q, PB)
+        return float(np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1].max())
+
+    grid = np.linspace(-30.0, 30.0, 121)
+    vals = np.array([g2(x) for x in grid])
+    if not np.isfinite(vals).any():
+        return None
+    i = int(np.argmin(vals))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    best = minimize_scalar(g2, bounds=(lo, hi), method="bounded", options={"xatol": 1e-6})
+    logt, g = (best.x, best.fun) if best.fun <= vals[i] else (grid[i], vals[i])
+    t = float(np.exp(logt))
+    nw = B.shape[2]
+    for inflate in (1e-6, 1e-4, 1e-3, 1e-2):
+        gi = g * (1 + inflate)
+        M = np.block(
+            [
+                [t * H + CtC, t * PB],
+                [
+                    t * np.swapaxes(PB, 1, 2),
+                    np.broadcast_to(-gi * np.eye(nw), (A.shape[0], nw, nw)),
+                ],
+            ]
+        )
+        if np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1].max() < 0:
+            return float(np.sqrt(gi))
+    return None
 
 
 def _solve_bounded_real(
@@ -677,29 +745,27 @@ def _solve_bounded_real(
 ) -> tuple[np.ndarray, float] | None:
     """One bounded-real LMI solve; returns ``(P, gamma^2)`` in the squared form (None: no
     solution). ``"squared"``: ``[[He(P A) + C^T C + eps I, P B], [B^T P, -g I]] <= 0``,
-    minimise ``g = gamma^2``. ``"linear"`` (the fallback when Clarabel fails on the first):
+    minimise ``g = gamma^2``, assembled for Clarabel directly
+    (:func:`ftc.synthesis.lmi_direct.bounded_real`). ``"linear"`` (cvxpy, the fallback when
+    Clarabel fails on the first):
     ``[[He(P A), P B, C^T], [B^T P, -gamma I, 0], [C, 0, -gamma I]] <= -eps I``, minimise
     ``gamma``; its Schur complement times gamma is the squared form with ``gamma P``."""
     N, nw, nz = A.shape[1], B.shape[2], Cz.shape[0]
     eps = lmi.margin(*A) if eps is None else eps
+    if form == "squared":
+        return lmi_direct.bounded_real(A, B, Cz, kappa, eps)
     P = cp.Variable((N, N), symmetric=True)
     g = cp.Variable(nonneg=True)
     cons = [P >> eps * np.eye(N), P << kappa * np.eye(N)]
     for a, b in zip(A, B, strict=True):
-        if form == "squared":
-            M = lmi.bmat_sym(
-                [[a.T @ P + P @ a + Cz.T @ Cz + eps * np.eye(N), P @ b], [None, -g * np.eye(nw)]]
-            )
-            cons.append(M << 0)
-        else:
-            M = lmi.bmat_sym(
-                [
-                    [a.T @ P + P @ a, P @ b, Cz.T],
-                    [None, -g * np.eye(nw), np.zeros((nw, nz))],
-                    [None, None, -g * np.eye(nz)],
-                ]
-            )
-            cons.append(M << -eps * np.eye(N + nw + nz))
+        M = lmi.bmat_sym(
+            [
+                [a.T @ P + P @ a, P @ b, Cz.T],
+                [None, -g * np.eye(nw), np.zeros((nw, nz))],
+                [None, None, -g * np.eye(nz)],
+            ]
+        )
+        cons.append(M << -eps * np.eye(N + nw + nz))
     info = lmi.try_solve(cp.Problem(cp.Minimize(g), cons))
     if info.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
         return None
@@ -707,7 +773,7 @@ def _solve_bounded_real(
     gv = float(lmi.solved(g))
     if lmi.min_eig_sym(Pv) <= 0:
         return None
-    return (Pv, gv) if form == "squared" else (gv * Pv, gv * gv)
+    return gv * Pv, gv * gv
 
 
 @dataclass(frozen=True)
@@ -792,9 +858,17 @@ class RobustCertificate:
             "L2-gain bounds of the error loop (rows: outputs, columns: inputs):",
             f"{'output':>12} " + " ".join(f"{w:>10}" for w in INPUTS),
         ]
+        fixed = False
         for out, row in self.gains_l2.items():
-            cells = ["no bound" if g is None else f"{g:10.4g}" for g in row.values()]
+            cells = []
+            for w, g in row.items():
+                res = self.l2.get(out, {}).get(w)
+                mark = "*" if res is not None and "fixed P" in res.states else ""
+                fixed = fixed or bool(mark)
+                cells.append("no bound" if g is None else f"{g:.4g}{mark}")
             lines.append(f"{out:>12} " + " ".join(f"{c:>10}" for c in cells))
+        if fixed:
+            lines.append("* fixed-P bound (the decay certificate's P scaled; the SDP found none)")
         lines += [
             f"kappa={self.kappa:g} time={self.solve_time:.2f} s",
             ("verdict: certified: " if self.certified else "verdict: not certified: ")
@@ -862,15 +936,6 @@ def certify_box(
     frozen = -float(eig_max[worst])
     dec = robust_decay(rs.A, kappa=kappa)
     ref = max_decay(ts_model.A, kappa=kappa)
-    gl2: dict[str, dict[str, float | None]] = {}
-    l2res: dict[str, dict[str, L2Gain]] = {}
-    if l2 and dec.decay_rate is not None:
-        for out, cz in rs.output_rows().items():
-            gl2[out], l2res[out] = {}, {}
-            for w in INPUTS:
-                res = l2_gain(rs.A, getattr(rs, "B" + w), cz, kappa)
-                gl2[out][w], l2res[out][w] = res.gamma, res
-    infeasible = [f"{o}<-{w}" for o, row in gl2.items() for w, g in row.items() if g is None]
     c, i, j, k = (int(x) for x in rs.index[worst])
     if frozen <= 0:
         reason = (
@@ -893,19 +958,17 @@ def certify_box(
             f"common P over {rs.index.shape[0]} vertices, decay rate {dec.decay_rate:.4f} 1/s, "
             "re-checked in numpy"
         )
-        if infeasible:
-            reason += f"; no L2 bound found for {', '.join(infeasible)} (solver)"
     certified = (
         frozen > 0 and dec.decay_rate is not None and dec.decay_rate >= min_decay and resid <= 1e-9
     )
-    return RobustCertificate(
+    cert = RobustCertificate(
         certified=bool(certified),
         decay_rate=dec.decay_rate,
         reference_decay=ref.decay_rate,
         reference_slowest=float(max(np.linalg.eigvals(a).real.max() for a in ts_model.A)),
         frozen_bound=frozen,
         slowest_vertex=(c, i, j, k),
-        gains_l2=gl2,
+        gains_l2={},
         P=dec.P,
         representation_residual=resid,
         reason=reason,
@@ -913,7 +976,42 @@ def certify_box(
         min_decay=min_decay,
         solve_time=time.perf_counter() - t0,
         system=rs,
+    )
+    return add_l2(cert) if l2 and dec.decay_rate is not None else cert
+
+
+def add_l2(cert: RobustCertificate) -> RobustCertificate:
+    """``cert`` with the L2-gain bounds of :func:`l2_gain` from every input of
+    :data:`INPUTS` to every output of :data:`OUTPUTS` (the robust design adds them to the
+    certificate of its search instead of certifying the decay again). Where the SDP finds
+    no re-checked bound, the fixed-P bound of :func:`l2_gain_fixed_p` with the decay
+    certificate's ``P`` is reported (``states`` says so; more conservative, still sound)."""
+    t0 = time.perf_counter()
+    rs = cert.system
+    gl2: dict[str, dict[str, float | None]] = {}
+    l2res: dict[str, dict[str, L2Gain]] = {}
+    for out, cz in rs.output_rows().items():
+        gl2[out], l2res[out] = {}, {}
+        start = np.zeros(0, dtype=int)
+        for w in INPUTS:
+            t0_w = time.perf_counter()
+            res = l2_gain(rs.A, getattr(rs, "B" + w), cz, cert.kappa, start)
+            if res.gamma is None and cert.P is not None:  # the decay's P, scaled (sound)
+                g = l2_gain_fixed_p(rs.A, getattr(rs, "B" + w), cz, cert.P)
+                dt = time.perf_counter() - t0_w
+                res = replace(res, gamma=g, states="error loop, fixed P", solve_time=dt)
+            gl2[out][w], l2res[out][w] = res.gamma, res
+            start = np.union1d(start, res.active)
+    infeasible = [f"{o}<-{w}" for o, row in gl2.items() for w, g in row.items() if g is None]
+    reason = cert.reason
+    if cert.certified and infeasible:
+        reason += f"; no L2 bound found for {', '.join(infeasible)} (solver)"
+    return replace(
+        cert,
+        gains_l2=gl2,
         l2=l2res,
+        reason=reason,
+        solve_time=cert.solve_time + time.perf_counter() - t0,
     )
 
 

@@ -1,0 +1,151 @@
+"""Bounded-real LMIs built for Clarabel directly (no cvxpy canonicalisation).
+
+The robust certificate's L2 LMIs (:func:`ftc.synthesis.robust.l2_gain`) have one small
+decision vector, ``x = (svec P, g)``, and one PSD block per vertex, the same affine map of
+``x`` at every vertex. cvxpy rebuilds and canonicalises that expression tree for every
+active set (about half of the certificate's time on the +-20 % box); here the constraint
+matrix is assembled in numpy, batched over the vertices, and passed to Clarabel in its
+own form ``A x + s = b``, ``s`` in a product of PSD cones (upper triangle, column-major,
+off-diagonal entries scaled by ``sqrt 2``, Clarabel's ``PSDTriangleConeT``). The solution
+is re-checked in numpy by the caller at every vertex, as every LMI of the project.
+"""
+
+from __future__ import annotations
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+#: Clarabel statuses whose iterate is handed to the caller's numpy re-check. Besides
+#: solved and almost solved, a numerical error or a stall: on the bounded-real LMIs of
+#: the +-20 % box Clarabel stops with NumericalError on some vertex subsets one digit from
+#: the optimum (P's eigenvalues span six decades); the re-check at every vertex, not the
+#: status, decides whether the bound holds.
+ACCEPTED = ("Solved", "AlmostSolved", "NumericalError", "InsufficientProgress", "MaxIterations")
+
+
+def _triu(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns and scale of Clarabel's svec of an ``n x n`` symmetric matrix."""
+    rows, cols = [], []
+    for j in range(n):
+        for i in range(j + 1):
+            rows.append(i)
+            cols.append(j)
+    r, c = np.array(rows), np.array(cols)
+    return r, c, np.where(r == c, 1.0, np.sqrt(2.0))
+
+
+def svec(M: np.ndarray) -> np.ndarray:
+    """Clarabel's vectorisation of (a stack of) symmetric matrices, last two axes."""
+    r, c, s = _triu(M.shape[-1])
+    return M[..., r, c] * s
+
+
+def sym_basis(n: int) -> np.ndarray:
+    """``(n (n+1) / 2, n, n)``: the basis ``E_ij`` of symmetric matrices in svec order with
+    ``svec(sum_k x_k E_k) = x`` (off-diagonal basis elements scaled by ``1 / sqrt 2``)."""
+    r, c, s = _triu(n)
+    E = np.zeros((r.size, n, n))
+    k = np.arange(r.size)
+    E[k, r, c] = 1.0 / s
+    E[k, c, r] = 1.0 / s
+    return E
+
+
+def _he_svec(E: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``(V, m, nb, nb)`` blocks of ``He(E_k A_v)`` padded to ``nb`` (top-left), per vertex
+    and basis element."""
+    EA = np.einsum("kij,vjl->vkil", E, A)
+    return EA + np.swapaxes(EA, 2, 3)
+
+
+def _bounds_rows(N: int, nx: int, lower: float, kappa: float) -> tuple[list, list]:
+    """Rows of ``lower I <= P <= kappa I`` for ``x = (svec P, ...)`` of length ``nx``."""
+    m = N * (N + 1) // 2
+    Ep = np.zeros((m, nx))
+    Ep[:, :m] = np.eye(m)
+    # lower I <= P: s = P - lower I;  P <= kappa I: s = kappa I - P
+    return [-Ep, Ep], [-svec(lower * np.eye(N)), svec(kappa * np.eye(N))]
+
+
+def _solve(
+    rows: list[np.ndarray], b: list[np.ndarray], sizes: list[int], q: np.ndarray
+) -> tuple[np.ndarray, str]:
+    """Clarabel on ``min q^T x``, ``A x + s = b``, ``s`` in PSD cones of ``sizes``."""
+    nx = q.size
+    cones = [clarabel.PSDTriangleConeT(n) for n in sizes]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(
+        sp.csc_matrix((nx, nx)), q, sp.csc_matrix(np.vstack(rows)), np.concatenate(b), cones,
+        settings,
+    )  # fmt: skip
+    sol = solver.solve()
+    return np.asarray(sol.x), str(sol.status)
+
+
+def _usable(x: np.ndarray, status: str, nx: int) -> bool:
+    return status in ACCEPTED and x.size == nx and bool(np.all(np.isfinite(x)))
+
+
+def bounded_real(
+    A: np.ndarray, B: np.ndarray, Cz: np.ndarray, kappa: float, eps: float
+) -> tuple[np.ndarray, float] | None:
+    """Minimise ``g`` over ``eps I <= P <= kappa I`` subject to, at every vertex ``v``,
+    ``[[He(P A_v) + C_z^T C_z + eps I, P B_v], [B_v^T P, -g I]] <= 0``.
+
+    Returns ``(P, g)`` (``g = gamma^2``) when Clarabel returns a finite iterate with one
+    of the :data:`ACCEPTED` statuses, else None. The caller re-checks the solution.
+    """
+    V, N = A.shape[0], A.shape[1]
+    nw = B.shape[2]
+    E = sym_basis(N)  # (m, N, N)
+    m = E.shape[0]
+    nb = N + nw
+    # linear part of each vertex block in x = (svec P, g): (V, m + 1, nb, nb)
+    lin = np.zeros((V, m + 1, nb, nb))
+    lin[:, :m, :N, :N] = _he_svec(E, A)
+    EB = np.einsum("kij,vjl->vkil", E, B)
+    lin[:, :m, :N, N:] = EB
+    lin[:, :m, N:, :N] = np.swapaxes(EB, 2, 3)
+    lin[:, m, N:, N:] = -np.eye(nw)
+    const = np.zeros((nb, nb))
+    const[:N, :N] = Cz.T @ Cz + eps * np.eye(N)
+    # M(x) = const + sum x_k lin_k <= 0  <=>  s = -M(x) in PSD: b = -svec(const), A = svec(lin)
+    rows, b = _bounds_rows(N, m + 1, eps, kappa)
+    rows.append(svec(lin).transpose(0, 2, 1).reshape(-1, m + 1))
+    b.append(np.tile(-svec(const), V))
+    q = np.zeros(m + 1)
+    q[m] = 1.0
+    x, status = _solve(rows, b, [N, N] + [nb] * V, q)
+    if not _usable(x, status, m + 1):
+        return None
+    P = np.einsum("k,kij->ij", x[:m], E)
+    return (P + P.T) / 2, float(x[m])
+
+
+class LyapunovDecay:
+    """Feasibility of ``A_v^T P + P A_v + 2 alpha P <= -eps I``, ``I <= P <= kappa I`` on
+    subsets of the vertices ``A`` (the decay LMI of
+    :func:`ftc.synthesis.robust.robust_decay`), the per-vertex rows assembled once."""
+
+    def __init__(self, A: np.ndarray, kappa: float, eps: float) -> None:
+        self.N = A.shape[1]
+        self.E = sym_basis(self.N)
+        m = self.E.shape[0]
+        self.he = svec(_he_svec(self.E, A)).transpose(0, 2, 1)  # (V, svec rows, m)
+        self.two_e = 2 * svec(self.E).T  # svec rows of 2 E_k, (svec rows, m)
+        self.kappa, self.eps, self.m = kappa, eps, m
+
+    def solve(self, active: np.ndarray, alpha: float) -> np.ndarray | None:
+        """``P`` (None: no usable iterate) for the vertices ``active`` at rate ``alpha``."""
+        N, m = self.N, self.m
+        rows, b = _bounds_rows(N, m, 1.0, self.kappa)
+        # s = -eps I - M(x) in PSD, M(x) = sum x_k (He(E_k A_v) + 2 alpha E_k)
+        rows.append((self.he[active] + alpha * self.two_e).reshape(-1, m))
+        b.append(np.tile(-svec(self.eps * np.eye(N)), active.size))
+        x, status = _solve(rows, b, [N, N] + [N] * active.size, np.zeros(m))
+        if not _usable(x, status, m):
+            return None
+        P = np.einsum("k,kij->ij", x, self.E)
+        return (P + P.T) / 2
