@@ -28,6 +28,11 @@ from ftc.config import checks
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import DESCRIPTIONS, Params
 
+#: The polytopes a box maps to in the robust certificate (``ftc certify --box --polytope``):
+#: the box of the loop's ratios, or the hull of the ratios at the box's corners
+#: (docs/design.md, "Robust certificate over a parameter box").
+POLYTOPES = ("box", "hull")
+
 #: The parameters printed in Table 1 (``all`` covers these; ``g`` only when named).
 TABLE1 = ("Jm", "Jl", "h", "m", "k", "Bv", "Ktau")
 

@@ -300,8 +300,7 @@ class CertifiedSpec:
 
 def _certificate(raw: Any, here: Path, base: Scenario) -> CertifiedSpec:
     """Parse ``[certificate]`` and check that the base scenario makes decay measurable."""
-    from ftc.config.box import check_corners, load_box, parse_box
-    from ftc.synthesis.robust import POLYTOPES
+    from ftc.config.box import POLYTOPES, check_corners, load_box, parse_box
 
     c = table("certificate", raw, CERT_KEYS)
     if "box" not in c:

@@ -60,7 +60,7 @@ import cvxpy as cp
 import numpy as np
 
 from ftc import FTCError
-from ftc.config.box import ParamBox, check_corners
+from ftc.config.box import POLYTOPES, ParamBox, check_corners
 from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
@@ -77,8 +77,6 @@ INPUTS = ("xr", "u", "d", "f", "fdot")
 
 #: Performance outputs of the L2 gains.
 OUTPUTS = ("e_t:theta_l", "e_f")
-
-POLYTOPES = ("box", "hull")
 
 
 def ratios(p: Params) -> np.ndarray:
