@@ -38,6 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("ftc.commands.inspect", "summarise a Rerun recording without a viewer"),
     "campaign": ("ftc.commands.campaign", "run a robustness campaign (local or Dask)"),
     "compare": ("ftc.commands.compare", "compare a report.json with a baseline's metrics"),
+    "envelope": ("ftc.commands.envelope", "find where each criterion starts to fail (envelope)"),
 }
 
 

@@ -1,0 +1,1 @@
+"""Fault-tolerance envelopes: where each criterion of a scenario starts to fail."""
