@@ -1,0 +1,154 @@
+"""``ftc envelope``: a boundary known in closed form, resume without reruns, bad specs.
+
+The reference is the plant's own equation (123), solved by hand: with the link decoupled
+(``k`` at 1e-9 N m/rad), no input, no disturbance and the controller off, a constant bias
+``b`` on the motor gives ``Jm w' = -Bv w + Ktau b`` from rest, so
+``w(t) = (Ktau b / Bv) (1 - exp(-Bv t / Jm))``, increasing in ``t``. The reference model,
+driven by u = 0, stays at 0, so ``track_max.omega_m`` over the window is ``w`` at the end
+of the run, and ``track_max.omega_m <= W`` starts to fail at
+``b* = W Bv / (Ktau (1 - exp(-Bv T / Jm)))``. Table 1's numbers are typed here from the
+paper, not read from the code.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from ftc.cli import main
+
+#: Table 1 of the paper: rotor inertia [kg m^2], viscous friction [N m s/rad], torque
+#: constant [N m/V].
+JM, BV, KTAU = 0.0037, 0.0046, 0.08
+DURATION, W = 6.0, 0.5
+
+SCENARIO = f"""
+name = "open_loop_bias"
+duration = {DURATION}
+dt = 0.002
+[plant]
+k = 1e-9
+[controller]
+enabled = false
+gains = "paper"
+[input]
+type = "zero"
+[disturbance]
+type = "none"
+[metrics]
+window_start = 3.0
+[[fault]]
+type = "bias"
+value = 0.01
+[[criteria]]
+metric = "track_max.omega_m"
+max = {W}
+"""
+
+
+def b_star(ktau_factor: float = 1.0) -> float:
+    ktau = KTAU * ktau_factor
+    return W * BV / (ktau * (1.0 - math.exp(-BV * DURATION / JM)))
+
+
+@pytest.fixture
+def scenario(tmp_path: Path) -> Path:
+    p = tmp_path / "open.toml"
+    p.write_text(SCENARIO)
+    return p
+
+
+def stored_values(out: Path, key: str) -> list[float]:
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    return [r["factors"][key] for r in rows]
+
+
+def test_bias_boundary_matches_the_closed_form(scenario: Path, tmp_path: Path) -> None:
+    out = tmp_path / "env"
+    res = 1.5e-3
+    argv = ["envelope", str(scenario), "--vary", "fault.0.value=0:0.1", "--resolution", str(res)]
+    assert main([*argv, "--points", "4", "--out", str(out)]) == 0
+    rep = json.loads((out / "envelope.json").read_text())
+    (r,) = rep["results"]
+    (b,) = r["boundaries"]
+    assert r["status"] == "boundary" and b["passes"] == "below"
+    assert b["lo"] <= b_star() <= b["hi"] and b["hi"] - b["lo"] <= res
+    assert b["margin_lo"] >= 0 > b["margin_hi"]
+    # 5 grid points, then 4 per round: the width 0.025 shrinks by 5 per round to 0.001
+    assert rep["rounds"] == 3 and rep["runs"] == 5 + 4 + 4 == rep["evaluated"]
+    assert rep["complete"] is True
+
+
+def test_boundary_curve_follows_one_over_ktau(scenario: Path, tmp_path: Path) -> None:
+    out = tmp_path / "curve"
+    argv = ["envelope", str(scenario), "--vary", "plant_scale.Ktau=0.5:1", "--vary",
+            "fault.0.value=0:0.1", "--grid", "2", "--points", "4", "--resolution", "2e-3",
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rep = json.loads((out / "envelope.json").read_text())
+    by_factor = {r["at"]["plant_scale.Ktau"]: r["boundaries"][0] for r in rep["results"]}
+    assert set(by_factor) == {0.5, 1.0}
+    for f, b in by_factor.items():
+        assert b["lo"] <= b_star(f) <= b["hi"]
+
+
+def test_an_interrupted_search_resumes_without_rerunning(
+    scenario: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "env"
+    argv = ["envelope", str(scenario), "--vary", "fault.0.value=0:0.1", "--resolution",
+            "1.5e-3", "--points", "4", "--out", str(out)]  # fmt: skip
+    assert main([*argv, "--max-rounds", "2"]) == 0
+    first = stored_values(out, "fault.0.value")
+    assert len(first) == 5 + 4
+    assert json.loads((out / "envelope.json").read_text())["complete"] is False
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 0
+    said = capsys.readouterr().out
+    assert "(4 run now, 9 read back)" in said
+    every = stored_values(out, "fault.0.value")
+    assert every[: len(first)] == first and len(every) == len(set(every)) == 13
+    rep = json.loads((out / "envelope.json").read_text())
+    assert rep["complete"] is True and rep["runs"] == 13
+    b = rep["results"][0]["boundaries"][0]
+    assert b["lo"] <= b_star() <= b["hi"]
+    # resuming a complete search runs nothing
+    assert main([*argv, "--resume"]) == 0
+    assert "(0 run now, 13 read back)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("vary", "fragment"),
+    [
+        (["fault.0.value=0.1:0.1"], "is an empty range"),
+        (["fault.0.value=0.2:0.1"], "is an empty range"),
+        (["plant_scale.mass=0.5:2"], "unknown quantity 'plant_scale.mass'"),
+        (["duration=1:2"], "unknown quantity 'duration'"),
+        (["fault.2.value=0:1"], "the scenario has 1 fault component(s)"),
+        (["fault.0.rho=0:1"], "unknown key 'rho' for a bias fault"),
+        (["fault.0.value=0:x"], "'x' is not a number"),
+        (["fault.0.value"], "expected QUANTITY=LO:HI"),
+        (["plant_scale.k=-1:2"], "must be > 0"),
+        ([], "give the quantity to vary"),
+    ],
+)
+def test_bad_specs_are_one_line_errors_before_any_run(
+    scenario: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    vary: list[str],
+    fragment: str,
+) -> None:
+    out = tmp_path / "never"
+    argv = ["envelope", str(scenario), "--out", str(out)]
+    for v in vary:
+        argv += ["--vary", v]
+    rc = main(argv)
+    cap = capsys.readouterr()
+    assert rc == 2 and cap.out == ""
+    assert cap.err.count("\n") == 1 and cap.err.startswith("ftc envelope: error: ")
+    assert fragment in cap.err and "Traceback" not in cap.err
+    assert not out.exists()
