@@ -53,9 +53,7 @@ class EnvelopeOutcome:
 class PointRunner:
     """``evaluate`` of the search: stored points read back, the others run and stored."""
 
-    def __init__(
-        self, spec: EnvelopeSpec, gains: Gains, store: ResultStore, ex: Executor
-    ) -> None:
+    def __init__(self, spec: EnvelopeSpec, gains: Gains, store: ResultStore, ex: Executor) -> None:
         self.spec, self.gains, self.store, self.ex = spec, gains, store, ex
         self.paths = [q.path for q in spec.quantities]
         self.rows: dict[Point, dict[str, Any]] = {}
@@ -95,9 +93,7 @@ class PointRunner:
                     units.append(UnitInfo(u, u, self.gains.name, s.seed, None, {}, values))
                     scen.append(s)
                 tasks.append(
-                    BatchTask(
-                        self.next_batch, tuple(units), tuple(scen), (self.gains,) * len(scen)
-                    )
+                    BatchTask(self.next_batch, tuple(units), tuple(scen), (self.gains,) * len(scen))
                 )
                 self.next_batch += 1
             for res in self.ex.run(tasks):

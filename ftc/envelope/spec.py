@@ -297,7 +297,6 @@ def build_spec(
     return spec
 
 
-
 #: Keys of an envelope file's ``[envelope]`` table (the command line's options).
 FILE_KEYS = {"vary", "criteria", "resolution", "points", "grid"}
 
