@@ -6,7 +6,8 @@ to fail, found by a batched search on the MuJoCo loop (:mod:`ftc.envelope`).
 line win). Exit status (``ftc.errors``): 0 the search completed, 2 bad input (before any
 simulation), 3 a ``"design"`` that cannot be designed, 4 ``--out`` cannot be written or is
 in use; a criterion failing somewhere in the range is what an envelope measures, not an
-error. Docs: ``docs/envelope.md``.
+error; 1 when a point the nominal certificate covers diverged
+(:func:`ftc.envelope.certificate.check_certificate`). Docs: ``docs/envelope.md``.
 """
 
 from __future__ import annotations
@@ -89,6 +90,16 @@ def run(args: argparse.Namespace) -> int:
     )
     print(table(outcome.report))
     rep = outcome.report
+    cert = rep["certificate"]
+    if cert.get("certified") is None:
+        print(f"nominal certificate: not checked ({cert['reason']})")
+    else:
+        verdict = "certified" if cert["certified"] else "not certified"
+        print(
+            f"nominal certificate: {verdict}; it covers {cert['covered']} of the points "
+            f"(design plant, additive faults), {cert['diverged_covered']} of them diverged"
+            + ("" if cert["consistent"] else ": CONTRADICTION with the certificate")
+        )
     done = "complete" if rep["complete"] else "stopped early (--resume continues)"
     per = rep["runs_per_boundary"]
     per_s = f", {per:.1f} runs per boundary" if per is not None else ""
@@ -97,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         f"{outcome.reused} read back){per_s}, {rep['wall_time_s']:.1f} s; "
         f"report {args.out / 'envelope.json'}"
     )
-    return 0
+    return 0 if cert["consistent"] else 1
 
 
 def table(rep: dict[str, Any]) -> str:

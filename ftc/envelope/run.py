@@ -26,6 +26,7 @@ from ftc.campaign.executors import BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign.run import gains_digest
 from ftc.campaign.store import ResultStore, iter_rows
 from ftc.control.gains import Gains
+from ftc.envelope.certificate import check_certificate
 from ftc.envelope.search import Point, SearchOutcome, Verdict, search
 from ftc.envelope.spec import EnvelopeSpec, describe, point_scenario
 from ftc.files.atomic import write_json_atomic
@@ -216,6 +217,10 @@ def build_report(
         n_bound += len(r.brackets)
         results.append(entry)
     total = len(runner.rows)
+    points = [
+        (point_scenario(spec, dict(zip(runner.paths, p, strict=True))), row)
+        for p, row in runner.rows.items()
+    ]
     return {
         **stamp(),
         "fingerprint": fp,
@@ -227,5 +232,6 @@ def build_report(
         "runs": total,
         "runs_per_boundary": (total / n_bound) if n_bound else None,
         "wall_time_s": round(wall, 3),
+        "certificate": check_certificate(spec.base, gains, points),
         "results": results,
     }
