@@ -46,6 +46,12 @@ value = 0.01
 [[criteria]]
 metric = "track_max.omega_m"
 max = {W}
+[[criteria]]
+metric = "track_max.theta_l"
+max = 0.01
+[[criteria]]
+metric = "effort_max"
+min = 0.2
 """
 
 
@@ -72,7 +78,11 @@ def test_bias_boundary_matches_the_closed_form(scenario: Path, tmp_path: Path) -
     argv = ["envelope", str(scenario), "--vary", "fault.0.value=0:0.1", "--resolution", str(res)]
     assert main([*argv, "--points", "4", "--out", str(out)]) == 0
     rep = json.loads((out / "envelope.json").read_text())
-    (r,) = rep["results"]
+    r, link, effort = rep["results"]
+    # the link is decoupled (k = 1e-9): it stays at rest, so its criterion holds everywhere;
+    # with the controller off u_act = b, so max|u_act| = b <= 0.1 < 0.2 fails everywhere
+    assert (link["status"], effort["status"]) == ("holds", "fails")
+    assert link["boundaries"] == effort["boundaries"] == []
     (b,) = r["boundaries"]
     assert r["status"] == "boundary" and b["passes"] == "below"
     assert b["lo"] <= b_star() <= b["hi"] and b["hi"] - b["lo"] <= res
@@ -85,14 +95,16 @@ def test_bias_boundary_matches_the_closed_form(scenario: Path, tmp_path: Path) -
 def test_boundary_curve_follows_one_over_ktau(scenario: Path, tmp_path: Path) -> None:
     out = tmp_path / "curve"
     argv = ["envelope", str(scenario), "--vary", "plant_scale.Ktau=0.5:1", "--vary",
-            "fault.0.value=0:0.1", "--grid", "2", "--points", "4", "--resolution", "2e-3",
-            "--out", str(out)]  # fmt: skip
+            "fault.0.value=0:0.1", "--grid", "2", "--criteria", "track_max.omega_m",
+            "--points", "4", "--resolution", "2e-3", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     rep = json.loads((out / "envelope.json").read_text())
     by_factor = {r["at"]["plant_scale.Ktau"]: r["boundaries"][0] for r in rep["results"]}
+    # one round evaluates both grid values' brackets: 2 x 5 + 2 x 4 + 2 x 4 points
     assert set(by_factor) == {0.5, 1.0}
     for f, b in by_factor.items():
-        assert b["lo"] <= b_star(f) <= b["hi"]
+        assert b["lo"] <= b_star(f) <= b["hi"] and b["hi"] - b["lo"] <= 2e-3
+    assert rep["rounds"] == 3 and rep["runs"] == 26
 
 
 def test_an_interrupted_search_resumes_without_rerunning(
@@ -114,7 +126,7 @@ def test_an_interrupted_search_resumes_without_rerunning(
     rep = json.loads((out / "envelope.json").read_text())
     assert rep["complete"] is True and rep["runs"] == 13
     b = rep["results"][0]["boundaries"][0]
-    assert b["lo"] <= b_star() <= b["hi"]
+    assert b["lo"] <= b_star() <= b["hi"] and b["hi"] - b["lo"] <= 1.5e-3
     # resuming a complete search runs nothing
     assert main([*argv, "--resume"]) == 0
     assert "(0 run now, 13 read back)" in capsys.readouterr().out
@@ -152,3 +164,25 @@ def test_bad_specs_are_one_line_errors_before_any_run(
     assert cap.err.count("\n") == 1 and cap.err.startswith("ftc envelope: error: ")
     assert fragment in cap.err and "Traceback" not in cap.err
     assert not out.exists()
+
+
+def test_shipped_envelope_files_are_complete_requests() -> None:
+    """Every shipped envelope file is checked as ``ftc envelope`` checks it (no run)."""
+    from ftc.envelope.spec import build_spec, load_target
+    from ftc.resources import VALIDATION_DIR
+
+    files = sorted((VALIDATION_DIR / "envelopes").glob("*.toml"))
+    assert len(files) == 14
+    for f in files:
+        data, source, opts = load_target(str(f))
+        spec = build_spec(data, source, opts["vary"], resolution=opts.get("resolution"))
+        assert [c.metric for c in spec.criteria] == ["fault_est_rms_rel", "track_rms.theta_l"]
+        assert spec.base.controller.gains in ("design", "paper")
+
+
+def test_bad_envelope_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "e.toml"
+    p.write_text('[envelope]\nvary = "fault.0.value=0:1"\n[scenario]\nname = "x"\n')
+    assert main(["envelope", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "envelope.vary must be a list" in err
