@@ -118,7 +118,8 @@ def lines_of(spec: EnvelopeSpec) -> list[tuple[float, ...]]:
         return [()]
     q = spec.quantities[0]
     n = spec.grid - 1
-    return [(q.lo + (q.hi - q.lo) * i / n,) for i in range(n)] + [(q.hi,)]
+    values = [q.lo + (q.hi - q.lo) * i / n for i in range(n)] + [q.hi]
+    return [(v,) for v in values]
 
 
 def run_envelope(

@@ -284,7 +284,7 @@ def build_spec(
         raise FTCError(f"--grid={grid} must be >= 2 (values of {qs[0].path})")
     chosen = select_criteria(base, criteria, notes)
     spec = EnvelopeSpec(data, source, base, qs, chosen, float(res), points, grid)
-    corners = [{}]
+    corners: list[dict[str, float]] = [{}]
     for q in qs:
         corners = [{**c, q.path: v} for c in corners for v in (q.lo, q.hi)]
     for c in corners:
