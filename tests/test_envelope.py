@@ -127,9 +127,13 @@ def test_an_interrupted_search_resumes_without_rerunning(
     assert rep["complete"] is True and rep["runs"] == 13
     b = rep["results"][0]["boundaries"][0]
     assert b["lo"] <= b_star() <= b["hi"] and b["hi"] - b["lo"] <= 1.5e-3
-    # resuming a complete search runs nothing
+    # resuming a complete search runs nothing; to a finer resolution, only the new round
     assert main([*argv, "--resume"]) == 0
     assert "(0 run now, 13 read back)" in capsys.readouterr().out
+    assert main([*argv, "--resume", "--resolution", "3e-4"]) == 0
+    assert "(4 run now, 13 read back)" in capsys.readouterr().out
+    b = json.loads((out / "envelope.json").read_text())["results"][0]["boundaries"][0]
+    assert b["lo"] <= b_star() <= b["hi"] and b["hi"] - b["lo"] <= 3e-4
 
 
 @pytest.mark.parametrize(

@@ -180,9 +180,14 @@ class EnvelopeSpec:
         }
 
     def fingerprint(self, gains_digest: str) -> str:
-        """SHA-256 of the scenario TOML, the request and the gains: a resume must match."""
+        """SHA-256 of the scenario TOML, the request and the gains: a resume must match.
+
+        The resolution is left out: a search to a finer resolution asks for the same points
+        first (:func:`ftc.envelope.search.search`), so ``--resume --resolution R`` refines
+        a stored search further."""
+        request = {k: v for k, v in self.to_json().items() if k != "resolution"}
         blob = json.dumps(
-            {"data": self.data, "request": self.to_json(), "gains": gains_digest},
+            {"data": self.data, "request": request, "gains": gains_digest},
             sort_keys=True,
             default=str,
         )
