@@ -190,3 +190,17 @@ def test_bad_envelope_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["envelope", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "envelope.vary must be a list" in err
+
+
+def test_worker_processes_find_the_closed_form_boundary(scenario: Path, tmp_path: Path) -> None:
+    """The points of each round run as campaign batch tasks on two worker processes."""
+    out = tmp_path / "procs"
+    argv = ["envelope", str(scenario), "--vary", "fault.0.value=0:0.1", "--resolution",
+            "1.5e-3", "--points", "4", "--workers", "2", "--criteria", "track_max.omega_m",
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rep = json.loads((out / "envelope.json").read_text())
+    b = rep["results"][0]["boundaries"][0]
+    assert b["lo"] <= b_star() <= b["hi"] and rep["runs"] == 13
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert len({r["batch"] for r in rows}) == 6  # two batches (one per worker) per round
