@@ -204,3 +204,27 @@ def test_worker_processes_find_the_closed_form_boundary(scenario: Path, tmp_path
     assert b["lo"] <= b_star() <= b["hi"] and rep["runs"] == 13
     rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert len({r["batch"] for r in rows}) == 6  # two batches (one per worker) per round
+
+
+def test_points_covered_by_the_certificates() -> None:
+    """Nominal certificate: the design plant with additive faults only; the m, k +-20 % box:
+    every plant factor inside [0.8, 1.2] for m and k, 1 for the others (by hand)."""
+    from ftc.config.box import load_box
+    from ftc.config.scenario import parse_scenario
+    from ftc.envelope.certificate import covered
+    from ftc.resources import VALIDATION_DIR
+
+    box = load_box(str(VALIDATION_DIR / "boxes" / "mk_20pct.toml"))
+
+    def at(scale: dict[str, float], fault: str = "bias", limit: float | None = None) -> bool:
+        key = "rho" if fault == "loss" else "value"
+        data: dict = {"plant_scale": scale, "fault": [{"type": fault, key: 0.5}]}
+        if limit is not None:
+            data["actuator"] = {"voltage_limit": limit}
+        return covered(parse_scenario(data, where=""), box)
+
+    assert at({"k": 1.1}) and at({"k": 0.8, "m": 1.2}) and at({})
+    assert not at({"k": 1.3}) and not at({"Ktau": 1.1}) and not at({"m": 0.79})
+    assert not at({"k": 1.1}, fault="loss") and not at({"k": 1.1}, limit=5.0)
+    nominal = parse_scenario({"fault": [{"type": "ramp", "slope": 0.1}]}, where="")
+    assert covered(nominal) and not covered(parse_scenario({"plant_scale": {"k": 1.1}}, where=""))

@@ -53,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-rounds", type=int, help="stop after this many rounds (--resume continues)"
     )
+    parser.add_argument(
+        "--box", metavar="SPEC",
+        help="also check the robust certificate over this box of plants (a box file or "
+        "inline keys, as ftc certify --box)",
+    )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,6 +82,13 @@ def run(args: argparse.Namespace) -> int:
         grid=args.grid if args.grid is not None else opts.get("grid", 5),
         notes=notes,
     )
+    box_spec = args.box or opts.get("box")
+    box = None
+    if box_spec:
+        from ftc.config.box import check_corners, load_box
+
+        box = load_box(box_spec)
+        check_corners(box, spec.base.design_params)
     for n in notes:
         say(f"ftc: {n}")
     outcome = run_envelope(
@@ -87,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         overwrite=args.overwrite,
         max_rounds=args.max_rounds,
+        box=box,
     )
     print(table(outcome.report))
     rep = outcome.report
@@ -100,6 +113,14 @@ def run(args: argparse.Namespace) -> int:
             f"(design plant, additive faults), {cert['diverged_covered']} of them diverged"
             + ("" if cert["consistent"] else ": CONTRADICTION with the certificate")
         )
+        b = cert.get("box")
+        if b is not None:
+            verdict = "certified" if b["certified"] else "not certified"
+            print(
+                f"box certificate ({b['label']}): {verdict}; it covers {b['covered']} of the "
+                f"points, {b['diverged_covered']} of them diverged"
+                + ("" if b["consistent"] else ": CONTRADICTION with the certificate")
+            )
     done = "complete" if rep["complete"] else "stopped early (--resume continues)"
     per = rep["runs_per_boundary"]
     per_s = f", {per:.1f} runs per boundary" if per is not None else ""

@@ -11,8 +11,13 @@ bounded input; it says nothing of a criterion's threshold, so a covered point ma
 criterion (a large fault's tracking transient), but a covered point that *diverged* is a
 contradiction between the simulation and the certificate: the report says so and
 ``ftc envelope`` exits 1. Plant-factor, loss and voltage-limit envelopes leave the covered
-set (except a plant factor of exactly 1); the box and saturation certificates
-(:mod:`ftc.synthesis.robust`, :mod:`ftc.synthesis.saturation`) are not consulted yet.
+set (except a plant factor of exactly 1).
+
+With a box (``--box``, :mod:`ftc.config.box`) the robust certificate over that box of
+plants (:func:`ftc.synthesis.robust.certify_box`, hull polytope) is checked the same way:
+a point is covered when every plant factor (against the design parameters) lies in the
+box, with the same conditions on faults, limit and controller. The saturation certificate
+(:mod:`ftc.synthesis.saturation`) is not consulted yet.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ftc.config.box import ParamBox
 from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
 from ftc.sim.actuator import ADDITIVE
@@ -28,10 +34,21 @@ from ftc.suite.batch import design_model
 __all__ = ["check_certificate", "covered"]
 
 
-def covered(s: Scenario) -> bool:
-    """Whether the nominal certificate covers the point ``s`` (see the module)."""
+def covered(s: Scenario, box: ParamBox | None = None) -> bool:
+    """Whether the nominal certificate (``box`` None) or the box certificate covers the
+    point ``s`` (see the module)."""
+    if box is None:
+        plant_ok = s.params == s.design_params
+    else:  # the factor a point was given, up to the rounding of p = d x factor
+        d, p = s.design_params.to_dict(), s.params.to_dict()
+        tol = 1e-12
+        plant_ok = True
+        for n, dn in d.items():
+            lo, hi = box.factors.get(n, (1.0, 1.0))
+            r = p[n] / dn if dn != 0 else (1.0 if p[n] == 0 else math.inf)
+            plant_ok = plant_ok and lo * (1 - tol) <= r <= hi * (1 + tol)
     return (
-        s.params == s.design_params
+        plant_ok
         and all(f.type in ADDITIVE for f in s.faults)
         and math.isinf(s.voltage_limit)
         and s.controller.enabled
@@ -41,7 +58,10 @@ def covered(s: Scenario) -> bool:
 
 
 def check_certificate(
-    base: Scenario, gains: Gains, points: list[tuple[Scenario, dict[str, Any]]]
+    base: Scenario,
+    gains: Gains,
+    points: list[tuple[Scenario, dict[str, Any]]],
+    box: ParamBox | None = None,
 ) -> dict[str, Any]:
     """The nominal certificate of ``gains`` and how the evaluated points agree with it.
 
@@ -53,6 +73,9 @@ def check_certificate(
         The gains searched.
     points
         Every evaluated point: its scenario and its stored row (``diverged``).
+    box
+        Also check the robust certificate over this box (the result's ``box`` entry, the
+        same keys and the box's ``label``).
 
     Returns
     -------
@@ -66,14 +89,36 @@ def check_certificate(
     if base.controller.derivative != "model" or base.controller.observer != "corrected":
         return {"certified": None, "reason": "only the model-based derivative and the "
                 "corrected observer are certified", "consistent": True}  # fmt: skip
-    cert = certify(design_model(base, gains), gains, "corrected", "model")
-    inside = [row for s, row in points if covered(s)]
+    model = design_model(base, gains)
+    cert = certify(model, gains, "corrected", "model")
+    out = _agreement(cert.certified, cert.decay_rate, cert.reason, points, None)
+    if box is not None:
+        from ftc.synthesis.robust import certify_box
+
+        rc = certify_box(model, gains, box, base.design_params, polytope="hull", l2=False)
+        why = "certified" if rc.certified else "not certified"
+        out["box"] = {
+            "label": box.label(),
+            **_agreement(rc.certified, rc.decay_rate, why, points, box),
+        }
+        out["consistent"] = out["consistent"] and out["box"]["consistent"]
+    return out
+
+
+def _agreement(
+    certified: bool,
+    rate: float | None,
+    reason: str,
+    points: list[tuple[Scenario, dict[str, Any]]],
+    box: ParamBox | None,
+) -> dict[str, Any]:
+    inside = [row for s, row in points if covered(s, box)]
     bad = [row for row in inside if row.get("diverged")]
     return {
-        "certified": bool(cert.certified),
-        "decay_rate": cert.decay_rate,
-        "reason": cert.reason,
+        "certified": bool(certified),
+        "decay_rate": rate,
+        "reason": reason,
         "covered": len(inside),
         "diverged_covered": len(bad),
-        "consistent": not (cert.certified and bad),
+        "consistent": not (certified and bad),
     }

@@ -25,6 +25,7 @@ from ftc import FTCError
 from ftc.campaign.executors import BatchTask, Executor, UnitInfo, make_executor
 from ftc.campaign.run import gains_digest
 from ftc.campaign.store import ResultStore, iter_rows
+from ftc.config.box import ParamBox
 from ftc.control.gains import Gains
 from ftc.envelope.certificate import check_certificate
 from ftc.envelope.search import Point, SearchOutcome, Verdict, search
@@ -131,12 +132,14 @@ def run_envelope(
     resume: bool = False,
     overwrite: bool = False,
     max_rounds: int | None = None,
+    box: ParamBox | None = None,
     stream: IO[str] | None = None,
 ) -> EnvelopeOutcome:
     """Search the envelope ``spec`` into ``out``; see the module docstring.
 
     ``max_rounds`` stops the search after that many rounds (the report then says
-    ``complete: false``; ``resume`` continues it).
+    ``complete: false``; ``resume`` continues it); ``box``: also check the robust
+    certificate over it (:func:`ftc.envelope.certificate.check_certificate`).
     """
     stream = stream or sys.stdout
     t0 = time.perf_counter()
@@ -180,7 +183,7 @@ def run_envelope(
                 flush=True,
             )
             raise
-        report = build_report(spec, gains, fp, found, runner, time.perf_counter() - t0)
+        report = build_report(spec, gains, fp, found, runner, time.perf_counter() - t0, box)
         write_json_atomic(Path(out) / ENVELOPE, json_safe(report))
     return EnvelopeOutcome(report, runner.ran, runner.reused)
 
@@ -192,6 +195,7 @@ def build_report(
     found: SearchOutcome,
     runner: PointRunner,
     wall: float,
+    box: ParamBox | None = None,
 ) -> dict[str, Any]:
     """``envelope.json`` (schema in ``docs/envelope.md``)."""
     results = []
@@ -233,6 +237,6 @@ def build_report(
         "runs": total,
         "runs_per_boundary": (total / n_bound) if n_bound else None,
         "wall_time_s": round(wall, 3),
-        "certificate": check_certificate(spec.base, gains, points),
+        "certificate": check_certificate(spec.base, gains, points, box),
         "results": results,
     }

@@ -303,7 +303,7 @@ def build_spec(
 
 
 #: Keys of an envelope file's ``[envelope]`` table (the command line's options).
-FILE_KEYS = {"vary", "criteria", "resolution", "points", "grid"}
+FILE_KEYS = {"vary", "criteria", "resolution", "points", "grid", "box"}
 
 
 def load_target(path: str) -> tuple[dict[str, Any], str, dict[str, Any]]:
@@ -312,7 +312,8 @@ def load_target(path: str) -> tuple[dict[str, Any], str, dict[str, Any]]:
     ``path`` is a scenario file (the options then come from the command line), or an
     envelope file: a ``[scenario]`` table (a whole scenario, ``docs/scenarios.md``) and an
     ``[envelope]`` table with ``vary`` (a list of ``QUANTITY=LO:HI``), and optionally
-    ``criteria`` (metric names), ``resolution``, ``points``, ``grid``. A shipped file is
+    ``criteria`` (metric names), ``resolution``, ``points``, ``grid``, ``box`` (a box file
+    for the robust certificate, relative to the envelope file). A shipped file is
     found by its name (``envelopes/bias_design``, :func:`ftc.resources.shipped`).
     """
     from ftc.config.checks import number, table
@@ -347,6 +348,11 @@ def load_target(path: str) -> tuple[dict[str, Any], str, dict[str, Any]]:
         if "resolution" in opts:
             res = number("envelope.resolution", opts["resolution"], positive=True)
             out["resolution"] = float(res)
+        if "box" in opts:
+            if not isinstance(opts["box"], str):
+                raise FTCError("envelope.box must be the path of a box file")
+            bp = Path(opts["box"])
+            out["box"] = str(bp if bp.is_absolute() else p.parent / bp)
         for key in ("points", "grid"):
             if key in opts:
                 out[key] = int(number(f"envelope.{key}", opts[key], integer=True, positive=True))
