@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
     per = rep["runs_per_boundary"]
     per_s = f", {per:.1f} runs per boundary" if per is not None else ""
     print(
-        f"\n{done}: {rep['rounds']} rounds, {rep['runs']} runs ({outcome.ran} run now, "
+        f"\n{done}: {rep['rounds']} round{'s' if rep['rounds'] != 1 else ''}, {rep['runs']} runs ({outcome.ran} run now, "
         f"{outcome.reused} read back){per_s}, {rep['wall_time_s']:.1f} s; "
         f"report {args.out / 'envelope.json'}"
     )
