@@ -124,8 +124,9 @@ def run(args: argparse.Namespace) -> int:
     done = "complete" if rep["complete"] else "stopped early (--resume continues)"
     per = rep["runs_per_boundary"]
     per_s = f", {per:.1f} runs per boundary" if per is not None else ""
+    rounds = f"{rep['rounds']} round{'s' if rep['rounds'] != 1 else ''}"
     print(
-        f"\n{done}: {rep['rounds']} round{'s' if rep['rounds'] != 1 else ''}, {rep['runs']} runs ({outcome.ran} run now, "
+        f"\n{done}: {rounds}, {rep['runs']} runs ({outcome.ran} run now, "
         f"{outcome.reused} read back){per_s}, {rep['wall_time_s']:.1f} s; "
         f"report {args.out / 'envelope.json'}"
     )
