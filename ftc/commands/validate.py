@@ -29,6 +29,7 @@ from ftc.suite.outputs import (
     validation_owner,
     write_validation,
 )
+from ftc.suite.saturation_region import attach_certificates, format_certificates
 from ftc.suite.validate import collect_scenarios, judge, run_suite
 
 
@@ -70,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         with progress_from_args(args, "ftc validate", len(scenarios), sim_total) as progress:
             results, series, summaries = run_suite(scenarios, gains, progress)
         runs = judge(results)
+        attach_certificates(results, runs)  # runs with a voltage limit only
         report = write_validation(
             out,
             results,
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
             figures=not args.no_figures,
             full_rate=args.full_rate_recordings,
         )
-    print(summary_table(runs))
+    print(summary_table(runs) + format_certificates(runs))
     append_ci_summary(report)
     verdict = "PASS" if report["passed"] else "FAIL"
     print(f"\n{verdict}: report {out / 'report.json'}, JUnit {out / 'junit.xml'}, "

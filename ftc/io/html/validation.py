@@ -81,6 +81,11 @@ def _run_block(i: int, run: dict[str, Any]) -> str:
                        f"{ctl.get('observer')}, derivative {ctl.get('derivative')}"],
         ["metrics window", f"t > {fmt(st.get('window_start'))} s"],
     ]  # fmt: skip
+    sat = run.get("saturation_certificate")
+    if isinstance(sat, dict):  # ftc.suite.saturation_region
+        where = "not covered" if not sat.get("covered") else (
+            "inside" if sat.get("inside") else "outside")  # fmt: skip
+        rows.append(["saturation certificate", f"{where}: {sat.get('reason', '')}"])
     events = run.get("events") or []
     ev = "".join(
         f"<li>t = {esc(fmt(e[0]))} s <b>{esc(e[1])}</b> {esc(e[2])}</li>"
