@@ -190,4 +190,4 @@ def format_certificates(runs: list[dict[str, Any]]) -> str:
         lines.append(f"  {run['name']}: {what}: {b['reason']}")
     if not lines:
         return ""
-    return "\nsaturation certificate (docs/saturation.md):\n" + "\n".join(lines)
+    return "\n\nsaturation certificate (docs/saturation.md):\n" + "\n".join(lines)
