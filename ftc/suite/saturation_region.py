@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ftc import FTCError
 from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
 from ftc.sim.trajectory import STATE
@@ -145,7 +146,7 @@ def attach_certificates(results: list[RunResult], runs: list[dict[str, Any]]) ->
     """Add ``saturation_certificate`` to every report entry of a run with a finite voltage
     limit and the controller on (see the module docstring); returns the seconds spent."""
     t0 = time.perf_counter()
-    cache: dict[tuple, SaturationCertificate | None] = {}
+    cache: dict[tuple, SaturationCertificate | str] = {}
     for r, entry in zip(results, runs, strict=True):
         s = r.scenario
         if not (math.isfinite(s.voltage_limit) and s.controller.enabled):
@@ -169,10 +170,17 @@ def attach_certificates(results: list[RunResult], runs: list[dict[str, Any]]) ->
         key = (json.dumps(Gains.to_json(g), sort_keys=True, default=str), s.voltage_limit,
                E_aw.tobytes(), ref, fault, s.controller.observer)  # fmt: skip
         if key not in cache:
-            cache[key] = certify_saturation(
-                r.design_model, g, s.voltage_limit, ref, fault, E_aw, s.controller.observer
-            )
-        entry["saturation_certificate"] = _block(cache[key], r, signed, onset, ref, "")
+            try:
+                cache[key] = certify_saturation(
+                    r.design_model, g, s.voltage_limit, ref, fault, E_aw, s.controller.observer
+                )
+            except FTCError as exc:  # e.g. gains whose error system the fault enters
+                cache[key] = str(exc)
+        got = cache[key]
+        if isinstance(got, str):
+            entry["saturation_certificate"] = _block(None, r, signed, onset, ref, got)
+        else:
+            entry["saturation_certificate"] = _block(got, r, signed, onset, ref, "")
     return time.perf_counter() - t0
 
 
