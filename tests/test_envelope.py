@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -228,3 +229,37 @@ def test_points_covered_by_the_certificates() -> None:
     assert not at({"k": 1.1}, fault="loss") and not at({"k": 1.1}, limit=5.0)
     nominal = parse_scenario({"fault": [{"type": "ramp", "slope": 0.1}]}, where="")
     assert covered(nominal) and not covered(parse_scenario({"plant_scale": {"k": 1.1}}, where=""))
+
+
+def test_envelope_page_and_figure_in_the_browser(
+    scenario: Path, tmp_path: Path, browser_context: Any
+) -> None:
+    """report.html of an envelope: the boundary row the closed form predicts, the figure
+    decoded by Chromium, no console error, nothing fetched; envelope.json's points hold
+    each criterion's verdict and margin, the margin recomputed here from the threshold and
+    the closed-form steady rate (the run ends before the rate settles, so only its sign)."""
+    from test_html_report import assert_not_blank, open_page
+
+    out = tmp_path / "env"
+    argv = ["envelope", str(scenario), "--vary", "fault.0.value=0:0.1", "--resolution", "0.01",
+            "--points", "4", "--criteria", "track_max.omega_m", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rep = json.loads((out / "envelope.json").read_text())
+    assert {"envelope.png", "report.html"} <= {p.name for p in out.iterdir()}
+    for p in rep["points"]:
+        (b,) = p["values"]
+        assert p["passed"] == [b < b_star()] and (p["margin"][0] >= 0) == (b < b_star())
+
+    page = open_page(browser_context, out / "report.html")
+    for ident in ("boundaries", "figure", "certificate", "cost", "provenance"):
+        assert page.locator(f"section#{ident}").count() == 1, ident
+    (row,) = page.locator("section#boundaries tbody tr").all()
+    cells = row.locator("td").all_inner_texts()
+    assert cells[0] == "track_max.omega_m <= 0.5" and cells[2] == "boundary"
+    assert float(cells[3]) <= b_star() <= float(cells[4])
+    sizes = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth])")
+    assert sizes and all(ok and w > 0 for ok, w in sizes)
+    shot = tmp_path / "envelope.png"
+    page.screenshot(path=str(shot), full_page=True)
+    assert_not_blank(shot)
+    page.close()

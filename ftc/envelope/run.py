@@ -4,9 +4,11 @@ store, the boundaries into ``envelope.json``.
 The output directory is claimed like a campaign's (:func:`ftc.files.outdir.claim`, command
 ``envelope``) and holds the campaign store's files (:mod:`ftc.campaign.store`:
 ``campaign.json``, the manifest with the envelope's fingerprint, and ``results.jsonl``, one
-row per evaluated point, its quantities under ``factors``) and ``envelope.json`` (written
-atomically at the end). Every round's points run as batch tasks
-(:class:`ftc.campaign.executors.BatchTask`, one per worker) on the campaign executors, and
+row per evaluated point, its quantities under ``factors``), then at the end, each written
+atomically, the figure ``envelope.png`` (:func:`ftc.io.envelope_figure.envelope_figure`),
+the page ``report.html`` (:mod:`ftc.io.html.envelope`) and ``envelope.json``, last. Every
+round's points run as batch tasks (:class:`ftc.campaign.executors.BatchTask`, one per
+worker) on the campaign executors, and
 each finished batch's rows are appended (fsync) before the next round. ``resume`` replays
 the search (:func:`ftc.envelope.search.search`) against the stored rows: a point already
 stored is read back, never run again.
@@ -32,6 +34,8 @@ from ftc.envelope.search import Point, SearchOutcome, Verdict, search
 from ftc.envelope.spec import EnvelopeSpec, describe, point_scenario
 from ftc.files.atomic import write_json_atomic
 from ftc.files.outdir import Owner, claim
+from ftc.io.envelope_figure import envelope_figure
+from ftc.io.html.envelope import write_envelope_html
 from ftc.io.report import json_safe
 from ftc.provenance import stamp
 from ftc.suite.gains import GainsResolver
@@ -40,7 +44,7 @@ __all__ = ["ENVELOPE", "EnvelopeOutcome", "run_envelope"]
 
 ENVELOPE = "envelope.json"
 #: What an envelope writes into its directory (what ``--overwrite`` removes).
-ENVELOPE_FILES = ("campaign.json", "results.jsonl", ENVELOPE)
+ENVELOPE_FILES = ("campaign.json", "results.jsonl", "envelope.png", "report.html", ENVELOPE)
 
 
 @dataclass
@@ -184,7 +188,10 @@ def run_envelope(
             )
             raise
         report = build_report(spec, gains, fp, found, runner, time.perf_counter() - t0, box)
-        write_json_atomic(Path(out) / ENVELOPE, json_safe(report))
+        plain = json_safe(report)
+        envelope_figure(plain, Path(out) / "envelope.png")
+        write_envelope_html(Path(out), plain)  # before envelope.json, the last file
+        write_json_atomic(Path(out) / ENVELOPE, plain)
     return EnvelopeOutcome(report, runner.ran, runner.reused)
 
 
@@ -222,6 +229,7 @@ def build_report(
         n_bound += len(r.brackets)
         results.append(entry)
     total = len(runner.rows)
+    evaluated = [point_row(p, row, len(spec.criteria)) for p, row in sorted(runner.rows.items())]
     points = [
         (point_scenario(spec, dict(zip(runner.paths, p, strict=True))), row)
         for p, row in runner.rows.items()
@@ -239,4 +247,21 @@ def build_report(
         "wall_time_s": round(wall, 3),
         "certificate": check_certificate(spec.base, gains, points, box),
         "results": results,
+        "points": evaluated,
+    }
+
+
+def point_row(p: Point, row: dict[str, Any], n_criteria: int) -> dict[str, Any]:
+    """One evaluated point of ``envelope.json``: its quantities' values (in ``vary``'s
+    order), and per criterion the verdict and signed margins (absolute, relative; null for
+    an infinite margin, as in report.json); a diverged run fails every criterion."""
+    crit = list(row.get("criteria") or [])
+    crit += [{}] * (n_criteria - len(crit))
+    dead = bool(row.get("diverged"))
+    return {
+        "values": list(p),
+        "diverged": dead,
+        "passed": [bool(c.get("passed")) and not dead for c in crit[:n_criteria]],
+        "margin": [c.get("margin") for c in crit[:n_criteria]],
+        "margin_rel": [c.get("margin_rel") for c in crit[:n_criteria]],
     }
