@@ -263,3 +263,32 @@ def test_envelope_page_and_figure_in_the_browser(
     page.screenshot(path=str(shot), full_page=True)
     assert_not_blank(shot)
     page.close()
+
+
+def test_progress_lines_per_round_on_stderr(scenario: Path, tmp_path: Path) -> None:
+    """Not on a terminal: plain progress lines on stderr, one display per round, its runs
+    counted as the search's rounds run them (5 grid points, then 4 per round); stdout
+    identical with --quiet, which shows none."""
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "ftc.cli", "envelope", str(scenario), "--vary",
+            "fault.0.value=0:0.1", "--resolution", "1.5e-3", "--points", "4",
+            "--criteria", "track_max.omega_m"]  # fmt: skip
+    shown = subprocess.run([*argv, "--out", str(tmp_path / "a"), "--progress-every", "1e-6"],
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    quiet = subprocess.run([*argv, "--out", str(tmp_path / "b"), "--quiet"],
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert shown.returncode == quiet.returncode == 0, shown.stderr
+    lines = [ln for ln in shown.stderr.splitlines() if ln.startswith("envelope open_loop_bias")]
+    finals = {ln.split(":")[0]: ln.split(": ")[1].split(" runs")[0] for ln in lines}
+    assert finals == {
+        "envelope open_loop_bias round 1": "5/5",
+        "envelope open_loop_bias round 2": "4/4",
+        "envelope open_loop_bias round 3": "4/4",
+    }
+    assert "round" not in quiet.stderr
+    strip = [ln for ln in shown.stdout.splitlines() if "s; report" not in ln and "->" not in ln]
+    assert strip == [
+        ln for ln in quiet.stdout.splitlines() if "s; report" not in ln and "->" not in ln
+    ]

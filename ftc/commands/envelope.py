@@ -18,6 +18,7 @@ from typing import Any
 
 from ftc import FTCError
 from ftc.console import say
+from ftc.progress import add_progress_arguments, check_progress_arguments, progress_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,6 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also check the robust certificate over this box of plants (a box file or "
         "inline keys, as ftc certify --box)",
     )  # fmt: skip
+    add_progress_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     data, source, opts = load_target(args.target)
     vary = args.vary or opts.get("vary") or []
     notes: list[str] = []
+    check_progress_arguments(args)
     if args.workers < 1:
         raise FTCError(f"--workers={args.workers} must be >= 1")
     if args.max_rounds is not None and args.max_rounds < 1:
@@ -100,6 +103,9 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         max_rounds=args.max_rounds,
         box=box,
+        progress=lambda what, runs, sim: progress_from_args(
+            args, f"envelope {spec.base.name} {what}", runs, sim
+        ),
     )
     print(table(outcome.report))
     rep = outcome.report

@@ -19,13 +19,14 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 from ftc import FTCError
 from ftc.campaign.executors import BatchTask, Executor, UnitInfo, make_executor
-from ftc.campaign.run import gains_digest
+from ftc.campaign.run import gains_digest, simulated
 from ftc.campaign.store import ResultStore, iter_rows
 from ftc.config.box import ParamBox
 from ftc.control.gains import Gains
@@ -37,10 +38,14 @@ from ftc.files.outdir import Owner, claim
 from ftc.io.envelope_figure import envelope_figure
 from ftc.io.html.envelope import write_envelope_html
 from ftc.io.report import json_safe
+from ftc.progress import RunProgress
 from ftc.provenance import stamp
 from ftc.suite.gains import GainsResolver
 
 __all__ = ["ENVELOPE", "EnvelopeOutcome", "run_envelope"]
+
+#: Makes the progress display of one round (label, runs, simulated seconds), as campaigns do.
+Progress = Callable[[str, int, float], RunProgress]
 
 ENVELOPE = "envelope.json"
 #: What an envelope writes into its directory (what ``--overwrite`` removes).
@@ -59,8 +64,16 @@ class EnvelopeOutcome:
 class PointRunner:
     """``evaluate`` of the search: stored points read back, the others run and stored."""
 
-    def __init__(self, spec: EnvelopeSpec, gains: Gains, store: ResultStore, ex: Executor) -> None:
+    def __init__(
+        self,
+        spec: EnvelopeSpec,
+        gains: Gains,
+        store: ResultStore,
+        ex: Executor,
+        progress: Progress | None = None,
+    ) -> None:
         self.spec, self.gains, self.store, self.ex = spec, gains, store, ex
+        self.progress, self.round = progress, 0
         self.paths = [q.path for q in spec.quantities]
         self.rows: dict[Point, dict[str, Any]] = {}
         for row in iter_rows(store.out):
@@ -102,11 +115,24 @@ class PointRunner:
                     BatchTask(self.next_batch, tuple(units), tuple(scen), (self.gains,) * len(scen))
                 )
                 self.next_batch += 1
-            for res in self.ex.run(tasks):
-                self.store.append(res.rows)
-                for row in res.rows:
-                    f = row["factors"]
-                    self.rows[tuple(float(f[q]) for q in self.paths)] = row
+            self.round += 1
+            per_run = self.spec.base.steps * self.spec.base.dt
+            shown = (
+                None
+                if self.progress is None
+                else self.progress(f"round {self.round}", len(missing), len(missing) * per_run)
+            )
+            try:
+                for res in self.ex.run(tasks):
+                    self.store.append(res.rows)
+                    for row in res.rows:
+                        f = row["factors"]
+                        self.rows[tuple(float(f[q]) for q in self.paths)] = row
+                    if shown is not None:
+                        shown.add(len(res.rows), *simulated(res.rows, per_run))
+            finally:
+                if shown is not None:
+                    shown.close()
             self.ran += len(missing)
         return {p: self.verdict(self.rows[p]) for p in points}
 
@@ -138,12 +164,15 @@ def run_envelope(
     max_rounds: int | None = None,
     box: ParamBox | None = None,
     stream: IO[str] | None = None,
+    progress: Progress | None = None,
 ) -> EnvelopeOutcome:
     """Search the envelope ``spec`` into ``out``; see the module docstring.
 
     ``max_rounds`` stops the search after that many rounds (the report then says
     ``complete: false``; ``resume`` continues it); ``box``: also check the robust
-    certificate over it (:func:`ftc.envelope.certificate.check_certificate`).
+    certificate over it (:func:`ftc.envelope.certificate.check_certificate`); ``progress``
+    makes each round's progress display (:class:`ftc.progress.RunProgress`; None: none),
+    counted per finished batch as a campaign's is.
     """
     stream = stream or sys.stdout
     t0 = time.perf_counter()
@@ -163,7 +192,7 @@ def run_envelope(
         outdir.release()
         raise
     with outdir, store, ex:
-        runner = PointRunner(spec, gains, store, ex)
+        runner = PointRunner(spec, gains, store, ex, progress)
         if runner.rows:
             print(f"envelope: resuming, {len(runner.rows)} points already stored", file=stream)
         q = spec.searched
