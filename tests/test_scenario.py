@@ -17,8 +17,11 @@ from ftc.config.scenario import load_scenario, parse_scenario
 from ftc.control.gains import paper_gains, save_gains
 from ftc.resources import VALIDATION_DIR
 
+#: Scenario files (campaign, box and envelope files are tested with their own commands).
 SHIPPED = sorted(
-    p for p in VALIDATION_DIR.rglob("*.toml") if p.parent.name not in ("campaigns", "boxes")
+    p
+    for p in VALIDATION_DIR.rglob("*.toml")
+    if p.parent.name not in ("campaigns", "boxes", "envelopes")
 )
 
 

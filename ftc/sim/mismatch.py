@@ -785,8 +785,8 @@ def plant_trajectory(
     -------
     dict[str, numpy.ndarray]
         Every column of :data:`ftc.sim.trajectory.COLUMNS`, shape ``(T,)``. There is no
-        controller: ``u = u_f = u_act``, ``f = fhat = 0``, the reference is zero and the
-        estimate equals the plant state.
+        controller: ``u = u_f = u_c = u_act``, ``f = fhat = 0``, the reference is zero and
+        the estimate equals the plant state.
     """
     from ftc.model.ts import PAPER_R
 
@@ -818,6 +818,7 @@ def plant_trajectory(
     traj.update(
         u=u_act.copy(),
         u_f=u_act.copy(),
+        u_c=u_act.copy(),
         u_act=u_act.copy(),
         f=np.zeros(T),
         fhat=np.zeros(T),
