@@ -155,16 +155,22 @@ class Recording:
 # --------------------------------------------------------------------------------------
 
 
+def check_decodable(path: Path) -> None:
+    """Refuse, with one line, a path that is not a regular file or a recording too large to
+    decode within :func:`ftc.sim.runsize.memory_limit` (before anything opens it)."""
+    need = BASE_BYTES + DECODE_BYTES_PER_FILE_BYTE * regular_file(path, "recording").st_size
+    if need > memory_limit():
+        raise FTCError(
+            f"{printable(path)}: decoding it would need about {fmt_bytes(need)} of memory, "
+            f"more than the limit of {fmt_bytes(memory_limit())}"
+        )
+
+
 def _open(path: Path, allow_incomplete: bool) -> tuple[Any, Any, bool, int]:
     import rerun as rr
 
     shown = printable(path)
-    need = BASE_BYTES + DECODE_BYTES_PER_FILE_BYTE * regular_file(path, "recording").st_size
-    if need > memory_limit():
-        raise FTCError(
-            f"{shown}: decoding it would need about {fmt_bytes(need)} of memory, more than "
-            f"the limit of {fmt_bytes(memory_limit())}"
-        )
+    check_decodable(path)
     with _decoding(f"{shown}: not a readable Rerun recording", "reader panic"):
         reader = rr.chunk.RrdReader(path)
         recordings = reader.recordings()
