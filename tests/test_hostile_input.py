@@ -741,7 +741,9 @@ def test_recording_random_bit_flips(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], recording: bytes
 ) -> None:
     """A flipped bit may land where the reader does not look (exit 0, a summary), or not
-    (exit 2, one line): never a traceback, never another status."""
+    (exit 2, one line): never a traceback, never another status. Some flips make rerun's
+    Rust decoder abort its process (SIGABRT); ``ftc inspect`` decodes in a child, so that
+    is exit 2 too (``tests/test_inspect.py`` has a file that always does it)."""
     rng = random.Random(SEED)
     path = tmp_path / "flipped.rrd"
     codes = []

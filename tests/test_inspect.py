@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import base64
 import json
+import os
+import signal
 import subprocess
 import sys
 
@@ -115,3 +118,70 @@ def test_cli_subprocess_exit_status_and_single_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
+
+
+# A 1298-byte recording that makes rerun-sdk 0.46.1's Rust decoder panic in a reader thread
+# ("arrow-ipc convert.rs: not implemented: Type NONE not supported"), which aborts the process
+# (SIGABRT). Crafted from a bit-flip run of tests/test_hostile_input.py: the store-info message
+# of ``write_recording``'s output, then one of its chunk messages with one bit flipped (an
+# Arrow field's type tag, in an LZ4 literal, set to NONE), no footer (so --allow-incomplete).
+_DECODER_ABORT_RRD = (
+    "UlJGMgAuAQABAgAAAQAAAAAAAABbAAAAAAAAAAoSCaUtjveB7fEYEWGVhK1tpsxREkUSLwgBEiQ2NTA0ODEx"
+    "Ni0zNTQ5LTRmYTMtYTk0MC1lYWVjMzkyYTEzNmIaBQoDZnRjKgwIAhIICgYIAxALGAcyBAiA3AQCAAAAAAAA"
+    "AIsEAAAAAAAACi8IAhIkcmVjXzM1NzcxYTE4NDk2YzRhYjZiNDg0ODQ2NjdjMzhiYTYyGgUKA2Z0YxACGMgR"
+    "IAEqugig//////gFAAAQAAEA8AAKAA4ADAALAAQACgAAABQTADAAAAEOAFMMAAAACBgA8A0IAAAAvAAAAAMA"
+    "AACAAAAANAAAAAQAAADU+v//HAAATADyEwUAAAAwLjEuNgAAAA4AAABzb3JiZXQ6dmVyc2lvbgAAAPssAPIf"
+    "MAAAACYAAABjaHVua18xOEYxRUQ4MUY4RDdGMEExNTQ2YWIwYzdmNmQwM2EyM3wAgHJlcnVuOmlknQATSEgA"
+    "AKwA9QILAAAAL3RpbWVfcGFuZWwAESwAs2VudGl0eV9wYXRorACijAMAAKACAACwAbwAQH79///MADEcAADs"
+    "AJMAAAEMUAAAAAEUABEEAgAA3ABxFAAQAA4AD/IAEQg4ARUQLAEgAQIMACKy/JQAAAIAADQAQGl0ZW0MAJAY"
+    "AAAAVGltZVCeAPAAQmx1ZXByaW50OnN0YXRlIAAALABQzAAAAIg8AQOoABMoTAAAWAAAIABAZGF0YSwAAKAB"
+    "AggBc2tpbmQAAFAoAABQARQl+AAkLmJlAMEuY29tcG9uZW50cy5/ABNTdQAAOAECSAAFIgBBX3R5cJAAE6RU"
+    "AB8kvAAQFA90AAZIACMA5EAAVDgAAAAtIAAHlABQYXJjaGVtAC5zLhcBCVQABSoAYwCm////QJQBA6gBIAog"
+    "EQEBAgBxBgAIAAYABgwAAJ4CAgIAAJQCQGxvZ18bAgASAAAaABdgZAEijP2wAQBkAQC4Al9pbmRleGQBABe0"
+    "KAAAjAExdHJ1KAEG/ACzaXNfc29ydGVkAOAsAABgAQyAAABoAAJ0AQFqADBfbmGYAJESABgAFAASABMwAJMM"
+    "AAQAEgAAADx8AQLkACABAqACEQgeABELKAAADAEDpwJVAAkAAADyAQOgAwjoAC90/ugAExecKAAP6AANE8gs"
+    "AADoAAyAAA/oAAkbAOgAGUTUASAADywDAgIAANQBEQTUAQBQAAA6AAE8AeEuY29udHJvbHMuUm93SQwEAKwA"
+    "G7D0ACZo//QAEAdoBAI2AAHgBAFIAANAAxeQKAAASAAP3AEJE7wsAACUAQaQAACaAwPNAiBVSc8AAUAFsEFS"
+    "Uk9XOmV4dGVu+QQSOuwBAsQBANgAAOwBAAQAANgBYBMAAAB7IiIA4HNwYWNlIjoicm93In0ADAEMSABAbWV0"
+    "YXIAAEwADwIAKQAABiJ4AVwBcQwAGgAYABeWAABcAwDgABBAAQUGAgAQAwwGExi8AACEBCJsADwACCcAAEQD"
+    "CBAAAAIADxAALQACAABwAA8CAAUAHAIAAgAQQAUABwIABBAAAGQBAAIAAOQFCAIABBAABCAAGMAdAAcQAAQg"
+    "AAERBggCAAPZAAMHAA8CAB7/ARjx7YH40oWAE2hPOhh0/elBAB4PAgAscK+o0viB7fFjAg8CACYP/AAlAAIA"
+    "AIwFDwIAKYD/////AAAAADISCaHw1/iB7fEYESM60PbHsGpUOAA="
+)
+
+
+def test_decoder_crash_is_one_line_error(tmp_path, capfd):
+    """The crafted file kills a process that decodes it (checked on a bare child running
+    rerun's reader, not ftc's isolation); ``ftc inspect`` survives it: exit 2, one line."""
+    path = tmp_path / "abort.rrd"
+    path.write_bytes(base64.b64decode(_DECODER_ABORT_RRD))
+    bare = subprocess.run(
+        [sys.executable, "-c", "import sys, rerun as rr; r = rr.chunk.RrdReader(sys.argv[1]); "
+         "[None for _ in r.stream(store=r.recordings()[0])]", str(path)],
+        capture_output=True,
+        timeout=120,
+    )
+    assert bare.returncode == -signal.SIGABRT, bare.stderr[-500:]
+    assert main(["inspect", "--allow-incomplete", str(path)]) == 2
+    out, err = capfd.readouterr()
+    assert out == ""
+    assert err == (
+        f"ftc inspect: error: {path}: not a readable recording: the decoder crashed (SIGABRT)\n"
+    )
+
+
+def test_decoder_crash_log_goes_to_library_log(tmp_path):
+    """The child's panic message is library output: in the FTC_LIBRARY_LOG file, not on stderr."""
+    path = tmp_path / "abort.rrd"
+    path.write_bytes(base64.b64decode(_DECODER_ABORT_RRD))
+    log = tmp_path / "library.log"
+    proc = subprocess.run(
+        [sys.executable, "-m", "ftc.cli", "inspect", "--json", "--allow-incomplete", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "FTC_LIBRARY_LOG": str(log)},
+    )
+    assert (proc.returncode, proc.stdout) == (2, "")
+    assert len(proc.stderr.splitlines()) == 1 and "decoder crashed (SIGABRT)" in proc.stderr
+    assert "panicked at" in log.read_text()
