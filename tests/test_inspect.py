@@ -155,9 +155,12 @@ def test_decoder_crash_is_one_line_error(tmp_path, capfd):
     rerun's reader, not ftc's isolation); ``ftc inspect`` survives it: exit 2, one line."""
     path = tmp_path / "abort.rrd"
     path.write_bytes(base64.b64decode(_DECODER_ABORT_RRD))
+    bare_reader = (
+        "import sys, rerun as rr; r = rr.chunk.RrdReader(sys.argv[1]); "
+        "[None for _ in r.stream(store=r.recordings()[0])]"
+    )
     bare = subprocess.run(
-        [sys.executable, "-c", "import sys, rerun as rr; r = rr.chunk.RrdReader(sys.argv[1]); "
-         "[None for _ in r.stream(store=r.recordings()[0])]", str(path)],
+        [sys.executable, "-c", bare_reader, str(path)],
         capture_output=True,
         timeout=120,
     )

@@ -58,14 +58,8 @@ def _signal_name(number: int) -> str:
 
 def summarise_isolated(path: str | Path, *, allow_incomplete: bool = False) -> dict[str, Any]:
     """The :func:`~ftc.io.recording_reader.summarise` summary of a recording, decoded in a
-    child process.
-
-    Parameters
-    ----------
-    path
-        The recording.
-    allow_incomplete
-        Read a file without footer (an interrupted write) as far as it was flushed.
+    child process; ``path`` and ``allow_incomplete`` as for
+    :func:`~ftc.io.recording_reader.read_recording`.
 
     Returns
     -------
