@@ -149,3 +149,94 @@ class LyapunovDecay:
             return None
         P = np.einsum("k,kij->ij", x, self.E)
         return (P + P.T) / 2
+
+
+def state_feedback_box(
+    Acal: np.ndarray, Bcal: np.ndarray, h: int, decay: float, kappa: float, eps: float,
+    reg: float,
+) -> tuple[np.ndarray, list[np.ndarray], float] | None:  # fmt: skip
+    """The robust design's tracking LMI (:func:`ftc.synthesis.robust_design.design_tracking_box`)
+    for Clarabel: ``x = (svec X, vec Y_1, ..., vec Y_h, rho)``;
+    ``He(Acal_v X - Bcal_v Y_j) + 2 decay X <= -eps I`` for every plant ``v`` and rule ``j``,
+    ``I <= X <= kappa I``, ``[[rho I, Y_j], [Y_j^T, X]] >= 0``; minimise
+    ``rho + reg tr(X) / n``. Returns ``(X, [Y_j], rho)`` or None; the caller re-checks."""
+    V, n, p = Bcal.shape
+    E = sym_basis(n)
+    mX = E.shape[0]
+    ny = p * n
+    nx = mX + h * ny + 1
+    # Y basis: F_rc = e_r e_c^T (row-major over (r, c)), shape (ny, p, n)
+    F = np.zeros((ny, p, n))
+    F[np.arange(ny), np.repeat(np.arange(p), n), np.tile(np.arange(n), p)] = 1.0
+    rows, b = _bounds_rows(n, nx, 1.0, kappa)
+    # decay blocks: M(x) + eps I <= 0, s = -eps I - M(x)
+    # He(Acal X) = Acal X + X Acal^T: _he_svec of Acal^T, (V, mX, n, n)
+    lin_x = _he_svec(E, np.swapaxes(Acal, 1, 2)) + 2 * decay * E[None]
+    BF = np.einsum("vij,kjl->vkil", Bcal, F)  # (V, ny, n, n)
+    lin_y = -(BF + np.swapaxes(BF, 2, 3))
+    sx = svec(lin_x).transpose(0, 2, 1)  # (V, svec rows, mX)
+    sy = svec(lin_y).transpose(0, 2, 1)  # (V, svec rows, ny)
+    r0 = svec(-eps * np.eye(n))
+    for j in range(h):
+        blk = np.zeros((V, sx.shape[1], nx))
+        blk[:, :, :mX] = sx
+        blk[:, :, mX + j * ny : mX + (j + 1) * ny] = sy
+        rows.append(blk.reshape(-1, nx))
+        b.append(np.tile(r0, V))
+    # Schur blocks: M(x) >= 0, s = M(x): A = -svec(lin), b = 0
+    nb = p + n
+    lin = np.zeros((nx, nb, nb))
+    lin[:mX, p:, p:] = E
+    lin[-1, :p, :p] = np.eye(p)
+    for j in range(h):
+        lj = lin.copy()
+        lj[mX + j * ny : mX + (j + 1) * ny, :p, p:] = F
+        lj[mX + j * ny : mX + (j + 1) * ny, p:, :p] = np.swapaxes(F, 1, 2)
+        rows.append(-svec(lj).T)
+        b.append(np.zeros(nb * (nb + 1) // 2))
+    q = np.zeros(nx)
+    q[-1] = 1.0
+    diag = np.flatnonzero(_triu(n)[0] == _triu(n)[1])
+    q[diag] = reg / n
+    x, status = _solve(rows, b, [n, n] + [n] * (V * h) + [nb] * h, q)
+    if status not in ("Solved", "AlmostSolved") or x.size != nx or not np.all(np.isfinite(x)):
+        return None
+    X = np.einsum("k,kij->ij", x[:mX], E)
+    Y = [x[mX + j * ny : mX + (j + 1) * ny].reshape(p, n) for j in range(h)]
+    return (X + X.T) / 2, Y, float(x[-1])
+
+
+def bounded_real_linear(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, kappa: float, eps: float
+) -> tuple[np.ndarray, float] | None:
+    """Minimise ``gamma`` over ``eps I <= P <= kappa I`` subject to, at every vertex ``v``,
+    ``[[He(P A_v), P B_v, C_v^T], [B_v^T P, -gamma I, D_v^T], [C_v, D_v, -gamma I]]
+    <= -eps I`` (the bounded real lemma in its linear form, with a vertex-dependent output
+    ``z = C_v zeta + D_v w``). Returns ``(P, gamma)`` or None; the caller re-checks."""
+    V, N = A.shape[0], A.shape[1]
+    nw, nz = B.shape[2], C.shape[1]
+    E = sym_basis(N)
+    m = E.shape[0]
+    nb = N + nw + nz
+    lin = np.zeros((V, m + 1, nb, nb))
+    lin[:, :m, :N, :N] = _he_svec(E, A)
+    EB = np.einsum("kij,vjl->vkil", E, B)
+    lin[:, :m, :N, N : N + nw] = EB
+    lin[:, :m, N : N + nw, :N] = np.swapaxes(EB, 2, 3)
+    lin[:, m, N:, N:] = -np.eye(nw + nz)
+    const = np.zeros((V, nb, nb))
+    const[:, N + nw :, :N] = C
+    const[:, :N, N + nw :] = np.swapaxes(C, 1, 2)
+    const[:, N + nw :, N : N + nw] = D
+    const[:, N : N + nw, N + nw :] = np.swapaxes(D, 1, 2)
+    const += eps * np.eye(nb)
+    rows, b = _bounds_rows(N, m + 1, eps, kappa)
+    rows.append(svec(lin).transpose(0, 2, 1).reshape(-1, m + 1))
+    b.append(-svec(const).reshape(-1))
+    q = np.zeros(m + 1)
+    q[m] = 1.0
+    x, status = _solve(rows, b, [N, N] + [nb] * V, q)
+    if not _usable(x, status, m + 1):
+        return None
+    P = np.einsum("k,kij->ij", x[:m], E)
+    return (P + P.T) / 2, float(x[m])

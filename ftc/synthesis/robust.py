@@ -75,8 +75,12 @@ RATIO_NAMES = ("k/Jm", "Bv/Jm", "Ktau/Jm", "k/Jl", "mgh/Jl")
 #: disturbance, the fault and its rate.
 INPUTS = ("xr", "u", "d", "f", "fdot")
 
-#: Performance outputs of the L2 gains.
+#: Performance outputs of the L2 gains (state rows of the error loop).
 OUTPUTS = ("e_t:theta_l", "e_f")
+
+#: The remainder ``f_eq - fhat`` of the equivalent actuator-channel fault: an output with a
+#: vertex-dependent row and direct terms from the inputs (:func:`l2_gain_output`).
+REMAINDER = "r_f"
 
 
 def ratios(p: Params) -> np.ndarray:
@@ -251,7 +255,10 @@ def loop_blocks(roles: LoopRoles, gains: Gains) -> dict[str, np.ndarray]:
 
     State ``zeta = (e_t, x_I, e_s, e_f)``; the loop's other signals are columns too:
     ``x_r`` (4), ``u`` (p), ``d`` (q), ``f`` (p), ``fdot`` (p). Returns ``A`` (10 x 10) and
-    ``Bxr``, ``Bu``, ``Bd``, ``Bf``, ``Bfdot``.
+    ``Bxr``, ``Bu``, ``Bd``, ``Bf``, ``Bfdot``; and the remainder ``r_f = f_eq - fhat`` of
+    the equivalent actuator-channel fault (``docs/scenarios.md``) as ``r_f = Cr zeta +
+    sum_w Dr<w> w`` (``B_m^+ = B_m^T / (B_m^T B_m)``; rows 1-3 of ``A_m`` carry no
+    membership, so ``B_m^+ A_m`` is the metric's vertex-1 ``D`` term).
     """
     r = roles
     C, T2, H, Gm, sigma = gains.C, gains.T2, gains.H_int, gains.Gamma, gains.sigma
@@ -292,10 +299,15 @@ def loop_blocks(roles: LoopRoles, gains: Gains) -> dict[str, np.ndarray]:
     e_y = y - C @ xhat
     dfhat = Gm @ r.Phi @ (C @ dx - C @ dxhat_l + sigma * e_y)
     rows = np.vstack([dxr - dx, H @ e_yr, dx - dxhat, fdot - dfhat])
-    out = {"A": rows[:, :nz]}
+    # remainder of the equivalent actuator-channel fault (docs/scenarios.md):
+    # f_eq - fhat = B_m^+ ((A_p - A_m) x + B_p u_act) - u_f - fhat, u_act = u_f + f
+    Bm_pinv = np.linalg.pinv(r.Bm)
+    rem = Bm_pinv @ ((r.Ap - r.Am) @ x + r.Bp @ (u_f + f)) - u_f - fhat
+    out = {"A": rows[:, :nz], "Cr": rem[:, :nz]}
     start = nz
     for key in ("xr", "u", "d", "f", "fdot"):
         out["B" + key] = rows[:, start : start + sizes[key]]
+        out["Dr" + key] = rem[:, start : start + sizes[key]]
         start += sizes[key]
     return out
 
@@ -389,6 +401,8 @@ class RobustSystem:
         Error-loop matrices per vertex (``zeta = (e_t, x_I, e_s, e_f)``).
     Aref, Bref
         Reference model (5) per vertex (the design model's ``A_m,i``, ``B_m,i``).
+    Cr, Dr
+        The remainder of the equivalent fault per vertex (:func:`loop_blocks`).
     """
 
     state_order: tuple[str, ...]
@@ -403,6 +417,10 @@ class RobustSystem:
     Bref: np.ndarray
     polytope: RatioPolytope
     observer: str
+    #: ``(V, p, nz)`` and ``{input: (V, p, n_w)}``: the remainder ``r_f = f_eq - fhat``
+    #: (:data:`REMAINDER`) on ``zeta`` and its direct terms from the inputs.
+    Cr: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 0)))
+    Dr: dict[str, np.ndarray] = field(default_factory=dict)
 
     def output_rows(self) -> dict[str, np.ndarray]:
         """``C_z`` rows of the outputs on ``zeta`` (:data:`OUTPUTS`)."""
@@ -437,6 +455,8 @@ def build_robust_system(
         Bref=ts.B[index[:, 1]],
         polytope=polytope,
         observer=observer,
+        Cr=np.stack([b["Cr"] for b in blocks]),
+        Dr={w: np.stack([b["Dr" + w] for b in blocks]) for w in INPUTS},
     )
 
 
@@ -526,7 +546,9 @@ def rate_of(A: np.ndarray, P: np.ndarray, margin: float) -> float:
     return rate - 1e-9 * abs(rate)
 
 
-def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> DecayResult:
+def robust_decay(
+    A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3, at: float | None = None
+) -> DecayResult:
     """Largest decay rate with a common ``P`` over every vertex, by constraint generation.
 
     The bisection of :func:`ftc.synthesis.certificate.max_decay`
@@ -542,6 +564,11 @@ def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> 
     eigenvalue problem), which moves the bracket's lower end further. The final ``P`` is
     re-checked at every vertex (:func:`ftc.synthesis.certificate.check_lyapunov`); should
     that fail, :func:`ftc.synthesis.certificate.max_decay` runs on all vertices.
+
+    With ``at`` (a screen, used by the robust design's retuning): one feasibility check at
+    the rate ``at`` first; when it fails, no rate is returned (``decay_rate`` None, the
+    loop is only known to be slower than ``at`` with this ``kappa``), else the bisection
+    runs from the rate that check certified up.
     """
     t0 = time.perf_counter()
     A = np.asarray(A, dtype=float)
@@ -575,7 +602,15 @@ def robust_decay(A: np.ndarray, kappa: float = KAPPA, rel_tol: float = 1e-3) -> 
                 return rate
             active = grown
 
-    if not bisect_rate(feasible, upper, rel_tol):
+    check = feasible
+    if at is not None:
+        if at >= upper or (got := feasible(at)) is None:
+            return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
+
+        def check(x: float, got: float = got) -> float | None:  # below got: certified
+            return got if x <= got else feasible(x)
+
+    if not bisect_rate(check, upper, rel_tol):
         return DecayResult(None, None, upper, solves, time.perf_counter() - t0)
     assert best is not None
     ok, worst = check_lyapunov(A, best[1], best[0], tol=0.5 * eps)
@@ -668,6 +703,75 @@ def l2_gain(
                     )
             # the active set's solution fails elsewhere: add the most violated vertices
             grown = _grow(active, worst_at(Au, Bu, Pv, g2v), 0.0)
+            if grown is None:
+                break
+            active = grown
+    return L2Gain(None, None, states, time.perf_counter() - t0)
+
+
+def output_block(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, P: np.ndarray, g: float
+) -> np.ndarray:
+    """Per-vertex largest eigenvalue of the linear bounded-real block of
+    :func:`l2_gain_output` at ``(P, gamma = g)`` (numpy, batched)."""
+    V, nw, nz = A.shape[0], B.shape[2], C.shape[1]
+    PB = P @ B
+    M = np.block(
+        [
+            [np.swapaxes(A, 1, 2) @ P + P @ A, PB, np.swapaxes(C, 1, 2)],
+            [np.swapaxes(PB, 1, 2), np.broadcast_to(-g * np.eye(nw), (V, nw, nw)),
+             np.swapaxes(D, 1, 2)],
+            [C, D, np.broadcast_to(-g * np.eye(nz), (V, nz, nz))],
+        ]
+    )  # fmt: skip
+    return np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1]
+
+
+def l2_gain_output(
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    kappa: float = KAPPA,
+    start: np.ndarray | None = None,
+) -> L2Gain:
+    """Smallest certified L2 gain from ``w`` to ``z = C_v zeta + D_v w`` (output row and
+    direct term per vertex), common ``P``: the bounded real lemma in its linear form,
+    ``[[A_v^T P + P A_v, P B_v, C_v^T], [B_v^T P, -gamma I, D_v^T], [C_v, D_v, -gamma I]]
+    < 0`` at every vertex, ``eps I <= P <= kappa I``
+    (:func:`ftc.synthesis.lmi_direct.bounded_real_linear`; the squared form of
+    :func:`l2_gain` needs ``C_z`` common to the vertices and no direct term). Solved on
+    an active set of vertices grown by the most violated ones as :func:`l2_gain`, with
+    ``(B, D)`` scaled by ``max |(B, D)|``; the returned gamma passes the numpy re-check of
+    the block at every vertex (:func:`output_block`, inflated by at most 1 %)."""
+    t0 = time.perf_counter()
+    states = "error loop, output with direct term"
+    tol = 1e-12 * max(1.0, float(np.abs(A).max()))
+    enters = np.maximum(np.abs(B).max(axis=(0, 1)), np.abs(D).max(axis=(0, 1))) > tol
+    if not enters.any():
+        return L2Gain(0.0, None, states, 0.0)
+    B, D = B[:, :, enters], D[:, :, enters]
+    s_b = float(max(np.abs(B).max(), np.abs(D).max()))
+    B, D = B / s_b, D / s_b
+    sel = near_unique(A, B, C, D)
+    Au, Bu, Cu, Du = A[sel], B[sel], C[sel], D[sel]
+    eps = lmi.margin(*Au)
+    first = _start(Au, Bu)
+    if start is not None and start.size:
+        first = np.union1d(first, np.flatnonzero(np.isin(sel, start)))
+    for active in (first, np.arange(Au.shape[0])):
+        while True:
+            found = lmi_direct.bounded_real_linear(
+                Au[active], Bu[active], Cu[active], Du[active], kappa, eps
+            )
+            if found is None:
+                break
+            Pv, gv = found
+            for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
+                g = gv * (1 + inflate) + inflate * eps
+                if np.all(output_block(A, B, C, D, Pv, g) < 0) and lmi.min_eig_sym(Pv) > 0:
+                    return L2Gain(g * s_b, Pv, states, time.perf_counter() - t0, sel[active])
+            grown = _grow(active, output_block(Au, Bu, Cu, Du, Pv, gv), 0.0)
             if grown is None:
                 break
             active = grown
@@ -903,6 +1007,7 @@ def certify_box(
     kappa: float = KAPPA,
     min_decay: float = 0.0,
     l2: bool = True,
+    screen: bool = False,
 ) -> RobustCertificate:
     """Certify gains over a box of plants (see the module docstring).
 
@@ -924,6 +1029,10 @@ def certify_box(
         Error-loop decay rate [1/s] required for the verdict.
     l2
         Also compute the L2-gain bounds (they are the whole-loop stability certificate).
+    screen
+        Check the decay LMI at ``min_decay`` first (one feasibility problem) and bisect
+        only when it holds (:func:`robust_decay`'s ``at``); a rejected loop then has no
+        rate (``decay_rate`` None, reason "< target").
     """
     t0 = time.perf_counter()
     pt = ratio_polytope(box, nominal, polytope)
@@ -932,13 +1041,19 @@ def certify_box(
     eig_max = np.array([np.linalg.eigvals(a).real.max() for a in rs.A])
     worst = int(np.argmax(eig_max))
     frozen = -float(eig_max[worst])
-    dec = robust_decay(rs.A, kappa=kappa)
+    screened = screen and min_decay > 0
+    dec = robust_decay(rs.A, kappa=kappa, at=min_decay if screened else None)
     ref = max_decay(ts_model.A, kappa=kappa)
     c, i, j, k = (int(x) for x in rs.index[worst])
     if frozen <= 0:
         reason = (
             f"the frozen loop at polytope point {c}, vertex ({i + 1},{j + 1},{k + 1}) has an "
             f"eigenvalue {-frozen:+.3e} >= 0: no common Lyapunov matrix exists"
+        )
+    elif dec.decay_rate is None and screened:
+        reason = (
+            f"certified decay rate < target {min_decay:g} 1/s (the decay LMI at the target "
+            f"rate with condition number <= {kappa:g} is infeasible; not bisected)"
         )
     elif dec.decay_rate is None:
         reason = (
@@ -980,7 +1095,8 @@ def certify_box(
 
 def add_l2(cert: RobustCertificate) -> RobustCertificate:
     """``cert`` with the L2-gain bounds of :func:`l2_gain` from every input of
-    :data:`INPUTS` to every output of :data:`OUTPUTS` (the robust design adds them to the
+    :data:`INPUTS` to every output of :data:`OUTPUTS` and to the remainder :data:`REMAINDER`
+    of the equivalent fault (:func:`l2_gain_output`) (the robust design adds them to the
     certificate of its search instead of certifying the decay again). Where the SDP finds
     no re-checked bound, the fixed-P bound of :func:`l2_gain_fixed_p` with the decay
     certificate's ``P`` is reported (``states`` says so; more conservative, still sound)."""
@@ -999,6 +1115,13 @@ def add_l2(cert: RobustCertificate) -> RobustCertificate:
                 dt = time.perf_counter() - t0_w
                 res = replace(res, gamma=g, states="error loop, fixed P", solve_time=dt)
             gl2[out][w], l2res[out][w] = res.gamma, res
+            start = np.union1d(start, res.active)
+    if rs.Cr.shape[0] == rs.A.shape[0]:  # the remainder of the equivalent fault
+        gl2[REMAINDER], l2res[REMAINDER] = {}, {}
+        start = np.zeros(0, dtype=int)
+        for w in INPUTS:
+            res = l2_gain_output(rs.A, getattr(rs, "B" + w), rs.Cr, rs.Dr[w], cert.kappa, start)
+            gl2[REMAINDER][w], l2res[REMAINDER][w] = res.gamma, res
             start = np.union1d(start, res.active)
     infeasible = [f"{o}<-{w}" for o, row in gl2.items() for w, g in row.items() if g is None]
     reason = cert.reason
@@ -1022,7 +1145,8 @@ def export_payload(cert: RobustCertificate) -> dict[str, object]:
         "index_base": 0,
         "index_meaning": ["polytope point", "plant i", "controller j", "observer k"],
         "inputs": list(INPUTS),
-        "outputs": list(OUTPUTS),
+        "outputs": [*OUTPUTS, REMAINDER],
+        "remainder": f"{REMAINDER} = f_eq - fhat = Cr zeta + sum_w Dr<w> w",
         "observer": rs.observer,
         "derivative": "model",
         "polytope": cert.polytope.to_json(),
@@ -1035,6 +1159,8 @@ def export_payload(cert: RobustCertificate) -> dict[str, object]:
                 "Bd": rs.Bd[n].tolist(),
                 "Bf": rs.Bf[n].tolist(),
                 "Bfdot": rs.Bfdot[n].tolist(),
+                "Cr": rs.Cr[n].tolist(),
+                **{"Dr" + w: rs.Dr[w][n].tolist() for w in INPUTS},
                 "Aref": rs.Aref[n].tolist(),
                 "Bref": rs.Bref[n].tolist(),
             }

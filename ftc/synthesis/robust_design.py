@@ -51,7 +51,7 @@ from ftc.config.box import ParamBox
 from ftc.control.gains import Gains
 from ftc.model.params import Params
 from ftc.model.ts import TSModel
-from ftc.synthesis import lmi
+from ftc.synthesis import lmi, lmi_direct
 from ftc.synthesis.assemble import gain_sizes
 from ftc.synthesis.certificate import KAPPA
 from ftc.synthesis.design import (
@@ -121,35 +121,31 @@ def design_tracking_box(
         [np.block([[a, np.zeros((n, nI))], [H_int @ C, np.zeros((nI, nI))]]) for a in Ap]
     )
     Bcal = np.array([np.vstack([b, np.zeros((nI, p))]) for b in Bp])
-    nt = n + nI
     eps = lmi.margin(*Acal, *Bcal)
-    X = cp.Variable((nt, nt), symmetric=True)
-    Y = [cp.Variable((p, nt)) for _ in range(h)]
-    rho = cp.Variable(nonneg=True)
-    cons = [X >> np.eye(nt), X << kappa * np.eye(nt)]
-    for a, b in zip(Acal, Bcal, strict=True):
-        for j in range(h):
-            M = a @ X - b @ Y[j]
-            cons.append(lmi.sym(M + M.T + 2 * decay * X) << -eps * np.eye(nt))
-    for j in range(h):
-        cons.append(lmi.bmat_sym([[rho * np.eye(p), Y[j]], [None, X]]) >> 0)
     what = (
         f"box tracking LMI (decay {decay:.3g} 1/s, {Acal.shape[0]} plants x {h} controller rules)"
     )
-    info = lmi.solve(
-        cp.Problem(cp.Minimize(rho + REG * cp.trace(X) / nt), cons),
-        what,
-        "lower the target decay rate or shrink the box",
-    )
-    Xs = lmi.solved(X)
-    Xv = (Xs + Xs.T) / 2
-    Kcal = [lmi.solved(Yj) @ np.linalg.inv(Xv) for Yj in Y]
-    worst = max(
-        lmi.max_eig_sym((a - b @ K) @ Xv + Xv @ (a - b @ K).T + 2 * decay * Xv)
-        for a, b in zip(Acal, Bcal, strict=True)
-        for K in Kcal
-    )
-    if worst >= 0 or lmi.min_eig_sym(Xv) <= 0:
+
+    def recheck(Xv: np.ndarray, Ys: list[np.ndarray]) -> tuple[list[np.ndarray], float]:
+        Kcal = [Yj @ np.linalg.inv(Xv) for Yj in Ys]
+        worst = max(
+            lmi.max_eig_sym((a - b @ K) @ Xv + Xv @ (a - b @ K).T + 2 * decay * Xv)
+            for a, b in zip(Acal, Bcal, strict=True)
+            for K in Kcal
+        )
+        return Kcal, worst if lmi.min_eig_sym(Xv) > 0 else np.inf
+
+    t0 = time.perf_counter()
+    direct = lmi_direct.state_feedback_box(Acal, Bcal, h, decay, kappa, eps, REG)
+    worst = np.inf
+    if direct is not None:
+        Xv, Ys, rho_v = direct
+        info = lmi.SolveInfo("optimal", time.perf_counter() - t0, None, None)
+        Kcal, worst = recheck(Xv, Ys)
+    if worst >= 0:  # no re-checked direct solution: cvxpy, also for its diagnosis
+        Xv, Ys, rho_v, info = _tracking_cvxpy(Acal, Bcal, h, decay, kappa, eps, what)
+        Kcal, worst = recheck(Xv, Ys)
+    if worst >= 0:
         raise DesignError(f"{what} fails the numpy re-check (max eig {worst:.2e})")
     Cp = np.linalg.pinv(C)
     KP, KD = [], []
@@ -185,10 +181,37 @@ def design_tracking_box(
         "X": Xv,
         "info": info,
         "lmi_max_eig": worst,
-        "rho": float(lmi.solved(rho)),
+        "rho": rho_v,
         "plants": int(Acal.shape[0]),
         "meas": meas,
     }
+
+
+def _tracking_cvxpy(
+    Acal: np.ndarray, Bcal: np.ndarray, h: int, decay: float, kappa: float, eps: float,
+    what: str,
+) -> tuple[np.ndarray, list[np.ndarray], float, lmi.SolveInfo]:  # fmt: skip
+    """The tracking LMI of :func:`design_tracking_box` through cvxpy (the fallback of
+    :func:`ftc.synthesis.lmi_direct.state_feedback_box`; raises a one-line
+    :class:`ftc.DesignError` when infeasible)."""
+    nt, p = Bcal.shape[1], Bcal.shape[2]
+    X = cp.Variable((nt, nt), symmetric=True)
+    Y = [cp.Variable((p, nt)) for _ in range(h)]
+    rho = cp.Variable(nonneg=True)
+    cons = [X >> np.eye(nt), X << kappa * np.eye(nt)]
+    for a, b in zip(Acal, Bcal, strict=True):
+        for j in range(h):
+            M = a @ X - b @ Y[j]
+            cons.append(lmi.sym(M + M.T + 2 * decay * X) << -eps * np.eye(nt))
+    for j in range(h):
+        cons.append(lmi.bmat_sym([[rho * np.eye(p), Y[j]], [None, X]]) >> 0)
+    info = lmi.solve(
+        cp.Problem(cp.Minimize(rho + REG * cp.trace(X) / nt), cons),
+        what,
+        "lower the target decay rate or shrink the box",
+    )
+    Xs = lmi.solved(X)
+    return (Xs + Xs.T) / 2, [lmi.solved(Yj) for Yj in Y], float(lmi.solved(rho)), info
 
 
 @dataclass(frozen=True)
@@ -203,7 +226,8 @@ class RobustDesign:
         The robust certificate of ``gains`` (or of the last candidate tried).
     tried
         One row per candidate: ``{"tracking_decay", "certified_decay", "frozen_bound",
-        "certified", "reason"}``.
+        "certified", "reason", "screened"}`` (``screened``: rejected by the feasibility
+        check at the target rate, so ``certified_decay`` is None, "< target").
     scale
         Scale of the box the gains are certified on (1: the box asked for).
     scan
@@ -236,8 +260,11 @@ def _candidate(
     kappa: float,
     l2: bool,
     design: dict[str, Any],
+    screen: bool = False,
 ) -> tuple[Gains | None, RobustCertificate | None, dict[str, Any]]:
-    """One design (tracking over the polytope, observer on the model) and its certificate."""
+    """One design (tracking over the polytope, observer on the model) and its certificate
+    (with ``screen``: the decay is bisected only when the target rate is feasible,
+    :func:`ftc.synthesis.robust.certify_box`)."""
     row: dict[str, Any] = {
         "tracking_decay": tracking_decay,
         "observer_decay": design.get("decay_observer", DEFAULTS["decay_observer"]),
@@ -272,12 +299,15 @@ def _candidate(
         )
         row["stage"] = "tracking"
         return None, None, row
-    cert = certify_box(ts, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2)
+    cert = certify_box(
+        ts, gains, box, nominal, polytope, kappa=kappa, min_decay=min_decay, l2=l2, screen=screen
+    )
     row.update(
         certified=cert.certified,
         certified_decay=cert.decay_rate,
         frozen_bound=cert.frozen_bound,
         reason=cert.reason,
+        screened=screen and cert.decay_rate is None,
     )
     return gains, cert, row
 
@@ -298,13 +328,16 @@ def _search(
     obs0 = design.get("decay_observer", DEFAULTS["decay_observer"])
     sigma0 = design.get("sigma", DEFAULTS["sigma"])
     obs_ok = obs0
-    for ft, fo, fs in zip(TRACKING_FACTORS, OBSERVER_FACTORS, SIGMA_FACTORS, strict=True):
+    schedule = list(zip(TRACKING_FACTORS, OBSERVER_FACTORS, SIGMA_FACTORS, strict=True))
+    for n, (ft, fo, fs) in enumerate(schedule):
         obs = max(obs_ok, obs0 * fo)
+        # all but the last candidate: one feasibility check at the target, no bisection
+        screen = n < len(schedule) - 1
 
-        def run(obs_decay: float, ft: float = ft, fs: float = fs) -> Any:
+        def run(obs_decay: float, ft: float = ft, fs: float = fs, screen: bool = screen) -> Any:
             return _candidate(
                 ts, box, nominal, polytope, ft * min_decay, min_decay, kappa, False,
-                {**design, "decay_observer": obs_decay, "sigma": sigma0 * fs},
+                {**design, "decay_observer": obs_decay, "sigma": sigma0 * fs}, screen,
             )  # fmt: skip
 
         gains, cert, row = run(obs)
@@ -445,7 +478,11 @@ def _why(rows: list[dict[str, Any]], target: float) -> str:
         )
     return (
         "the common quadratic Lyapunov function of the coupled loop: certified "
-        + ("none" if cd is None else f"{cd:.4f} 1/s")
+        + (
+            f"< {target:g} 1/s"
+            if last.get("screened")
+            else "none" if cd is None else f"{cd:.4f} 1/s"
+        )
         + f" with every frozen loop at {fb:.4f} 1/s or faster ({at})"
     )
 
@@ -464,7 +501,8 @@ def design_table(res: RobustDesign, target: float) -> str:
     for row in res.tried:
         lines.append(
             f"{row['tracking_decay']:9.3g} {row['observer_decay']:9.3g} {row['sigma']:6.3g} "
-            f"{rate(row['certified_decay']):>10} {rate(row['frozen_bound']):>8}  "
+            f"{f'< {target:g}' if row.get('screened') else rate(row['certified_decay']):>10} "
+            f"{rate(row['frozen_bound']):>8}  "
             + ("certified" if row["certified"] else row["reason"])
         )
     if res.scan:
