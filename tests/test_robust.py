@@ -149,6 +149,22 @@ def test_cli_box_export_rechecks(tmp_path, designs, capsys):
     l2 = data["certificate"]["l2_gains"]
     assert l2["e_t:theta_l"]["f"] == 0 and l2["e_t:theta_l"]["d"] > 0
     assert np.linalg.eigvalsh(P).min() > 0
+    # the equivalent fault's remainder: printed, exported, and its exported P re-checked
+    # in numpy against the linear bounded-real block at every vertex
+    assert any(line.split()[:1] == ["r_f"] for line in text.splitlines()), text
+    g_x, P_x = l2["r_f"]["xr"], np.array(data["l2_P"]["r_f"]["xr"])
+    assert data["outputs"][-1] == "r_f" and g_x > 0
+    for v in data["vertices"]:
+        A, B = np.array(v["A"]), np.array(v["Bxr"])
+        C, D = np.array(v["Cr"]), np.array(v["Drxr"])
+        M = np.block(
+            [
+                [A.T @ P_x + P_x @ A, P_x @ B, C.T],
+                [B.T @ P_x, -g_x * np.eye(B.shape[1]), D.T],
+                [C, D, -g_x * np.eye(1)],
+            ]
+        )
+        assert np.linalg.eigvalsh((M + M.T) / 2).max() < 0
     # the ratio box of the shipped +-20 % file is rejected (exit 3); a bad spec is exit 2
     from ftc.resources import VALIDATION_DIR
 

@@ -75,8 +75,7 @@ def test_linear_bounded_real_matches_cvxpy_and_bounds_hinf():
     # not below the H-infinity norm of any vertex or seeded convex combination
     res = l2_gain_output(A, B, C, D, kappa)
     assert res.gamma is not None and res.P is not None
-    s_b = max(np.abs(B).max(), np.abs(D).max())  # P is that of the scaled problem
-    assert np.all(output_block(A, B / s_b, C, D / s_b, res.P, res.gamma / s_b) < 0)
+    assert np.all(output_block(A, B, C, D, res.P, res.gamma) < 0)
     rng = np.random.default_rng(11)
     for _ in range(20):
         lam = rng.dirichlet(np.ones(A.shape[0]))
@@ -147,3 +146,30 @@ def test_box_remainder_bound_holds_at_frozen_points(outputs):
             assert gam is not None
             hinf = _hinf(loop["A"], loop["B" + w], loop["Cr"], loop["Dr" + w])
             assert hinf <= gam * (1 + 1e-9) + 1e-12, (w, hinf, gam)
+
+
+def test_output_bound_with_initial_condition_holds_on_a_simulated_run():
+    """``||z||_[0,T] <= gamma ||w||_[0,T] + sqrt(gamma zeta0^T P zeta0)`` for a frozen
+    convex combination of the vertices, simulated with scipy's ODE solver."""
+    from scipy.integrate import solve_ivp
+
+    A, B, C, D = _vertices(9)
+    res = l2_gain_output(A, B, C, D)
+    assert res.gamma is not None and res.P is not None
+    lam = np.random.default_rng(2).dirichlet(np.ones(A.shape[0]))
+    a, b, c, d = (np.einsum("v,v...->...", lam, M) for M in (A, B, C, D))
+    z0 = np.array([1.0, -0.5, 0.3, 0.2])
+
+    def w(t):
+        return np.array([np.sin(1.3 * t), np.sign(np.sin(0.4 * t))])
+
+    def rhs(t, s):
+        return np.r_[a @ s[:-2] + b @ w(t), (c @ s[:-2] + d @ w(t)) ** 2, w(t) @ w(t)]
+
+    T = 12.0
+    sol = solve_ivp(rhs, (0, T), np.r_[z0, 0.0, 0.0], rtol=1e-9, atol=1e-11, max_step=0.01)
+    z2, w2 = np.sqrt(sol.y[-2, -1]), np.sqrt(sol.y[-1, -1])
+    bound = res.gamma * w2 + np.sqrt(res.gamma * z0 @ res.P @ z0)
+    assert z2 <= bound
+    # and the bound is not vacuous here: within a factor 20 of the measured norm
+    assert bound < 20 * z2

@@ -12,8 +12,9 @@ largest decay rate (Clarabel, then re-checked in numpy) and prints the verdict. 
 0-based (vertex 1 of the paper is index 0). See ``docs/design.md``.
 
 ``--box SPEC`` certifies the whole loop over a box of plants instead
-(:func:`ftc.synthesis.robust.certify_box`; ``--polytope box|hull``); ``--export`` then writes
-the polytope, every vertex's matrices and the Lyapunov matrices.
+(:func:`ftc.synthesis.robust.certify_box`; ``--polytope box|hull``), with L2-gain bounds to
+``e_t:theta_l``, ``e_f`` and the equivalent fault's remainder ``r_f = f_eq - fhat``;
+``--export`` then writes the polytope, every vertex's matrices and the Lyapunov matrices.
 
 ``--voltage-limit V`` certifies the loop under a voltage limit instead
 (:func:`ftc.synthesis.saturation.certify_saturation`): an invariant ellipsoid of the saturated

@@ -46,7 +46,11 @@ LMIs (all Clarabel, every solution re-checked in numpy at every vertex):
   ``gamma^2`` (:func:`l2_gain`). An input that does not enter at any vertex has gain 0: the fault
   ``f`` itself (matched, ``K_f = I`` and the corrected observer cancel it even off the
   design model), so only its rate ``fdot`` enters ``e_f``; ``x_r`` and ``u`` enter only
-  through the model error and have gain 0 on the design plant.
+  through the model error and have gain 0 on the design plant;
+* the L2 gains from each input to the remainder ``r_f = f_eq - fhat`` of the equivalent
+  actuator-channel fault (``docs/scenarios.md``), whose output row and direct term change
+  from vertex to vertex: the linear bounded-real form with per-vertex ``C_v, D_v``
+  (:func:`l2_gain_output`).
 """
 
 from __future__ import annotations
@@ -743,7 +747,9 @@ def l2_gain_output(
     :func:`l2_gain` needs ``C_z`` common to the vertices and no direct term). Solved on
     an active set of vertices grown by the most violated ones as :func:`l2_gain`, with
     ``(B, D)`` scaled by ``max |(B, D)|``; the returned gamma passes the numpy re-check of
-    the block at every vertex (:func:`output_block`, inflated by at most 1 %)."""
+    the block at every vertex (:func:`output_block`, inflated by at most 1 %), and the
+    returned ``P`` is the block's for the unscaled ``(B, D)``, so that
+    ``||z||_[0,T] <= gamma ||w||_[0,T] + sqrt(gamma zeta0^T P zeta0)`` (``docs/design.md``)."""
     t0 = time.perf_counter()
     states = "error loop, output with direct term"
     tol = 1e-12 * max(1.0, float(np.abs(A).max()))
@@ -770,7 +776,9 @@ def l2_gain_output(
             for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
                 g = gv * (1 + inflate) + inflate * eps
                 if np.all(output_block(A, B, C, D, Pv, g) < 0) and lmi.min_eig_sym(Pv) > 0:
-                    return L2Gain(g * s_b, Pv, states, time.perf_counter() - t0, sel[active])
+                    # P / s_b is the block's P for the unscaled (B, D) at gamma = g s_b
+                    # (congruence with diag(I, s_b I, s_b I), times 1 / s_b)
+                    return L2Gain(g * s_b, Pv / s_b, states, time.perf_counter() - t0, sel[active])
             grown = _grow(active, output_block(Au, Bu, Cu, Du, Pv, gv), 0.0)
             if grown is None:
                 break
@@ -1093,13 +1101,15 @@ def certify_box(
     return add_l2(cert) if l2 and dec.decay_rate is not None else cert
 
 
-def add_l2(cert: RobustCertificate) -> RobustCertificate:
+def add_l2(cert: RobustCertificate, remainder: bool = True) -> RobustCertificate:
     """``cert`` with the L2-gain bounds of :func:`l2_gain` from every input of
     :data:`INPUTS` to every output of :data:`OUTPUTS` and to the remainder :data:`REMAINDER`
     of the equivalent fault (:func:`l2_gain_output`) (the robust design adds them to the
     certificate of its search instead of certifying the decay again). Where the SDP finds
     no re-checked bound, the fixed-P bound of :func:`l2_gain_fixed_p` with the decay
-    certificate's ``P`` is reported (``states`` says so; more conservative, still sound)."""
+    certificate's ``P`` is reported (``states`` says so; more conservative, still sound).
+    ``remainder=False`` leaves out the :data:`REMAINDER` row (the robust design does: about
+    half of the L2 time on the +-20 % hull; ``ftc certify --box`` on its gains adds it)."""
     t0 = time.perf_counter()
     rs = cert.system
     gl2: dict[str, dict[str, float | None]] = {}
@@ -1116,9 +1126,10 @@ def add_l2(cert: RobustCertificate) -> RobustCertificate:
                 res = replace(res, gamma=g, states="error loop, fixed P", solve_time=dt)
             gl2[out][w], l2res[out][w] = res.gamma, res
             start = np.union1d(start, res.active)
-    if rs.Cr.shape[0] == rs.A.shape[0]:  # the remainder of the equivalent fault
+    if remainder and rs.Cr.shape[0] == rs.A.shape[0]:  # the equivalent fault's remainder
         gl2[REMAINDER], l2res[REMAINDER] = {}, {}
-        start = np.zeros(0, dtype=int)
+        # the first active sets: every binding vertex of the other outputs' LMIs
+        start = np.unique(np.concatenate([g.active for r in l2res.values() for g in r.values()]))
         for w in INPUTS:
             res = l2_gain_output(rs.A, getattr(rs, "B" + w), rs.Cr, rs.Dr[w], cert.kappa, start)
             gl2[REMAINDER][w], l2res[REMAINDER][w] = res.gamma, res

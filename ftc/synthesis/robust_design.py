@@ -385,7 +385,8 @@ def design_box(
     scale_steps
         Bisection steps on the box scale when the box itself is not certified.
     l2
-        Add the L2-gain bounds to the final certificate (the verdict is the decay one).
+        Add the L2-gain bounds to the final certificate (the verdict is the decay one;
+        not the equivalent fault's remainder: ``ftc certify --box`` on the gains adds it).
     design
         Further keyword arguments of :func:`ftc.synthesis.design.design_gains` (observer
         settings; the tracking settings are replaced by the box LMI).
@@ -438,7 +439,7 @@ def design_box(
     if not cert.certified:  # pragma: no cover - the search keeps certified candidates only
         raise DesignError(f"box design: the final certificate fails: {cert.reason}")
     if l2:
-        cert = add_l2(cert)
+        cert = add_l2(cert, remainder=False)
     gains = replace(gains, name=name)
     gains.settings.update(
         {
