@@ -1128,8 +1128,7 @@ def add_l2(cert: RobustCertificate, remainder: bool = True) -> RobustCertificate
             start = np.union1d(start, res.active)
     if remainder and rs.Cr.shape[0] == rs.A.shape[0]:  # the equivalent fault's remainder
         gl2[REMAINDER], l2res[REMAINDER] = {}, {}
-        # the first active sets: every binding vertex of the other outputs' LMIs
-        start = np.unique(np.concatenate([g.active for r in l2res.values() for g in r.values()]))
+        start = np.zeros(0, dtype=int)  # chained over the inputs, as for the other outputs
         for w in INPUTS:
             res = l2_gain_output(rs.A, getattr(rs, "B" + w), rs.Cr, rs.Dr[w], cert.kappa, start)
             gl2[REMAINDER][w], l2res[REMAINDER][w] = res.gamma, res

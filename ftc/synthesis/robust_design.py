@@ -25,7 +25,9 @@ design") uses the one part that is convex and sound, and certifies the rest:
    ``sigma`` along :data:`SIGMA_FACTORS` (the coupling through the model error costs decay
    rate on both sides; the matched observer puts ``N_k`` as close to ``-sigma I`` as it can,
    so a larger ``sigma`` is a faster state estimate, which the D term on the unmeasured
-   ``omega_l`` needs off the model); the first certified design is kept. A tracking LMI
+   ``omega_l`` needs off the model); the first certified design is kept. Every candidate
+   but the last is screened: one feasibility check of the decay LMI at the target rate,
+   bisected only when it holds (a rejected one is reported "< target"). A tracking LMI
    that is infeasible ends the search (asking more cannot help); an observer LMI that is
    infeasible keeps the last feasible observer decay.
 4. **Largest box.** When no candidate reaches the target on the box, the box is scaled
