@@ -5,7 +5,8 @@ Run: ``.venv/bin/python bench/bench_robust.py [--box validation/boxes/all_20pct.
 [--outputs full,partial] [--polytope box,hull] [--no-design]``. A script, not a timed test.
 For each case it prints the vertex count (polytope points times membership vertices), the
 number of distinct vertices the LMIs are solved on, the certified decay rate, the
-frozen-vertex bound, the L2-gain bounds (and, for comparison, the fixed-P bounds of
+frozen-vertex bound, the L2-gain bounds (including those of the equivalent fault's remainder
+``r_f``, :func:`ftc.synthesis.robust.l2_gain_output`; and, for comparison, the fixed-P bounds of
 :func:`ftc.synthesis.robust.l2_gain_fixed_p` with the decay certificate's P), the wall time
 and the process CPU time against the target (the machine is shared: CPU time is the
 load-independent measure), for the nominal design's certificate
