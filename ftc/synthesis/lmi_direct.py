@@ -97,24 +97,34 @@ def bounded_real(
     Returns ``(P, g)`` (``g = gamma^2``) when Clarabel returns a finite iterate with one
     of the :data:`ACCEPTED` statuses, else None. The caller re-checks the solution.
     """
-    V, N = A.shape[0], A.shape[1]
-    nw = B.shape[2]
+    N, nw = A.shape[1], B.shape[2]
+    const = np.zeros((A.shape[0], N + nw, N + nw))
+    const[:, :N, :N] = Cz.T @ Cz + eps * np.eye(N)
+    return _min_gamma(A, B, const, kappa, eps)
+
+
+def _min_gamma(
+    A: np.ndarray, B: np.ndarray, const: np.ndarray, kappa: float, eps: float
+) -> tuple[np.ndarray, float] | None:
+    """Minimise ``g`` over ``x = (svec P, g)``, ``eps I <= P <= kappa I``, subject to
+    ``const_v + [[He(P A_v), P B_v, 0], [B_v^T P, -g I, 0], [0, 0, -g I]] <= 0`` at every
+    vertex (``const`` of shape ``(V, nb, nb)``, the ``-g I`` block filling all rows past
+    ``N``); the bounded-real forms of :func:`bounded_real` and
+    :func:`bounded_real_linear`."""
+    V, N, nw, nb = A.shape[0], A.shape[1], B.shape[2], const.shape[1]
     E = sym_basis(N)  # (m, N, N)
     m = E.shape[0]
-    nb = N + nw
     # linear part of each vertex block in x = (svec P, g): (V, m + 1, nb, nb)
     lin = np.zeros((V, m + 1, nb, nb))
     lin[:, :m, :N, :N] = _he_svec(E, A)
     EB = np.einsum("kij,vjl->vkil", E, B)
-    lin[:, :m, :N, N:] = EB
-    lin[:, :m, N:, :N] = np.swapaxes(EB, 2, 3)
-    lin[:, m, N:, N:] = -np.eye(nw)
-    const = np.zeros((nb, nb))
-    const[:N, :N] = Cz.T @ Cz + eps * np.eye(N)
+    lin[:, :m, :N, N : N + nw] = EB
+    lin[:, :m, N : N + nw, :N] = np.swapaxes(EB, 2, 3)
+    lin[:, m, N:, N:] = -np.eye(nb - N)
     # M(x) = const + sum x_k lin_k <= 0  <=>  s = -M(x) in PSD: b = -svec(const), A = svec(lin)
     rows, b = _bounds_rows(N, m + 1, eps, kappa)
     rows.append(svec(lin).transpose(0, 2, 1).reshape(-1, m + 1))
-    b.append(np.tile(-svec(const), V))
+    b.append(-svec(const).reshape(-1))
     q = np.zeros(m + 1)
     q[m] = 1.0
     x, status = _solve(rows, b, [N, N] + [nb] * V, q)
@@ -215,28 +225,10 @@ def bounded_real_linear(
     ``z = C_v zeta + D_v w``). Returns ``(P, gamma)`` or None; the caller re-checks."""
     V, N = A.shape[0], A.shape[1]
     nw, nz = B.shape[2], C.shape[1]
-    E = sym_basis(N)
-    m = E.shape[0]
     nb = N + nw + nz
-    lin = np.zeros((V, m + 1, nb, nb))
-    lin[:, :m, :N, :N] = _he_svec(E, A)
-    EB = np.einsum("kij,vjl->vkil", E, B)
-    lin[:, :m, :N, N : N + nw] = EB
-    lin[:, :m, N : N + nw, :N] = np.swapaxes(EB, 2, 3)
-    lin[:, m, N:, N:] = -np.eye(nw + nz)
     const = np.zeros((V, nb, nb))
     const[:, N + nw :, :N] = C
     const[:, :N, N + nw :] = np.swapaxes(C, 1, 2)
     const[:, N + nw :, N : N + nw] = D
     const[:, N : N + nw, N + nw :] = np.swapaxes(D, 1, 2)
-    const += eps * np.eye(nb)
-    rows, b = _bounds_rows(N, m + 1, eps, kappa)
-    rows.append(svec(lin).transpose(0, 2, 1).reshape(-1, m + 1))
-    b.append(-svec(const).reshape(-1))
-    q = np.zeros(m + 1)
-    q[m] = 1.0
-    x, status = _solve(rows, b, [N, N] + [nb] * V, q)
-    if not _usable(x, status, m + 1):
-        return None
-    P = np.einsum("k,kij->ij", x[:m], E)
-    return (P + P.T) / 2, float(x[m])
+    return _min_gamma(A, B, const + eps * np.eye(nb), kappa, eps)
