@@ -13,8 +13,16 @@ calls a batch's :class:`BatchTracker` every window of steps with the step reache
 runs still in flight (:func:`ftc.sim.engine.run_batch`, ``progress``), and the tracker adds
 ``dt x steps x runs in flight`` simulated seconds; a run that diverges ends early and is
 counted done then (its unsimulated rest leaves the total); :meth:`BatchTracker.end` counts
-the runs that completed. A campaign's batches run in worker processes, so there the counts
-advance as each batch's results arrive (:meth:`RunProgress.add`), run by run.
+the runs that completed.
+
+A campaign's batches run elsewhere (a worker process, or this process through an executor):
+there the runs are counted as each batch's results arrive (:meth:`RunProgress.add`), and in
+between the batches in flight report their simulated seconds so far, shown but not counted
+(:meth:`RunProgress.set_partial`, fed by a :class:`LiveSeconds` in each batch): the shown
+seconds advance every engine window, and a batch's exact seconds replace its partial ones
+when its results arrive. The partial seconds are a lower bound (a window counts only the runs
+still in flight at its end), so the shown value never overtakes what the runs really did;
+it is also held, never shown going backwards (a batch whose worker died runs again).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
 from typing import IO, Any
 
 import numpy as np
@@ -31,6 +40,7 @@ from ftc.console import user_stderr
 __all__ = [
     "PLAIN_EVERY",
     "BatchTracker",
+    "LiveSeconds",
     "RunProgress",
     "add_progress_arguments",
     "check_progress_arguments",
@@ -73,6 +83,9 @@ class RunProgress:
     ) -> None:
         self.label, self.total, self.sim_total = label, total, float(sim_total)
         self.done, self.sim = 0, 0.0
+        #: Simulated seconds of the work in flight, shown but not yet counted in ``sim``.
+        self.partial = 0.0
+        self._held = 0.0  # the largest simulated seconds shown so far
         self.stream = stream if stream is not None else user_stderr()
         if tty is None:
             tty = bool(getattr(self.stream, "isatty", lambda: False)())
@@ -111,6 +124,21 @@ class RunProgress:
         self.sim_total -= skipped
         self.show()
 
+    def set_partial(self, sim: float, show: bool = True) -> None:
+        """The work in flight has simulated ``sim`` seconds so far (not yet counted by
+        :meth:`add`); then show if due (``show``). Whoever hands over finished work sets
+        the partial seconds without it first (``show=False``), then adds its exact count,
+        so nothing is counted twice."""
+        self.partial = float(sim)
+        if show:
+            self.show()
+
+    def shown_sim(self) -> float:
+        """The simulated seconds to show: counted plus in flight, never less than shown
+        before, never more than the total (which the counted seconds reach at the end)."""
+        self._held = min(max(self._held, self.sim + self.partial), self.sim_total)
+        return self._held
+
     def show(self) -> None:
         """Redraw the bar, or write a plain line when one is due."""
         if not self.enabled:
@@ -119,7 +147,7 @@ class RunProgress:
             if self._bar is not None:
                 self._bar.total = max(self.sim_total, 1e-9)
                 self._bar.set_description_str(self._runs(), refresh=False)
-                self._bar.update(self.sim - self._bar.n)
+                self._bar.update(self.shown_sim() - self._bar.n)
                 return
             now = time.perf_counter()
             if now - self._last < self.every:
@@ -134,12 +162,13 @@ class RunProgress:
         """The plain progress line after ``elapsed`` wall seconds."""
         from tqdm import tqdm
 
-        rate = self.sim / elapsed if elapsed > 0 else 0.0
-        left = max(self.sim_total - self.sim, 0.0)
+        sim = self.shown_sim()
+        rate = sim / elapsed if elapsed > 0 else 0.0
+        left = max(self.sim_total - sim, 0.0)
         eta = tqdm.format_interval(left / rate) if rate > 0 else "?"
-        pct = 100.0 * self.sim / self.sim_total if self.sim_total > 0 else 100.0
+        pct = 100.0 * sim / self.sim_total if self.sim_total > 0 else 100.0
         return (
-            f"{self._runs()} done, {self.sim:{self._fmt}}/{self.sim_total:{self._fmt}} sim s "
+            f"{self._runs()} done, {sim:{self._fmt}}/{self.sim_total:{self._fmt}} sim s "
             f"({pct:.0f} %), "
             f"elapsed {tqdm.format_interval(elapsed)}, ETA {eta}"
         )
@@ -200,6 +229,26 @@ class BatchTracker:
         runs, self._alive = self._alive, 0
         self.progress.add(runs, exact - self._sim, share - exact)
         self._sim, self._skipped, self._k = exact, self.runs * full - exact, self.steps
+
+
+class LiveSeconds:
+    """The engine's progress callback of a batch that runs elsewhere: ``report(sim)`` with
+    the simulated seconds the batch has done so far, at every engine window.
+
+    A window counts ``dt x steps`` for each run still in flight at its end (a run that
+    stopped within it counts nothing for it): a lower bound of what the runs simulated,
+    which the batch's exact count (its results) then replaces (:meth:`RunProgress.set_partial`).
+    """
+
+    def __init__(self, dt: float, report: Callable[[float], None]) -> None:
+        self.dt, self.report = dt, report
+        self.sim, self._k = 0.0, 0
+
+    def __call__(self, k: int, alive: int) -> None:
+        """Step ``k`` reached with ``alive`` runs in flight."""
+        self.sim += self.dt * (k - self._k) * alive
+        self._k = k
+        self.report(self.sim)
 
 
 def add_progress_arguments(parser: argparse.ArgumentParser) -> None:

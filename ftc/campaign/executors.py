@@ -17,6 +17,15 @@ batches in flight (memory stays flat in the number of scenarios):
   Dask itself reruns the tasks of a lost worker; a task that still fails (``KilledWorker``
   after the scheduler's allowed failures) is resubmitted under a new key, at most
   :data:`MAX_ATTEMPTS` times.
+
+Given a progress display (:class:`ftc.progress.RunProgress`), an executor also shows the
+simulated seconds of the batches in flight as they advance
+(:meth:`ftc.progress.RunProgress.set_partial`, fed by a :class:`ftc.progress.LiveSeconds`
+in each batch every engine window): the serial executor
+straight from the engine's callback; the process pool through a shared-memory array of
+doubles, one slot per batch in flight (the worker writes its batch's seconds so far, the
+client reads them every :data:`LIVE_POLL_S` seconds while it waits); Dask batches count only
+when their results arrive. The runs themselves are counted by whoever stores the results.
 """
 
 from __future__ import annotations
@@ -40,9 +49,11 @@ from ftc.campaign.scheduler import connect as connect_scheduler
 from ftc.config.criteria import evaluate_criteria
 from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains
+from ftc.progress import LiveSeconds
 
 if TYPE_CHECKING:
     from ftc.campaign.certified import DecaySpec
+    from ftc.progress import RunProgress
 
 #: How often one batch may be started before the campaign gives up on it.
 MAX_ATTEMPTS = 3
@@ -126,18 +137,23 @@ def _row(
 
 
 def _simulate(
-    scenarios: list[Scenario], gains: list[Gains], decay: DecaySpec | None = None
+    scenarios: list[Scenario],
+    gains: list[Gains],
+    decay: DecaySpec | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[list[dict], list[float]]:
     from ftc.sim.engine import run_batch
     from ftc.suite.batch import prepare
 
     inp, _, _ = prepare(scenarios, gains=gains)
     if decay is None:
-        out = run_batch(inp, record=False)
+        out = run_batch(inp, record=False, progress=progress)
         return out.metrics, [float(v) for v in out.diverged_at]
     from ftc.campaign.certified import decay_metrics
 
-    out = run_batch(inp, record=True, record_every=scenarios[0].record_every)
+    out = run_batch(
+        inp, record=True, record_every=scenarios[0].record_every, progress=progress
+    )
     assert out.trajectory is not None
     metrics = [
         {**m, **decay_metrics(decay, b, out.trajectory, g.C, s, m)}
@@ -146,19 +162,22 @@ def _simulate(
     return metrics, [float(v) for v in out.diverged_at]
 
 
-def run_task(task: BatchTask) -> BatchResult:
+def run_task(task: BatchTask, live: Callable[[float], None] | None = None) -> BatchResult:
     """Run one batch and build its result rows (the function every executor calls).
 
     A diverging run is stopped and marked by the engine; the rest of the batch goes on. If
     the batch raises anyway (an engine error on one scenario), each scenario is run alone
     so that only the culprit is recorded as an error row, and the campaign continues.
+    ``live(sim)`` is told the batch's simulated seconds so far at every engine window
+    (:class:`ftc.progress.LiveSeconds`; not while the culprit is sought).
     """
     import time
 
     t0 = time.perf_counter()
     scen, gains = list(task.scenarios), list(task.gains)
+    tracker = None if live is None or not scen else LiveSeconds(scen[0].dt, live)
     try:
-        metrics, div = _simulate(scen, gains, task.decay)
+        metrics, div = _simulate(scen, gains, task.decay, tracker)
         rows = [
             _row(i, s, m, d, task.batch)
             for i, s, m, d in zip(task.units, scen, metrics, div, strict=True)
@@ -206,8 +225,14 @@ class Executor:
     #: How many workers (slots) the executor runs on.
     slots: int = 1
 
-    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
-        """Run ``tasks`` (consumed lazily) and yield each result as its batch finishes."""
+    def run(
+        self, tasks: Iterable[BatchTask], progress: RunProgress | None = None
+    ) -> Iterator[BatchResult]:
+        """Run ``tasks`` (consumed lazily) and yield each result as its batch finishes;
+        show the simulated seconds of the batches in flight on ``progress`` (its partial
+        seconds, :meth:`ftc.progress.RunProgress.set_partial`: set to those of the batches
+        still in flight, quietly, before each result is yielded, so the caller's count of
+        the result's runs replaces the batch's partial seconds)."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -235,9 +260,16 @@ class Executor:
 class SerialExecutor(Executor):
     """Every batch in this process, one after the other."""
 
-    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+    def run(
+        self, tasks: Iterable[BatchTask], progress: RunProgress | None = None
+    ) -> Iterator[BatchResult]:
         for t in tasks:
-            yield run_task(t)
+            if progress is None:
+                yield run_task(t)
+                continue
+            res = run_task(t, progress.set_partial)
+            progress.set_partial(0.0, show=False)
+            yield res
 
     def describe(self) -> str:
         return "1 worker (this process)"
@@ -246,12 +278,35 @@ class SerialExecutor(Executor):
 #: Seconds between two checks of the client process where it cannot be waited on.
 PARENT_POLL_S = 0.5
 
+#: Seconds between two looks of the client at the pool's batches in flight (progress).
+LIVE_POLL_S = 0.5
 
-def _worker_init(client_pid: int | None = None) -> None:
-    """Initialise a pool worker: one thread, and exit when the client process is gone."""
+#: A pool worker's shared array of the simulated seconds of the batches in flight.
+_LIVE: Any = None
+
+
+def _worker_init(client_pid: int | None = None, live: Any = None) -> None:
+    """Initialise a pool worker: one thread, exit when the client process is gone, and keep
+    the shared array ``live`` its batches write their simulated seconds to."""
+    global _LIVE
     os.environ.update(SINGLE_THREAD_ENV)
+    _LIVE = live
     if client_pid is not None:
         watch_client(client_pid)
+
+
+def run_in_slot(task: BatchTask, slot: int) -> BatchResult:
+    """:func:`run_task` in a pool worker, writing the batch's simulated seconds so far into
+    slot ``slot`` of the worker's shared array (one writer per slot: the client hands a slot
+    to one batch in flight at a time)."""
+    live = _LIVE
+    if live is None:
+        return run_task(task)
+
+    def report(sim: float) -> None:
+        live[slot] = sim
+
+    return run_task(task, report)
 
 
 def watch_client(client_pid: int) -> None:
@@ -314,6 +369,7 @@ class ProcessExecutor(Executor):
         self.slots = workers
         self.window = window or 2 * workers
         self._pool: ProcessPoolExecutor | None = None
+        self._live: Any = None  # the current pool's shared array, a slot per batch in flight
         self.restarts = 0
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -325,16 +381,29 @@ class ProcessExecutor(Executor):
             ctx.set_forkserver_preload(
                 ["ftc.campaign.executors", "ftc.suite.batch", "ftc.sim.engine"]
             )
+        # a new array with each pool: no worker of a broken pool can write into this one
+        self._live = ctx.Array("d", self.window, lock=False)  # one writer per slot
         return ProcessPoolExecutor(
-            self.slots, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
+            self.slots,
+            mp_context=ctx,
+            initializer=_worker_init,
+            initargs=(os.getpid(), self._live),
         )
 
-    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+    def run(
+        self, tasks: Iterable[BatchTask], progress: RunProgress | None = None
+    ) -> Iterator[BatchResult]:
         pending = iter(tasks)
         inflight: dict[Future, BatchTask] = {}
+        slot_of: dict[Future, int] = {}  # the shared-array slot of each batch in flight
         attempts: dict[int, int] = {}
         retry: list[BatchTask] = []
         self._pool = self._pool or self._new_pool()
+        timeout = None if progress is None else LIVE_POLL_S
+
+        def partial() -> float:
+            """Simulated seconds of the batches in flight, as their workers last wrote."""
+            return float(sum(self._live[i] for i in slot_of.values()))
 
         def fill() -> bool:
             """Submit up to the window; False when the pool turned out to be broken."""
@@ -352,7 +421,14 @@ class ProcessExecutor(Executor):
                 if self._pool is None:
                     raise RuntimeError("ProcessExecutor.run after close() or abort()")
                 try:
-                    inflight[self._pool.submit(run_task, t)] = t
+                    if progress is None:
+                        fut = self._pool.submit(run_task, t)
+                    else:
+                        free = sorted(set(range(self.window)) - set(slot_of.values()))
+                        self._live[free[0]] = 0.0  # no batch of it in flight: no writer
+                        fut = self._pool.submit(run_in_slot, t, free[0])
+                        slot_of[fut] = free[0]
+                    inflight[fut] = t
                 except BrokenProcessPool:  # a worker died before this submission
                     retry.append(t)
                     return False
@@ -362,23 +438,29 @@ class ProcessExecutor(Executor):
         while inflight or not ok:
             broken = not ok
             if inflight:
-                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                done, _ = wait(list(inflight), timeout=timeout, return_when=FIRST_COMPLETED)
                 for fut in done:
                     t = inflight.pop(fut)
+                    slot_of.pop(fut, None)
                     try:
                         res = fut.result()
                     except BrokenProcessPool:
                         broken = True
                         retry.append(t)
                         continue
+                    if progress is not None:  # the caller's count replaces its partial
+                        progress.set_partial(partial(), show=False)
                     yield res
             if broken:  # a worker died: every batch still in flight is lost with the pool
                 retry.extend(inflight.values())
                 inflight.clear()
+                slot_of.clear()
                 self._pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = self._new_pool()
                 self.restarts += 1
             ok = fill()
+            if progress is not None:
+                progress.set_partial(partial())
 
     def close(self) -> None:
         if self._pool is not None:
@@ -421,7 +503,11 @@ class DaskExecutor(Executor):
         self.resubmitted = 0
         self.prefix = "ftc-campaign"
 
-    def run(self, tasks: Iterable[BatchTask]) -> Iterator[BatchResult]:
+    def run(
+        self, tasks: Iterable[BatchTask], progress: RunProgress | None = None
+    ) -> Iterator[BatchResult]:
+        """As :meth:`Executor.run`, but a batch's simulated seconds are shown only when its
+        results arrive (``progress`` is not used: nothing reports from inside Dask tasks)."""
         from distributed import as_completed
 
         pending = iter(tasks)

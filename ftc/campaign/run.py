@@ -185,9 +185,11 @@ def run_campaign(
     progress
         Makes a progress display (:class:`ftc.progress.RunProgress`) from what it is for
         (``""`` for the batches, ``"recording"`` for the worst cases), the runs to do and
-        their simulated seconds. The batches' display advances as each batch's rows are
-        stored, run by run (a diverged run counts its simulated time up to its
-        divergence); the recordings' within each group of re-runs. None: no progress.
+        their simulated seconds. The batches' display counts each batch's runs as its
+        rows are stored (a diverged run counts its simulated time up to its divergence),
+        and in between shows the simulated seconds of the batches in flight as the
+        executor reports them (:meth:`ftc.campaign.executors.Executor.run`); the
+        recordings' display advances within each group of re-runs. None: no progress.
     on_batch
         Called with every finished batch after its rows are stored (tests use it to kill
         workers mid-campaign).
@@ -257,7 +259,8 @@ def run_campaign(
 
                 try:
                     with ex:
-                        for res in ex.run(tasks()):
+                        live = shown if shown is not None and shown.enabled else None
+                        for res in ex.run(tasks(), live):
                             new = store.append(res.rows)
                             ran += 1
                             steps += res.steps

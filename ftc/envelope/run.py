@@ -123,7 +123,8 @@ class PointRunner:
                 else self.progress(f"round {self.round}", len(missing), len(missing) * per_run)
             )
             try:
-                for res in self.ex.run(tasks):
+                live = shown if shown is not None and shown.enabled else None
+                for res in self.ex.run(tasks, live):
                     self.store.append(res.rows)
                     for row in res.rows:
                         f = row["factors"]
