@@ -159,9 +159,9 @@ def test_live_bar_on_a_terminal_and_stdout_unchanged(suite: tuple[list[str], str
 
 
 def test_campaign_progress_counts_each_batchs_runs(tmp_path: Path) -> None:
-    """A tiny campaign (6 samples x 2 gains sets, batches of 2, 1 s runs): one line per
-    stored batch, 2 runs and 2 simulated seconds more each time; then the recorded worst
-    cases with their own display."""
+    """A tiny campaign (6 samples x 2 gains sets, batches of 2, 1 s runs): per batch, a
+    line at its start and one when it is stored, 2 runs and 2 simulated seconds more each
+    time; then the recorded worst cases with their own display."""
     from test_campaign import tiny_campaign
 
     from ftc.campaign.run import run_campaign
@@ -178,7 +178,11 @@ def test_campaign_progress_counts_each_batchs_runs(tmp_path: Path) -> None:
                  stream=io.StringIO(), progress=make)  # fmt: skip
     lines = parsed(stream.getvalue())
     batches = [r for r in lines if r["label"] == "campaign tiny"]
-    assert counts_of(batches) == [(2 * i, 2.0 * i, 12.0) for i in range(1, 7)]
+    # in this process, each batch shows the engine's window at step 0 (nothing simulated
+    # yet), then its 2 runs and 2 s counted when its rows are stored
+    assert counts_of(batches) == [
+        c for i in range(6) for c in ((2 * i, 2.0 * i, 12.0), (2 * i + 2, 2.0 * i + 2, 12.0))
+    ]
     # then the worst case of each gains set re-run with a recording (record.worst = 1),
     # both in one group: the engine's window at step 0, then the group's end
     rec = [r for r in lines if r["label"] == "campaign tiny recording"]
@@ -192,3 +196,79 @@ def test_bad_interval_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["ftc validate: error: --progress-every 0.0 must be a positive number"]
     assert not (tmp_path / "o").exists()
+
+
+def test_partial_seconds_are_shown_uncounted_and_never_go_back() -> None:
+    """:meth:`RunProgress.set_partial`: in-flight seconds are shown, not counted; a batch's
+    exact count replaces them; a drop of the in-flight seconds (work lost with a worker)
+    holds the shown value; the end shows the exact total."""
+    stream = io.StringIO()
+    p = RunProgress("t", 4, 8.0, stream=stream, tty=False, every=0.0)
+    p.set_partial(1.0)
+    p.set_partial(3.0)  # two batches in flight, 3 s between them
+    p.set_partial(1.0, show=False)  # the one with 2 s is handed over ...
+    p.add(2, 4.0)  # ... and counted at its exact 4 s: 4 + 1 in flight
+    p.set_partial(0.0)  # the other one is lost with its worker: held at 5
+    p.set_partial(0.0, show=False)
+    p.add(2, 4.0)
+    assert counts(stream.getvalue()) == [
+        (0, 1.0, 8.0), (0, 3.0, 8.0), (2, 5.0, 8.0), (2, 5.0, 8.0), (4, 8.0, 8.0)
+    ]  # fmt: skip
+    assert (p.done, p.sim) == (4, 8.0)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_campaign_shows_simulated_seconds_within_a_batch(tmp_path: Path, workers: int) -> None:
+    """``ftc campaign``, 2 batches of 2 runs of 6 s (in this process, or on 2 worker
+    processes): before any batch is stored, lines with 0 runs done show the simulated
+    seconds rising (engine windows of 1 s x 2 runs in flight: even numbers); the shown
+    seconds never fall, never fall below the stored runs' 6 s each, and end at exactly
+    4 runs and 24 s."""
+    from test_campaign import tiny_campaign
+
+    path = tiny_campaign(tmp_path, samples=2, batch_size=2, duration=6.0)
+    run = subprocess.run([str(FTC), "campaign", str(path), "--out", str(tmp_path / "o"),
+                          "--workers", str(workers), "--no-recordings", "--no-plots",
+                          "--progress-every", "0.01"],
+                         capture_output=True, text=True, timeout=300, env=ENV)  # fmt: skip
+    assert run.returncode in (0, 1), run.stderr  # 1: a criterion failed, not an error
+    got = counts(run.stderr)
+    assert got[-1] == (4, 24.0, 24.0)
+    sims = [sim for _, sim, _ in got]
+    assert sims == sorted(sims) and all(sim % 2 == 0 for sim in sims)
+    assert all(done in (0, 2, 4) and 6.0 * done <= sim <= total for done, sim, total in got)
+    before = sorted({sim for done, sim, _ in got if done == 0 and sim > 0})
+    assert len(before) >= 2, got  # rose at least twice before the first batch was stored
+
+
+def test_live_progress_survives_a_killed_worker(tmp_path: Path) -> None:
+    """A pool worker SIGKILLed mid-campaign while the in-flight seconds are shown: the
+    pool is rebuilt, the lost batches run again, the shown seconds never fall and end at
+    the exact total; every run is stored once."""
+    import signal
+
+    from test_campaign import rows_by_unit, tiny_campaign
+
+    from ftc.campaign.executors import BatchResult, ProcessExecutor
+    from ftc.campaign.run import run_campaign
+    from ftc.config.campaign import load_campaign
+
+    camp = load_campaign(tiny_campaign(tmp_path, samples=6, batch_size=2, duration=2.0))
+    stream = io.StringIO()
+    killed: list[int] = []
+
+    def kill_once(res: BatchResult) -> None:
+        if not killed:  # the worker that sent this result is already on its next batch
+            killed.append(res.pid)
+            os.kill(res.pid, signal.SIGKILL)
+
+    ex = ProcessExecutor(2)
+    run_campaign(camp, tmp_path / "out", executor=ex, recordings=False, plots=False,
+                 stream=io.StringIO(), on_batch=kill_once,
+                 progress=lambda _w, n, sim: RunProgress("c", n, sim, stream=stream,
+                                                         tty=False, every=0.0))  # fmt: skip
+    assert killed and ex.restarts >= 1
+    got = counts(stream.getvalue())
+    sims = [sim for _, sim, _ in got]
+    assert sims == sorted(sims) and got[-1] == (12, 24.0, 24.0)
+    assert len(rows_by_unit(tmp_path / "out")) == 12
