@@ -254,20 +254,19 @@ def test_live_progress_survives_a_killed_worker(tmp_path: Path) -> None:
     from ftc.config.campaign import load_campaign
 
     camp = load_campaign(tiny_campaign(tmp_path, samples=6, batch_size=2, duration=2.0))
-    stream = io.StringIO()
-    killed: list[int] = []
+    stream, ex, pids = io.StringIO(), ProcessExecutor(2), set()
 
-    def kill_once(res: BatchResult) -> None:
-        if not killed:  # the worker that sent this result is already on its next batch
-            killed.append(res.pid)
+    def first_result_kills_its_worker(res: BatchResult) -> None:
+        # that worker is already on its next batch, whose partial seconds are shown
+        if not pids:
+            pids.add(res.pid)
             os.kill(res.pid, signal.SIGKILL)
 
-    ex = ProcessExecutor(2)
     run_campaign(camp, tmp_path / "out", executor=ex, recordings=False, plots=False,
-                 stream=io.StringIO(), on_batch=kill_once,
+                 stream=io.StringIO(), on_batch=first_result_kills_its_worker,
                  progress=lambda _w, n, sim: RunProgress("c", n, sim, stream=stream,
                                                          tty=False, every=0.0))  # fmt: skip
-    assert killed and ex.restarts >= 1
+    assert pids and ex.restarts >= 1
     got = counts(stream.getvalue())
     sims = [sim for _, sim, _ in got]
     assert sims == sorted(sims) and got[-1] == (12, 24.0, 24.0)
