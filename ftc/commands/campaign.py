@@ -16,8 +16,10 @@ design is infeasible, 4 when an output cannot be written, ``--out`` is in use or
 well-formed ``--scheduler`` address does not answer as a Dask scheduler, 130 when
 interrupted.
 
-Progress (runs, simulated seconds, ETA; :mod:`ftc.progress`) goes to stderr as each batch's
-runs are stored: a live bar on a terminal, a plain line every ``--progress-every`` seconds
+Progress (runs, simulated seconds, ETA; :mod:`ftc.progress`) goes to stderr while the
+batches run (simulated seconds every 1000 engine steps, in this process and in worker
+processes; per finished batch on Dask), runs counted as they are stored: a live bar on a
+terminal, a plain line every ``--progress-every`` seconds
 otherwise, nothing with ``--quiet``.
 """
 
