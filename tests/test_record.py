@@ -281,9 +281,11 @@ def test_parameter_swap_changes_the_drawn_model(tmp_path):
 # --------------------------------------------------------------------------------------
 
 #: The unit of each plotted signal, from the paper's section 4.1 (angles in rad, rates in
-#: rad/s, the motor input and the actuator fault in volts), written out here.
+#: rad/s, the motor input and the actuator fault in volts; u_c, the command the limit-aware
+#: law sends, is a motor voltage too), written out here.
 PAPER_UNITS = {"theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s",
-               "u": "V", "u_f": "V", "u_act": "V", "f": "V", "fhat": "V"}  # fmt: skip
+               "u": "V", "u_f": "V", "u_c": "V", "u_act": "V", "f": "V",
+               "fhat": "V"}  # fmt: skip
 
 
 def test_series_names_carry_units_and_colours_differ_within_each_plot(run_and_file):
@@ -301,7 +303,9 @@ def test_series_names_carry_units_and_colours_differ_within_each_plot(run_and_fi
         want = PAPER_UNITS[state]
         assert rec.static[f"/states/{state}"]["SeriesLines:names"] == [
             f"plant [{want}]", f"reference [{want}]", f"estimate [{want}]"]  # fmt: skip
-    assert rec.static["/control"]["SeriesLines:names"] == ["u [V]", "u_f [V]", "u_act [V]"]
+    assert rec.static["/control"]["SeriesLines:names"] == [
+        "u [V]", "u_f [V]", "u_c [V]", "u_act [V]"
+    ]
     assert rec.static["/errors/fault"]["SeriesLines:names"] == ["fhat - f [V]"]
     assert rec.static["/errors/tracking/rates"]["SeriesLines:names"] == [
         "omega_m [rad/s]", "omega_l [rad/s]"]  # fmt: skip

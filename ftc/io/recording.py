@@ -20,7 +20,7 @@ Entity paths (stable; see ``docs/recording.md`` for units, colours and meaning):
     /errors/estimation/...      the same for estimate - plant
     /errors/fault               fhat - f                       [V]
     /fault                      f, fhat                        [V]
-    /control                    u, u_f, u_act                  [V]
+    /control                    u, u_f, u_c, u_act             [V]
     /memberships                mu_1, mu_2                     [-]
     /premise                    xi, in_sector                  [-]
     /disturbance                d                              [-]

@@ -27,7 +27,7 @@ TRAJECTORY_ENTITIES: dict[str, tuple[tuple[str, str], ...]] = {
         for s in STATE
     },
     "/fault": (("f", "f"), ("fhat", "fhat")),
-    "/control": (("u", "u"), ("u_f", "u_f"), ("u_act", "u_act")),
+    "/control": (("u", "u"), ("u_f", "u_f"), ("u_c", "u_c"), ("u_act", "u_act")),
     "/memberships": (("mu_1", "mu_1"), ("mu_2", "mu_2")),
     "/premise": (("xi", "xi"), ("in_sector", "in_sector")),
     "/disturbance": (("d", "d"),),
@@ -36,7 +36,7 @@ TRAJECTORY_ENTITIES: dict[str, tuple[tuple[str, str], ...]] = {
 #: Units of the trajectory's signals, shown in every series name as ``"<name> [<unit>]"``.
 UNITS: dict[str, str] = {
     "theta_m": "rad", "omega_m": "rad/s", "theta_l": "rad", "omega_l": "rad/s",
-    "f": "V", "fhat": "V", "u": "V", "u_f": "V", "u_act": "V",
+    "f": "V", "fhat": "V", "u": "V", "u_f": "V", "u_c": "V", "u_act": "V",
     "mu_1": "-", "mu_2": "-", "xi": "-", "in_sector": "-", "d": "-",
 }  # fmt: skip
 
@@ -70,7 +70,7 @@ WIDTHS = {"plant": 3.0, "reference": 2.0, "estimate": 1.0}
 COLOURS: dict[str, tuple[int, int, int]] = {
     "plant": SKY, "reference": ORANGE, "estimate": PURPLE,
     "f": VERMILLION, "fhat": SKY, "fhat - f": PURPLE,
-    "u": GREY, "u_f": ORANGE, "u_act": SKY,
+    "u": GREY, "u_f": ORANGE, "u_c": GREEN, "u_act": SKY,
     "mu_1": ORANGE, "mu_2": SKY, "xi": ORANGE, "in_sector": GREEN, "d": GREY,
     "theta_m": VERMILLION, "omega_m": YELLOW, "theta_l": SKY, "omega_l": GREEN,
 }  # fmt: skip
@@ -173,7 +173,7 @@ TITLES = {
     "/errors/estimation/rates": "estimation error: estimate - plant (rates)",
     "/errors/fault": "fault estimation error: fhat - f",
     "/fault": "fault f and its estimate fhat",
-    "/control": "control: nominal u, FTC u_f, actuator u_act",
+    "/control": "control: nominal u, FTC u_f, sent u_c, actuator u_act",
     "/memberships": "memberships",
     "/premise": "premise xi = sin(theta_l)/theta_l",
     "/disturbance": "disturbance d",
