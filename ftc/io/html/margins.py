@@ -2,17 +2,18 @@
 
 A criterion of ``report.json`` carries its signed margin when the writer computed it
 (``margin`` absolute, ``margin_rel`` relative; a null there is an infinite margin whose
-sign is the verdict's). A report without them (an older ftc) gets them computed here the
-same way from ``value``, ``threshold`` and the criterion's direction: ``threshold - value``
-for an upper bound (``<=``, ``op = "max"``), ``value - threshold`` for a lower bound, so the
-margin is non-negative exactly when the criterion passes; relative: over ``|threshold|``.
-A NaN value or threshold has both margins ``-inf``.
+sign is the verdict's). A report without them (an older ftc) gets them computed from ``value``,
+``threshold`` and the criterion's direction by the same function that writes them
+(:func:`ftc.config.criteria.margin`).
 """
 
 from __future__ import annotations
 
 import math
 from typing import Any
+
+from ftc.config.criteria import margin
+from ftc.io.report import margins_of
 
 __all__ = ["criterion_margins", "direction"]
 
@@ -31,18 +32,10 @@ def _num(v: Any) -> float:
 
 
 def criterion_margins(c: dict[str, Any]) -> tuple[float, float]:
-    """``(absolute, relative)`` signed margin of a judged criterion (see the module)."""
+    """``(absolute, relative)`` signed margin of a judged criterion: read back as written
+    (:func:`ftc.io.report.margins_of`), or for a report without them computed from its
+    value and threshold by :func:`ftc.config.criteria.margin`, the function that writes
+    them."""
     if "margin" in c:
-        sign = math.inf if c.get("passed") else -math.inf
-        m, mr = c.get("margin"), c.get("margin_rel")
-        return (sign if m is None else float(m)), (sign if mr is None else float(mr))
-    value, thr = _num(c.get("value")), _num(c.get("threshold"))
-    if math.isnan(value) or math.isnan(thr):
-        return -math.inf, -math.inf
-    if value == thr:
-        return 0.0, 0.0
-    d = thr - value if direction(c) == "max" else value - thr
-    scale = abs(thr)
-    if scale == 0.0 or math.isinf(scale) or math.isinf(d):
-        return d, math.copysign(math.inf, d)
-    return d, d / scale
+        return margins_of(c)
+    return margin(direction(c), _num(c.get("value")), _num(c.get("threshold")))
