@@ -177,11 +177,14 @@ def test_shipped_envelope_files_are_complete_requests() -> None:
     from ftc.resources import VALIDATION_DIR
 
     files = sorted((VALIDATION_DIR / "envelopes").glob("*.toml"))
-    assert len(files) == 14
+    assert len(files) == 16
+    limited = {"fault_limit_design", "voltage_limit_design"}  # the saturation certificate's
     for f in files:
         data, source, opts = load_target(str(f))
         spec = build_spec(data, source, opts["vary"], resolution=opts.get("resolution"))
-        assert [c.metric for c in spec.criteria] == ["fault_est_rms_rel", "track_rms.theta_l"]
+        want = (["track_max.theta_l", "stuck_detected"] if f.stem in limited
+                else ["fault_est_rms_rel", "track_rms.theta_l"])  # fmt: skip
+        assert [c.metric for c in spec.criteria] == want
         assert spec.base.controller.gains in ("design", "paper")
 
 

@@ -16,16 +16,17 @@ from typing import Any
 
 from ftc.campaign.statistics import format_rate
 
-__all__ = ["markdown_summary"]
+__all__ = ["markdown_summary", "md_cell", "md_number"]
 
 
-def _fmt(v: Any) -> str:
+def md_number(v: Any) -> str:
+    """A number to 4 significant digits; ``nan`` for None or NaN."""
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "nan"
     return f"{v:.4g}"
 
 
-def _cell(text: object) -> str:
+def md_cell(text: object) -> str:
     """A table cell: newlines flattened, pipes escaped, and ``& < >`` as entities (a CI
     page renders HTML inside Markdown)."""
     return html.escape(" ".join(str(text).split()), quote=False).replace("|", "\\|")
@@ -36,7 +37,7 @@ def markdown_summary(s: dict[str, Any]) -> str:
     verdict = "PASS" if s.get("passed") else "FAIL"
     conf = 100 * float((s.get("verdict") or {}).get("confidence", 0.95))
     lines = [
-        f"### ftc campaign {_cell(s.get('campaign', ''))}: {verdict}",
+        f"### ftc campaign {md_cell(s.get('campaign', ''))}: {verdict}",
         "",
         f"{s.get('samples')} samples x {len(s.get('gains') or [])} gains sets = "
         f"{s.get('runs')} runs",
@@ -49,32 +50,32 @@ def markdown_summary(s: dict[str, Any]) -> str:
         req = pr.get("required")
         met = pr.get("met")
         lines.append(
-            f"| {_cell(label)} | all | {pr['passed']} of {n} | {format_rate(pr['passed'], n)} "
+            f"| {md_cell(label)} | all | {pr['passed']} of {n} | {format_rate(pr['passed'], n)} "
             f"| {pr['diverged']} | {'-' if req is None else f'>= {100 * req:g} %'} "
             f"| {'-' if met is None else 'met' if met else '**NOT met**'} |"
         )
         crits = pr.get("criteria") or []
         for cr in crits if len(crits) > 1 else []:
             lines.append(
-                f"| {_cell(label)} | `{_cell(cr['criterion'])}` | {cr['passed']} of {n} "
+                f"| {md_cell(label)} | `{md_cell(cr['criterion'])}` | {cr['passed']} of {n} "
                 f"| {format_rate(cr['passed'], n)} | | | |"
             )
     worst = s.get("worst") or {}
-    metric = _cell(worst.get("metric", ""))
+    metric = md_cell(worst.get("metric", ""))
     recorded = {r.get("unit"): r for r in s.get("recorded") or [] if isinstance(r, dict)}
     rows = []
     for label in s.get("gains") or []:
         for w in worst.get(label) or []:
             state = (
                 f"error: {w['error']}" if w.get("error")
-                else f"diverged at t = {_fmt(w.get('diverged_at'))} s" if w.get("diverged")
-                else _fmt(w.get("value"))
+                else f"diverged at t = {md_number(w.get('diverged_at'))} s" if w.get("diverged")
+                else md_number(w.get("value"))
             )  # fmt: skip
-            x = ", ".join(f"{k} = {_fmt(v)}" for k, v in (w.get("x") or {}).items())
+            x = ", ".join(f"{k} = {md_number(v)}" for k, v in (w.get("x") or {}).items())
             rec = (recorded.get(w.get("unit")) or {}).get("recording")
             rows.append(
-                f"| {_cell(label)} | {w.get('sample')} | {_cell(state)} | {_cell(x)} "
-                f"| {f'`{_cell(rec)}`' if rec else '-'} |"
+                f"| {md_cell(label)} | {w.get('sample')} | {md_cell(state)} | {md_cell(x)} "
+                f"| {f'`{md_cell(rec)}`' if rec else '-'} |"
             )
     if rows:
         lines += [

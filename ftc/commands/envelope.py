@@ -7,7 +7,9 @@ line win). Exit status (``ftc.errors``): 0 the search completed, 2 bad input (be
 simulation), 3 a ``"design"`` that cannot be designed, 4 ``--out`` cannot be written or is
 in use; a criterion failing somewhere in the range is what an envelope measures, not an
 error; 1 when a point the nominal certificate covers diverged
-(:func:`ftc.envelope.certificate.check_certificate`). Docs: ``docs/envelope.md``.
+(:func:`ftc.envelope.certificate.check_certificate`), or a point inside a region of the
+saturation certificate diverged or failed a criterion
+(:func:`ftc.envelope.saturation.check_saturation`). Docs: ``docs/envelope.md``.
 """
 
 from __future__ import annotations
@@ -127,6 +129,11 @@ def run(args: argparse.Namespace) -> int:
                 f"points, {b['diverged_covered']} of them diverged"
                 + ("" if b["consistent"] else ": CONTRADICTION with the certificate")
             )
+    sat = cert.get("saturation")
+    if sat is not None:
+        from ftc.envelope.saturation import saturation_lines
+
+        print("\n".join(saturation_lines(sat, [q["quantity"] for q in rep["vary"]])))
     done = "complete" if rep["complete"] else "stopped early (--resume continues)"
     per = rep["runs_per_boundary"]
     per_s = f", {per:.1f} runs per boundary" if per is not None else ""
@@ -136,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
         f"{outcome.reused} read back){per_s}, {rep['wall_time_s']:.1f} s; "
         f"report {args.out / 'envelope.json'}"
     )
+    from ftc.envelope.markdown import markdown_summary
+    from ftc.io.step_summary import append_step_summary
+
+    append_step_summary(markdown_summary(rep))  # the CI job summary (GITHUB_STEP_SUMMARY)
     return 0 if cert["consistent"] else 1
 
 

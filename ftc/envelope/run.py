@@ -31,6 +31,7 @@ from ftc.campaign.store import ResultStore, iter_rows
 from ftc.config.box import ParamBox
 from ftc.control.gains import Gains
 from ftc.envelope.certificate import check_certificate
+from ftc.envelope.saturation import check_saturation
 from ftc.envelope.search import Point, SearchOutcome, Verdict, search
 from ftc.envelope.spec import EnvelopeSpec, describe, point_scenario
 from ftc.files.atomic import write_json_atomic
@@ -259,11 +260,20 @@ def build_report(
         n_bound += len(r.brackets)
         results.append(entry)
     total = len(runner.rows)
-    evaluated = [point_row(p, row, len(spec.criteria)) for p, row in sorted(runner.rows.items())]
-    points = [
-        (point_scenario(spec, dict(zip(runner.paths, p, strict=True))), row)
+    keyed = [
+        (p, point_scenario(spec, dict(zip(runner.paths, p, strict=True))), row)
         for p, row in runner.rows.items()
     ]
+    cert = check_certificate(spec.base, gains, [(s, row) for _, s, row in keyed], box)
+    sat, status = check_saturation(spec.base, gains, keyed, [describe(c) for c in spec.criteria])
+    if sat is not None:
+        cert["saturation"] = sat
+        cert["consistent"] = cert["consistent"] and sat["consistent"]
+    evaluated = []
+    for p, row in sorted(runner.rows.items()):
+        evaluated.append(point_row(p, row, len(spec.criteria)))
+        if p in status:
+            evaluated[-1]["saturation"] = status[p]
     return {
         **stamp(),
         "fingerprint": fp,
@@ -275,7 +285,7 @@ def build_report(
         "runs": total,
         "runs_per_boundary": (total / n_bound) if n_bound else None,
         "wall_time_s": round(wall, 3),
-        "certificate": check_certificate(spec.base, gains, points, box),
+        "certificate": cert,
         "results": results,
         "points": evaluated,
     }

@@ -3,7 +3,8 @@
 GitHub Actions shows that file on the job's summary page; any CI that sets the variable
 to a file gets the same. ``ftc validate`` appends its verdict table
 (:func:`ftc.io.report.markdown_summary`), ``ftc campaign`` its pass rates and worst cases
-(:func:`ftc.campaign.markdown.markdown_summary`).
+(:func:`ftc.campaign.markdown.markdown_summary`), ``ftc envelope`` its boundaries, certificates
+and cost (:func:`ftc.envelope.markdown.markdown_summary`).
 """
 
 from __future__ import annotations

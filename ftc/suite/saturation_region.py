@@ -34,7 +34,14 @@ from ftc.synthesis.saturation import (
     default_anti_windup,
 )
 
-__all__ = ["attach_certificates", "coverage", "format_certificates", "reference_amplitude"]
+__all__ = [
+    "anti_windup_of",
+    "attach_certificates",
+    "coverage",
+    "format_certificates",
+    "reference_amplitude",
+    "run_coverage",
+]
 
 #: Additive fault kinds that are constant over their window.
 CONSTANT = ("step", "bias")
@@ -81,6 +88,30 @@ def coverage(s: Scenario) -> tuple[str, float, float]:
     if f.end < s.duration:
         return "a fault that ends (a second step) is not covered", 0, 0
     return "", f.get("value"), f.start
+
+
+def run_coverage(s: Scenario, gains: Gains) -> tuple[str, float, float]:
+    """:func:`coverage` with the gains and the limit: also refused are gains on the printed
+    model, ``|u| + |f|`` reaching the limit (no unsaturated equilibrium) and a fault with the
+    printed observer (it enters the error system)."""
+    reason, signed, onset = coverage(s)
+    fault, ref = abs(signed), reference_amplitude(s)
+    if not reason and gains.settings.get("model") == "printed":
+        reason = "gains on the paper's printed model: the certificate needs the plant's"
+    if not reason and ref + fault >= s.voltage_limit:
+        reason = (f"|u| <= {ref:g} V plus |f| = {fault:g} V reach the {s.voltage_limit:g} V"
+                  " limit: no unsaturated equilibrium")  # fmt: skip
+    if not reason and s.controller.observer != "corrected" and fault > 0:
+        reason = "the printed observer: the fault enters the error system, only f = 0"
+    return reason, signed, onset
+
+
+def anti_windup_of(s: Scenario, gains: Gains) -> np.ndarray:
+    """The ``E_aw`` the certificate is solved with: the gains' (or the default rule's) for
+    ``back_calculation``; zero for ``none``, which runs the paper's law (``psi_1 = 0``
+    satisfies its sector condition, ``E_aw`` unused)."""
+    E_aw = default_anti_windup(gains)
+    return E_aw if s.anti_windup == "back_calculation" else np.zeros_like(E_aw)
 
 
 def initial_error(
@@ -151,22 +182,13 @@ def attach_certificates(results: list[RunResult], runs: list[dict[str, Any]]) ->
         s = r.scenario
         if not (math.isfinite(s.voltage_limit) and s.controller.enabled):
             continue
-        reason, signed, onset = coverage(s)
+        reason, signed, onset = run_coverage(s, r.gains)
         fault, ref = abs(signed), reference_amplitude(s)
-        if not reason and r.gains.settings.get("model") == "printed":
-            reason = "gains on the paper's printed model: the certificate needs the plant's"
-        if not reason and ref + fault >= s.voltage_limit:
-            reason = (f"|u| <= {ref:g} V plus |f| = {fault:g} V reach the {s.voltage_limit:g} V"
-                      " limit: no unsaturated equilibrium")  # fmt: skip
-        if not reason and s.controller.observer != "corrected" and fault > 0:
-            reason = "the printed observer: the fault enters the error system, only f = 0"
         if reason:
             entry["saturation_certificate"] = _block(None, r, signed, onset, ref, reason)
             continue
         g = r.gains
-        # "none" runs the paper's law: psi_1 = 0 satisfies its sector condition, E_aw unused
-        E_aw = (default_anti_windup(g) if s.anti_windup == "back_calculation"
-                else np.zeros_like(default_anti_windup(g)))  # fmt: skip
+        E_aw = anti_windup_of(s, g)
         key = (json.dumps(Gains.to_json(g), sort_keys=True, default=str), s.voltage_limit,
                E_aw.tobytes(), ref, fault, s.controller.observer)  # fmt: skip
         if key not in cache:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ftc.io.html.common import provenance_section, run_context
-from ftc.io.html.page import esc, image, num, page, table, write_page
+from ftc.io.html.page import esc, image, num, page, table, verdict_badge, write_page
 
 __all__ = ["render_envelope", "write_envelope_html"]
 
@@ -31,12 +31,48 @@ def _boundary_rows(rep: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
+def _saturation_section(rep: dict[str, Any], sat: dict[str, Any]) -> str:
+    """Which region of the saturation certificate covers which point, and the
+    contradictions (docs/envelope.md)."""
+    names = [q["quantity"] for q in rep.get("vary") or []]
+    bad = {tuple(c["values"]): c["why"] for c in sat.get("contradictions") or []}
+    head = (
+        f"<p>Saturation certificate (docs/saturation.md): {esc(sat['covered'])} of the "
+        f"{esc(sat['checked'])} points under a voltage limit covered, {esc(sat['inside'])} "
+        f"inside a certified region (decay at least {esc(sat.get('min_decay'))} 1/s), "
+        f"{esc(len(bad))} contradictions: "
+        + verdict_badge(bool(sat.get("consistent"))) + "</p>"
+    )
+    rows: list[list[Any]] = []
+    classes = []
+    for reg in sat.get("regions") or []:
+        for values, level in zip(reg["points"], reg["level"], strict=True):
+            why = bad.get(tuple(values), "")
+            rows.append([
+                ", ".join(f"{n} = {v:g}" for n, v in zip(names, values, strict=True)),
+                num(reg["voltage_limit"]), num(reg["reference"]), num(reg["fault"]),
+                num(reg["decay_rate"]), num(reg["beta"]), num(level),
+                why or "criteria hold",
+            ])  # fmt: skip
+            classes.append("fail" if why else "")
+    cols = ["point", "V [V]", "|u| [V]", "|f| [V]", "decay [1/s]", "theta_l error in E [rad]",
+            "zeta0' P zeta0", "verdict"]  # fmt: skip
+    body = table(cols, rows, row_classes=classes) if rows else ""
+    rest = [[r, num(n)] for r, n in (sat.get("not_covered") or {}).items()]
+    rest += [[o["reason"] + " at " + ", ".join(f"{v:g}" for v in o["values"]), num(1)]
+             for o in sat.get("outside") or []]  # fmt: skip
+    other = table(["not inside a certified region", "points"], rest) if rest else ""
+    return head + body + other
+
+
 def _certificate_section(rep: dict[str, Any]) -> str:
     cert = rep.get("certificate") or {}
     if not cert:
         return '<p class="muted">No certificate checked.</p>'
-    rows = [[k, (f"<code>{esc(v)}</code>", "")] for k, v in cert.items()]
-    return table(["", ""], rows, cls="prov")
+    rows = [[k, (f"<code>{esc(v)}</code>", "")] for k, v in cert.items() if k != "saturation"]
+    sat = cert.get("saturation")
+    extra = _saturation_section(rep, sat) if sat else ""
+    return table(["", ""], rows, cls="prov") + extra
 
 
 def render_envelope(out: Path, rep: dict[str, Any], context: dict[str, Any] | None = None) -> str:
