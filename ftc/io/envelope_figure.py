@@ -117,13 +117,22 @@ def envelope_figure(report: dict[str, Any], path: Path) -> Path | None:
             _one_quantity(ax, report, i, names[0])
         else:
             _two_quantities(ax, report, i, names)
-        ax.set_title(crit, fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        _label_panel(ax, crit, 8)
     fig.suptitle(f"envelope of {report.get('scenario', '?')} ({report['gains']['name']})")
+    return _save(fig, path, 100)
+
+
+def _label_panel(ax: plt.Axes, title: str, legend_size: int) -> None:
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=legend_size)
+
+
+def _save(fig: plt.Figure, path: Path, dpi: int) -> Path:
+    """Lay out, write ``path`` atomically as PNG, close the figure."""
     fig.tight_layout()
     try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100), check_png)
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi), check_png)
     finally:
         plt.close(fig)
     return path
@@ -153,13 +162,6 @@ def compare_figure(
                 _two_quantities(ax, rep, j, names, color, label)
         if wide and len(names) == 1:
             ax.set_xscale("symlog", linthresh=min(his) / 10)
-        ax.set_title(crit, fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=7)
+        _label_panel(ax, crit, 7)
     fig.suptitle(title or f"envelopes of {' / '.join(labels)}", fontsize=11)
-    fig.tight_layout()
-    try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=80), check_png)
-    finally:
-        plt.close(fig)
-    return path
+    return _save(fig, path, 80)
