@@ -148,7 +148,7 @@ def compare_figure(
     ranges differ by more than ten times (a narrow range beside a wide one)."""
     names = [q["quantity"] for q in reports[0]["vary"]]
     crits = list(dict.fromkeys(r["criterion"] for r in reports[0]["results"]))
-    fig, axes = plt.subplots(len(crits), 1, figsize=(7.5, 2.6 * len(crits)), squeeze=False)
+    fig, axes = plt.subplots(len(crits), 1, figsize=(7.5, 2.8 * len(crits)), squeeze=False)
     his = [abs(float(r["vary"][0]["hi"])) for r in reports]
     wide = max(his) > 10 * min(his) > 0
     for i, crit in enumerate(crits):
@@ -162,6 +162,9 @@ def compare_figure(
                 _two_quantities(ax, rep, j, names, color, label)
         if wide and len(names) == 1:
             ax.set_xscale("symlog", linthresh=min(his) / 10)
+            ax.set_xlim(min(float(r["vary"][0]["lo"]) for r in reports), max(his))
+        if len(names) == 1:
+            ax.set_ylabel("margin / |threshold|")
         _label_panel(ax, crit, 7)
     fig.suptitle(title or f"envelopes of {' / '.join(labels)}", fontsize=11)
     return _save(fig, path, 80)
