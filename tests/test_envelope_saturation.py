@@ -7,7 +7,8 @@ independently of the envelope's one region per point): at ``V = 0.2 V`` and ``|u
 V`` every fault up to it is inside a certified region and none above it is (0.083 V in
 docs/saturation.md), and ``|u| + |f| >= V`` is not covered at all (no unsaturated
 equilibrium). The CI summary is checked against ``envelope.json``'s numbers and the
-closed-form boundary of ``tests/test_envelope.py``.
+closed-form boundary of ``tests/test_envelope.py``, and its saturation row and contradictions
+against the same file.
 """
 
 from __future__ import annotations
@@ -100,8 +101,10 @@ def test_points_inside_the_certified_fault_set_are_covered(
 
 
 def test_a_criterion_failing_inside_a_certified_region_is_a_contradiction(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    summary = tmp_path / "summary.md"
+    monkeypatch.setenv("GITHUB_STEP_SUMMARY", str(summary))
     code, rep, out = envelope(tmp_path, LIMITED + IMPOSSIBLE, "contradiction")
     assert code == 1
     sat = rep["certificate"]["saturation"]
@@ -115,6 +118,12 @@ def test_a_criterion_failing_inside_a_certified_region_is_a_contradiction(
     assert "contradiction at fault.0.value = 0.045: track_max.theta_l <= 1e-12 fails" in printed
     assert "contradiction at fault.0.value = 0.095" not in printed
     assert (out / "report.html").read_text().count('class="fail"') >= 3
+    # the CI summary: the saturation row's counts from envelope.json, each contradiction named
+    text = html.unescape(summary.read_text())
+    assert "(gains design): complete, CONTRADICTION" in text
+    assert (f"| saturation | {len(sat['regions'])} regions | {sat['covered']} covered, "
+            f"{sat['inside']} inside | 3 contradict | **CONTRADICTION** |") in text
+    assert text.count("- contradiction at fault.0.value = ") == 3
 
 
 def test_the_ci_summary_says_the_envelope_json_numbers(
