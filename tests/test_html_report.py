@@ -371,6 +371,22 @@ def test_campaign_appends_its_markdown_summary(campaigned: tuple[Path, Path]) ->
     assert len(wrow) == 1 and f"`{s['recorded'][0]['recording']}`" in wrow[0]
 
 
+def test_campaign_summary_criteria_are_code_spans_as_written() -> None:
+    """With several criteria each gets a row whose criterion is a code span showing its
+    operator as written: an HTML entity inside a code span is shown literally (``&lt;=``)."""
+    from ftc.campaign.markdown import markdown_summary
+
+    crits = [{"criterion": "track_rms.theta_l <= 0.0025", "passed": 3},
+             {"criterion": "fault_est_rms_rel >= 0.1", "passed": 4}]  # fmt: skip
+    rate = {"runs": 4, "passed": 3, "diverged": 0, "criteria": crits}
+    s = {"campaign": "x", "passed": False, "samples": 4, "gains": ["g"], "runs": 4,
+         "pass_rate": {"g": rate}}  # fmt: skip
+    text = markdown_summary(s)
+    assert "| g | `track_rms.theta_l <= 0.0025` | 3 of 4 |" in text
+    assert "| g | `fault_est_rms_rel >= 0.1` | 4 of 4 |" in text
+    assert "&lt;" not in text and "&gt;" not in text
+
+
 def test_campaign_summary_unwritable_is_a_warning(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

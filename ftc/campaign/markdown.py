@@ -16,7 +16,7 @@ from typing import Any
 
 from ftc.campaign.statistics import format_rate
 
-__all__ = ["markdown_summary", "md_cell", "md_number"]
+__all__ = ["markdown_summary", "md_cell", "md_code", "md_number"]
 
 
 def md_number(v: Any) -> str:
@@ -30,6 +30,13 @@ def md_cell(text: object) -> str:
     """A table cell: newlines flattened, pipes escaped, and ``& < >`` as entities (a CI
     page renders HTML inside Markdown)."""
     return html.escape(" ".join(str(text).split()), quote=False).replace("|", "\\|")
+
+
+def md_code(text: object) -> str:
+    """A table cell as a code span: newlines flattened, backticks dropped, pipes escaped.
+    Inside a code span ``& < >`` are shown as they are, so they are not escaped (an entity
+    there would be shown literally, ``&lt;=``)."""
+    return "`" + " ".join(str(text).split()).replace("`", "").replace("|", "\\|") + "`"
 
 
 def markdown_summary(s: dict[str, Any]) -> str:
@@ -57,7 +64,7 @@ def markdown_summary(s: dict[str, Any]) -> str:
         crits = pr.get("criteria") or []
         for cr in crits if len(crits) > 1 else []:
             lines.append(
-                f"| {md_cell(label)} | `{md_cell(cr['criterion'])}` | {cr['passed']} of {n} "
+                f"| {md_cell(label)} | {md_code(cr['criterion'])} | {cr['passed']} of {n} "
                 f"| {format_rate(cr['passed'], n)} | | | |"
             )
     worst = s.get("worst") or {}
