@@ -18,6 +18,10 @@ with ``u_c = sat_V(u_f)`` (``docs/closed_loop.md``, "Actuator limits"); the pape
 limit and no such term. Absent, :func:`anti_windup_gain` derives the classical choice from
 ``KI`` and :data:`TRACKING_TIME`.
 
+An optional ``period`` [s] says the gains were designed for that control period
+(``ftc design --period``, :mod:`ftc.synthesis.discrete_design`); absent, they are a
+continuous design. The paper is continuous and has no such field.
+
 The paper's printed gains (section 4.2) ship as :func:`paper_gains`. Departures from the
 paper: K_I2 is not printed, K_I1 is used for both vertices; since then K_I1 = K_I2 the four
 integrators of x_t = int e_t collapse exactly into one, x_I = K_I1 int e_yr.
@@ -109,6 +113,8 @@ class Gains:
     H_int: np.ndarray
     name: str = "unnamed"
     anti_windup: np.ndarray | None = None
+    #: Control period [s] the gains were designed for (None: a continuous design).
+    period: float | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
 
@@ -131,6 +137,8 @@ class Gains:
         out["sigma"] = float(self.sigma)
         if self.anti_windup is not None:
             out["anti_windup"] = np.asarray(self.anti_windup).tolist()
+        if self.period is not None:
+            out["period"] = float(self.period)
         out["settings"] = self.settings
         out["provenance"] = self.provenance
         return out
@@ -181,6 +189,11 @@ def check_gains(g: Gains) -> None:
         )
     if dims["nI"] > dims["p"]:
         raise FTCError(f"gains have {dims['nI']} integral channels but only {dims['p']} input(s)")
+    t = g.period
+    if t is not None and (
+        isinstance(t, bool) or not isinstance(t, int | float) or not (0 < t <= 10.0)
+    ):
+        raise FTCError(f"gains field 'period'={t!r} must be a control period in (0, 10] s")
 
 
 def gains_from_json(data: Any, source: str = "gains") -> Gains:
@@ -190,7 +203,8 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
     missing = [k for k in (*MATRIX_SHAPES, *SCALAR_FIELDS) if k not in data]
     if missing:
         raise FTCError(f"{source}: missing key {missing[0]!r}")
-    known = {*MATRIX_SHAPES, *OPTIONAL_SHAPES, *SCALAR_FIELDS, "name", "settings", "provenance"}
+    known = {*MATRIX_SHAPES, *OPTIONAL_SHAPES, *SCALAR_FIELDS, "name", "period", "settings",
+             "provenance"}  # fmt: skip
     unknown = [k for k in data if k not in known]
     if unknown:
         raise FTCError(f"{source}: unknown key {unknown[0]!r}")
@@ -205,12 +219,16 @@ def gains_from_json(data: Any, source: str = "gains") -> Gains:
     sigma = data["sigma"]
     if isinstance(sigma, bool) or not isinstance(sigma, int | float):
         raise FTCError(f"{source}: key 'sigma'={sigma!r} is not a number")
+    period = data.get("period")
+    if period is not None and (isinstance(period, bool) or not isinstance(period, int | float)):
+        raise FTCError(f"{source}: key 'period'={period!r} is not a number")
     if not isinstance(data.get("name", ""), str):
         raise FTCError(f"{source}: key 'name'={data['name']!r} must be a string")
     try:
         return Gains(
             sigma=_float(source, "sigma", sigma),
             name=str(data.get("name", Path(source).stem)),
+            period=None if period is None else _float(source, "period", period),
             settings=dict(data.get("settings", {})),
             provenance=dict(data.get("provenance", {})),
             **kwargs,

@@ -55,6 +55,7 @@ exact); the integral action has one channel, not ``n``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import cvxpy as cp
@@ -235,8 +236,13 @@ def design_tracking(
     decay: float,
     kappa: float,
     partial: str = "derivative",
+    tracking_lmi: Callable[..., dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Tracking LMI: returns ``KP`` (h, p, m), ``KI`` (h, p, nI), ``KD`` (h, p, m), info.
+
+    ``tracking_lmi`` replaces :func:`state_feedback_lmi` (same arguments and result; the
+    discrete-time LMI of :mod:`ftc.synthesis.discrete_design` for a control period); the
+    gain recovery below only uses the structure ``v = Kcal_j (e_t, x_I)`` of the law.
 
     Full outputs: state feedback on ``(e_t, x_I)`` with the user's fixed ``K_D`` folded in.
     Partial outputs (``C = [I3 0]``):
@@ -257,6 +263,7 @@ def design_tracking(
     m = C.shape[0]
     meas, unmeas = _measured_split(C)
     Cp = np.linalg.pinv(C)
+    sfb = state_feedback_lmi if tracking_lmi is None else tracking_lmi
     head = f"tracking LMI (decay {decay:.3g} 1/s, {h * h} vertex pairs"
     if unmeas.size == 0 or partial == "structural":
         K_D = np.zeros((p, m)) if KD is None else KD
@@ -272,7 +279,7 @@ def design_tracking(
                         f"LMI's diagonal entry is 2 alpha X[{u + 1},{u + 1}] >= 0; use "
                         "--partial-method derivative or --outputs full"
                     )
-        res = state_feedback_lmi(
+        res = sfb(
             Acal,
             Bcal,
             decay,
@@ -295,7 +302,7 @@ def design_tracking(
                 "derivative of any output; use --outputs full"
             )
         Acal, Bcal = _tracking_plant(ts, H_int, np.zeros((p, m)))
-        res = state_feedback_lmi(
+        res = sfb(
             Acal,
             Bcal,
             decay,
@@ -507,6 +514,7 @@ def design_gains(
     params: Params | dict[str, float] | None = None,
     model: str = "table1",
     name: str = "design",
+    tracking_lmi: Callable[..., dict[str, Any]] | None = None,
 ) -> Gains:
     """Design certified observer and PID-FTTC gains by LMIs (see the module docstring).
 
@@ -538,6 +546,8 @@ def design_gains(
         minimum-gain observer in the ``eta`` coordinates).
     params, model
         Recorded in the settings (so that ``ftc certify`` rebuilds the same model).
+    tracking_lmi
+        Replaces the tracking LMI (:func:`design_tracking`); default the continuous one.
 
     Returns
     -------
@@ -577,7 +587,9 @@ def design_gains(
             raise FTCError("Assumption 4 fails for this K_D: I + K_D C B_i is singular")
     T1, T2 = observer_split(C)
     fac = 1.0 + design_margin
-    trk = design_tracking(ts_model, H, K_D, decay_tracking * fac, kappa, partial)
+    trk = design_tracking(
+        ts_model, H, K_D, decay_tracking * fac, kappa, partial, tracking_lmi
+    )
     G = np.stack([T1 @ B[k] for k in range(h)])
     if observer_design == "matched":
         if not (np.isfinite(fault_bandwidth) and fault_bandwidth > 0):

@@ -232,3 +232,37 @@ def bounded_real_linear(
     const[:, N + nw :, N : N + nw] = D
     const[:, N : N + nw, N + nw :] = np.swapaxes(D, 1, 2)
     return _min_gamma(A, B, const + eps * np.eye(nb), kappa, eps)
+
+
+class SteinDecay:
+    """Feasibility of the discrete-time decay LMI ``A_v^T P A_v <= rho^2 P`` (strictly,
+    with margin ``eps Ts``), ``I <= P <= kappa I``, for the one-period maps ``A_v`` of a
+    control period ``Ts`` (:mod:`ftc.synthesis.sampled_certificate`).
+
+    Written divided by ``Ts`` in ``D_v = (A_v - I) / Ts``:
+    ``D_v^T P + P D_v + Ts D_v^T P D_v + c P <= -eps I`` with ``c = (1 - rho^2) / Ts``, the
+    same LMI without the cancellation of ``A^T P A - P`` at small periods; as ``Ts -> 0``
+    with ``rho = exp(-alpha Ts)`` it is the continuous decay LMI of
+    :class:`LyapunovDecay` (``c -> 2 alpha``). Rows assembled once for all maps."""
+
+    def __init__(self, D: np.ndarray, Ts: float, kappa: float, eps: float) -> None:
+        self.N = D.shape[1]
+        self.E = sym_basis(self.N)
+        m = self.E.shape[0]
+        quad = Ts * np.einsum("vji,kjl,vlm->vkim", D, self.E, D)  # Ts D^T E_k D
+        self.lin = svec(_he_svec(self.E, D) + quad).transpose(0, 2, 1)  # (V, svec rows, m)
+        self.e = svec(self.E).T  # svec rows of E_k, (svec rows, m)
+        self.kappa, self.eps, self.m = kappa, eps, m
+
+    def solve(self, c: float) -> np.ndarray | None:
+        """``P`` (None: no usable iterate) at ``c = (1 - rho^2) / Ts``."""
+        N, m = self.N, self.m
+        rows, b = _bounds_rows(N, m, 1.0, self.kappa)
+        V = self.lin.shape[0]
+        rows.append((self.lin + c * self.e).reshape(-1, m))
+        b.append(np.tile(-svec(self.eps * np.eye(N)), V))
+        x, status = _solve(rows, b, [N, N] + [N] * V, np.zeros(m))
+        if not _usable(x, status, m):
+            return None
+        P = np.einsum("k,kij->ij", x, self.E)
+        return (P + P.T) / 2
