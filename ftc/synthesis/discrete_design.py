@@ -26,14 +26,15 @@ is not affine in ``mu``, and with ``K(mu) X = sum mu_j Y_j`` each grid point is 
 LMI), ``I <= X <= kappa I``, ``[[r I, Y_j], [Y_j^T, X]] >= 0``, minimise ``r + REG tr(X)/n``
 as the continuous design does.
 
-The observer keeps the continuous matched design (:func:`ftc.synthesis.design.design_observer_matched`)
-with its fault-channel rate limited for the period: the default ``fault_bandwidth`` of 100
-1/s makes the fault channel's eigenvalue times ``Ts`` reach 2 at 20 ms, where the sampled
-loop is already unstable, so :func:`design_for_period` tries the default and then the
-bandwidths of :data:`BANDWIDTH_FACTORS` times ``1 / Ts`` (capped at the default), fastest
-first, and keeps the first whose sampled-data certificate reaches the required tracking
-decay rate (else the best one): the fastest fault channel the period allows. This is a choice of the continuous
-observer for the period, not a discrete observer LMI.
+The observer keeps the continuous matched design
+(:func:`ftc.synthesis.design.design_observer_matched`) with its fault-channel rate limited
+for the period: the default ``fault_bandwidth`` of 100 1/s makes the fault channel's
+eigenvalue times ``Ts`` reach 2 at 20 ms, where the sampled loop is already unstable, so
+:func:`design_for_period` tries the default and then the bandwidths of
+:data:`BANDWIDTH_FACTORS` times ``1 / Ts`` (capped at the default), fastest first, and
+keeps the first whose sampled-data certificate reaches the required tracking decay rate
+(else the best one): the fastest fault channel the period allows. This is a choice of the
+continuous observer for the period, not a discrete observer LMI.
 
 Departures from the paper: the paper has no period; its Theorem 1 is continuous.
 """

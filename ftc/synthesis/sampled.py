@@ -128,13 +128,12 @@ def rk4_matrices(M: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     ``Phi = I + hM + (hM)^2/2 + (hM)^3/6 + (hM)^4/24``, ``Psi = h (I + hM/2 + (hM)^2/6 +
     (hM)^3/24)``: the exact polynomial form of :func:`ftc.control.laws.rk4_affine`.
     """
-    n = M.shape[0]
-    I = np.eye(n)
+    eye = np.eye(M.shape[0])
     H = h * M
     H2 = H @ H
     H3 = H2 @ H
-    Phi = I + H + H2 / 2 + H3 / 6 + H3 @ H / 24
-    Psi = h * (I + H / 2 + H2 / 6 + H3 / 24)
+    Phi = eye + H + H2 / 2 + H3 / 6 + H3 @ H / 24
+    Psi = h * (eye + H / 2 + H2 / 6 + H3 / 24)
     return Phi, Psi
 
 
@@ -272,8 +271,8 @@ def period_map(
     _check(ts, gains, observer, "model")
     mu = np.asarray(mu, dtype=float)
     lay = layout(ts, gains, timing)
-    n, m, p, nI = lay.n, lay.m, lay.p, lay.nI
-    C, T1, T2, Ts = gains.C, gains.T1, gains.T2, timing.period
+    n, m, p = lay.n, lay.m, lay.p
+    C, T2, Ts = gains.C, gains.T2, timing.period
     A, B, R = _blend(mu, ts.A), _blend(mu, ts.B), _blend(mu, ts.R)
     KP, KI, KD, Kf = (_blend(mu, g) for g in (gains.KP, gains.KI, gains.KD, gains.Kf))
     N, L, G = _blend(mu, gains.N), _blend(mu, gains.L), _blend(mu, gains.G)
