@@ -21,6 +21,12 @@ largest decay rate (Clarabel, then re-checked in numpy) and prints the verdict. 
 loop for ``|u(t)| <= --reference`` and a constant fault ``|f| <= --fault``, the largest fault
 and reference amplitude it holds for; ``--design-anti-windup FILE`` also synthesises the
 anti-windup gain and writes the gains with it (``docs/saturation.md``).
+
+``--period TS [--input-delay D] [--measurement-delay D] [--dt DT]`` certifies the
+sampled-data loop at the control period instead
+(:func:`ftc.synthesis.sampled_certificate.certify_sampled`, ``docs/sampled.md``): the
+one-period maps at frozen memberships, their spectral radii and a common quadratic
+Lyapunov function, the rate reported as ``-ln(rho) / TS`` [1/s].
 """
 
 from __future__ import annotations
@@ -80,6 +86,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="box",
         help="with --box: box = the box of the ratios k/Jm, Bv/Jm, Ktau/Jm, k/Jl, mgh/Jl "
         "(default); hull = the convex hull of the box corners' ratios (tighter, more vertices)",
+    )
+    smp = parser.add_argument_group("at a control period (docs/sampled.md)")
+    smp.add_argument(
+        "--period",
+        type=float,
+        metavar="TS",
+        help="certify the sampled-data loop at this control period [s] (ZOH plant, one RK4 "
+        "step of the software per period), a whole number of physics steps",
+    )
+    smp.add_argument(
+        "--dt", type=float, default=1e-3, help="with --period: physics step [s] (default 1e-3)"
+    )
+    smp.add_argument(
+        "--input-delay",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="with --period: input delay in control periods (a fraction when D TS is a whole "
+        "number of physics steps)",
+    )
+    smp.add_argument(
+        "--measurement-delay",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="with --period: measurement delay in control periods (same rules)",
     )
     sat = parser.add_argument_group("under a voltage limit (docs/saturation.md)")
     sat.add_argument(
@@ -205,6 +237,34 @@ def run_saturation(args: argparse.Namespace, kappa: float) -> int:
     return status
 
 
+def run_sampled(args: argparse.Namespace, kappa: float) -> int:
+    """``ftc certify GAINS --period TS``: the sampled-data certificate
+    (:func:`ftc.synthesis.sampled_certificate.certify_sampled`)."""
+    from ftc.synthesis.certificate import model_for_gains
+    from ftc.synthesis.sampled import Timing
+    from ftc.synthesis.sampled_certificate import certify_sampled
+    from ftc.synthesis.sampled_certificate import export_payload as sampled_export
+
+    if args.box or args.voltage_limit is not None:
+        raise FTCError("--period cannot be combined with --box or --voltage-limit")
+    if args.derivative != "model":
+        raise FTCError("--period certifies the model-based derivative only (--derivative model)")
+    timing = Timing(args.period, args.dt, args.input_delay, args.measurement_delay)
+    gains = load_gains(args.gains)
+    params = load_params(args.params) if args.params else None
+    ts = model_for_gains(gains, params)
+    if gains.period is not None and abs(gains.period - timing.period) > 1e-12:
+        print(
+            f"warning: gains {gains.name} were designed for a period of {gains.period:g} s, "
+            f"certified here at {timing.period:g} s"
+        )
+    cert = certify_sampled(
+        ts, gains, timing, observer=args.observer, kappa=kappa, min_decay=args.min_decay
+    )
+    heading = f"gains: {gains.name} (C: {gains.outputs}), sampled at {timing.period:g} s"
+    return report(args, heading, cert.table(), cert.certified, lambda: sampled_export(cert))
+
+
 def report(
     args: argparse.Namespace,
     heading: str,
@@ -245,6 +305,10 @@ def run(args: argparse.Namespace) -> int:
                     f"--export {args.export} is the {flag} file {src}; choose another file"
                 )
     kappa = solver_kappa(args)
+    if args.period is not None:
+        return run_sampled(args, kappa)
+    if args.input_delay or args.measurement_delay:
+        raise FTCError("--input-delay and --measurement-delay need --period")
     if args.voltage_limit is not None:
         return run_saturation(args, kappa)
     if args.box:

@@ -13,6 +13,11 @@ written.
 plants instead (:func:`ftc.synthesis.robust_design.design_box`): exit 0 when the whole box
 is certified at ``--min-decay``; 3 when only a smaller box is (the gains of the largest
 certified scale are written, and the scale and the binding constraint printed) or none.
+
+``--period TS`` designs for a control period
+(:func:`ftc.synthesis.discrete_design.design_for_period`, ``docs/sampled.md``): exit 0 when
+the sampled-data certificate at ``TS`` reaches ``--decay-tracking``; the gains file
+records ``period``.
 """
 
 from __future__ import annotations
@@ -144,6 +149,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "box (default 0.3)",
     )
     parser.add_argument(
+        "--period",
+        type=float,
+        metavar="TS",
+        help="design for this control period [s]: discrete tracking LMI at TS, the observer's "
+        "fault channel limited for it (docs/sampled.md); the gains file records the period",
+    )
+    parser.add_argument(
+        "--dt", type=float, default=1e-3, help="with --period: physics step [s] (default 1e-3)"
+    )
+    parser.add_argument(
         "--margin",
         type=float,
         default=DEFAULTS["design_margin"],
@@ -172,6 +187,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out and args.params and same_file(args.out, args.params):
         raise FTCError(f"--out {args.out} is the --params file {args.params}; choose another file")
+    if args.period is not None:
+        return run_period(args)
     if args.box is not None:
         return run_box(args)
     if args.min_decay is not None:
@@ -254,3 +271,57 @@ def run_box(args: argparse.Namespace) -> int:
         save_gains(res.gains, args.out)
         print(f"gains written to {args.out}")
     return EXIT_OK if res.target_met else EXIT_DESIGN
+
+
+def run_period(args: argparse.Namespace) -> int:
+    """``ftc design --period TS``: :func:`ftc.synthesis.discrete_design.design_for_period`."""
+    from ftc.model.ts import build_ts_model
+    from ftc.synthesis.certificate import certify
+    from ftc.synthesis.sampled import Timing
+
+    for flag, val in (("--box", args.box), ("--kd", args.kd), ("--min-decay", args.min_decay)):
+        if val is not None:
+            raise FTCError(f"{flag} does not apply to a design for a period (--period)")
+    if args.method != "lmi":
+        raise FTCError("--period designs with --method lmi only")
+    if args.partial_method != "derivative":
+        raise FTCError("--period designs partial outputs with --partial-method derivative only")
+    Timing(args.period, args.dt)  # a bad period is refused before any LMI
+    from ftc.synthesis.discrete_design import design_for_period
+
+    params = load_params(args.params)
+    ts = build_ts_model(params, args.outputs)
+    m = ts.C.shape[0]
+    h_int = None if args.h_int is None else _vector(args.h_int, "--h-int").reshape(-1, m)
+    t0 = time.perf_counter()
+    gains, cert = design_for_period(
+        ts,
+        args.period,
+        args.dt,
+        decay_tracking=args.decay_tracking,
+        H_int=h_int,
+        partial=args.partial_method,
+        params=params,
+        **_observer_settings(args),
+    )
+    t_design = time.perf_counter() - t0
+    cont = certify(ts, gains)
+    gains.provenance["certificate"] = cont.summary()
+    fb = gains.settings["period_design"]["fault_bandwidth"]
+    print(
+        f"design for a period of {args.period:g} s (outputs={args.outputs}) in {t_design:.3f} s; "
+        f"fault bandwidth {fb:g} 1/s"
+    )
+    rate = "none" if cont.decay_rate is None else f"{cont.decay_rate:.4f} 1/s"
+    print(f"continuous certificate of these gains: {rate}")
+    print(cert.table())
+    ok = cert.certified and (cert.decay_rate or 0.0) >= args.decay_tracking
+    if cert.certified and not ok:
+        print(
+            f"verdict: not met: sampled rate {cert.decay_rate:.4f} 1/s < required "
+            f"{args.decay_tracking:g} 1/s"
+        )
+    if args.out:
+        save_gains(gains, args.out)
+        print(f"gains written to {args.out}")
+    return EXIT_OK if ok else EXIT_DESIGN

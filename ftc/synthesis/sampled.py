@@ -109,7 +109,12 @@ class Timing:
                 raise FTCError(f"{name}={d!r} must be a number of control periods >= 0")
             if d > 100:
                 raise FTCError(f"{name}={d:g} periods: at most 100")
-            steps_of(d * self.period, self.dt, f"{name} ({d:g} periods)")
+            k = d * self.period / self.dt
+            if abs(k - round(k)) > GRID_TOL * max(1.0, k):
+                raise FTCError(
+                    f"{name}={d:g} periods is {k:g} physics steps of {self.dt:g} s: not a "
+                    "whole number, so the delay cannot be represented exactly"
+                )
 
     @property
     def steps(self) -> int:
