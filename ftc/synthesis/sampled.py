@@ -142,6 +142,42 @@ def rk4_matrices(M: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     return Phi, Psi
 
 
+def software_matrix(
+    A: np.ndarray, N: np.ndarray, F: np.ndarray, GPhiC: np.ndarray, sigma: float
+) -> np.ndarray:
+    """``M`` of the software states ``[x_r; z; q]`` with ``y``, ``u``, ``u_c`` held (the
+    engine's ``Mfull``): ``blockdiag(A, [[N - F Gamma Phi C, F], [-sigma Gamma Phi C, 0]])``,
+    from ``z' = N z + G u_c + L y + F fhat``, ``fhat = q + Gamma Phi e_y``,
+    ``e_y = (I - C T2) y - C z`` and ``q' = sigma Gamma Phi e_y`` ((7))."""
+    n, p = A.shape[0], F.shape[1]
+    M = np.zeros((2 * n + p, 2 * n + p))
+    M[:n, :n] = A
+    M[n : 2 * n, n : 2 * n] = N - F @ GPhiC
+    M[n : 2 * n, 2 * n :] = F
+    M[2 * n :, n : 2 * n] = -sigma * GPhiC
+    return M
+
+
+def rk4_stable_step(eigs: np.ndarray, h_max: float = 1.0) -> float:
+    """Largest step ``h`` with ``|R(lambda h)| <= 1`` for every eigenvalue, ``R(z) = 1 + z +
+    z^2/2 + z^3/6 + z^4/24`` (RK4's stability function), by scanning and bisection: where
+    explicit RK4 of ``x' = M x`` stops being stable on its own (real axis: ``-2.785 / h``)."""
+
+    def ok(h: float) -> bool:
+        z = np.asarray(eigs, dtype=complex) * h
+        return bool(np.all(np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24) <= 1 + 1e-12))
+
+    grid = np.linspace(0, h_max, 2001)[1:]
+    bad = [h for h in grid if not ok(h)]
+    if not bad:
+        return h_max
+    lo, hi = (grid[grid < bad[0]].max() if np.any(grid < bad[0]) else 0.0), bad[0]
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
 def zoh(A: np.ndarray, Bg: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order hold over ``length``: ``expm`` of ``[[A, Bg], [0, 0]] length``
     (Van Loan), returns ``(e^{A L}, int_0^L e^{A s} ds Bg)``."""
@@ -276,7 +312,7 @@ def period_map(
     _check(ts, gains, observer, "model")
     mu = np.asarray(mu, dtype=float)
     lay = layout(ts, gains, timing)
-    n, m, p = lay.n, lay.m, lay.p
+    m, p = lay.m, lay.p
     C, T2, Ts = gains.C, gains.T2, timing.period
     A, B, R = _blend(mu, ts.A), _blend(mu, ts.B), _blend(mu, ts.R)
     KP, KI, KD, Kf = (_blend(mu, g) for g in (gains.KP, gains.KI, gains.KD, gains.Kf))
@@ -326,11 +362,7 @@ def period_map(
     x_new = xs
 
     # the software [x_r; z; q], one RK4 step of size Ts with y, u, u_c held
-    M = np.zeros((2 * n + p, 2 * n + p))
-    M[:n, :n] = A
-    M[n : 2 * n, n : 2 * n] = N - F @ GPhi @ C
-    M[n : 2 * n, 2 * n :] = F
-    M[2 * n :, n : 2 * n] = -gains.sigma * GPhi @ C
+    M = software_matrix(A, N, F, GPhi @ C, gains.sigma)
     c = np.vstack(
         [B @ u, G @ u_c + L @ y + F @ GPhi @ ICT2 @ y, gains.sigma * GPhi @ ICT2 @ y]
     )
