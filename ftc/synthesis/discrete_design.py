@@ -128,7 +128,10 @@ def discrete_tracking_lmi(
                 f"{what_d} was reported solved but fails the numpy re-check (max eig "
                 f"{worst:.2e}); {relax}"
             )
-        return {"Kcal": Kcal, "X": Xv, "info": info, "lmi_max_eig": worst, "rho": float(r.value)}
+        return {
+            "Kcal": Kcal, "X": Xv, "info": info, "lmi_max_eig": worst,
+            "rho": float(lmi.solved(r)),
+        }  # fmt: skip
 
     return solve
 
