@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from ftc import DesignError, FTCError
+from ftc.commands.design import add_period_options
 from ftc.control.gains import load_gains, write_json_atomic
 from ftc.errors import EXIT_DESIGN, EXIT_OK
 from ftc.files.outdir import same_file
@@ -88,15 +89,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default); hull = the convex hull of the box corners' ratios (tighter, more vertices)",
     )
     smp = parser.add_argument_group("at a control period (docs/sampled.md)")
-    smp.add_argument(
-        "--period",
-        type=float,
-        metavar="TS",
-        help="certify the sampled-data loop at this control period [s] (ZOH plant, one RK4 "
+    add_period_options(
+        smp,
+        "certify the sampled-data loop at this control period [s] (ZOH plant, one RK4 "
         "step of the software per period), a whole number of physics steps",
-    )
-    smp.add_argument(
-        "--dt", type=float, default=1e-3, help="with --period: physics step [s] (default 1e-3)"
     )
     smp.add_argument(
         "--input-delay",

@@ -148,15 +148,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --box: decay rate [1/s] the error loop must reach on every plant of the "
         "box (default 0.3)",
     )
-    parser.add_argument(
-        "--period",
-        type=float,
-        metavar="TS",
-        help="design for this control period [s]: discrete tracking LMI at TS, the observer's "
+    add_period_options(
+        parser,
+        "design for this control period [s]: discrete tracking LMI at TS, the observer's "
         "fault channel limited for it (docs/sampled.md); the gains file records the period",
-    )
-    parser.add_argument(
-        "--dt", type=float, default=1e-3, help="with --period: physics step [s] (default 1e-3)"
     )
     parser.add_argument(
         "--margin",
@@ -164,6 +159,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULTS["design_margin"],
         help="design for (1 + margin) times the required rates (default %(default)s)",
     )
+
+
+def add_period_options(parser: Any, help_period: str) -> None:
+    """``--period TS`` and ``--dt DT`` (seconds) on a parser or argument group, shared by
+    ``ftc design`` and ``ftc certify``."""
+    parser.add_argument("--period", type=float, metavar="TS", help=help_period)
+    parser.add_argument(
+        "--dt", type=float, default=1e-3, help="with --period: physics step [s] (default 1e-3)"
+    )
+
+
+def _write(gains: Any, args: argparse.Namespace, ok: bool) -> int:
+    """Write the gains file when ``--out`` is given; the exit status of the verdict."""
+    if args.out:
+        save_gains(gains, args.out)
+        print(f"gains written to {args.out}")
+    return EXIT_OK if ok else EXIT_DESIGN
 
 
 def _observer_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -232,10 +244,7 @@ def run(args: argparse.Namespace) -> int:
             f"verdict: not certified: estimation decay {cert.estimation_decay:.4f} 1/s "
             f"< required {min_obs:g} 1/s"
         )
-    if args.out:
-        save_gains(gains, args.out)
-        print(f"gains written to {args.out}")
-    return EXIT_OK if ok else EXIT_DESIGN
+    return _write(gains, args, ok)
 
 
 def run_box(args: argparse.Namespace) -> int:
@@ -321,7 +330,4 @@ def run_period(args: argparse.Namespace) -> int:
             f"verdict: not met: sampled rate {cert.decay_rate:.4f} 1/s < required "
             f"{args.decay_tracking:g} 1/s"
         )
-    if args.out:
-        save_gains(gains, args.out)
-        print(f"gains written to {args.out}")
-    return EXIT_OK if ok else EXIT_DESIGN
+    return _write(gains, args, ok)

@@ -386,8 +386,18 @@ def model_for_gains(gains: Gains, params: Params | None = None) -> TSModel:
 
 def export_payload(cert: Certificate) -> dict[str, object]:
     """``--export`` JSON: the vertex matrices (0-based ``index``), P and the verdict."""
-    out = cert.system.export()
-    out["certificate"] = cert.summary()
-    out["decay_rate"] = cert.decay_rate
-    out["P"] = None if cert.P is None else cert.P.tolist()
+    return with_verdict(cert.system.export(), cert.summary(), cert.decay_rate, cert.P)
+
+
+def with_verdict(
+    out: dict[str, object],
+    summary: dict[str, object],
+    decay_rate: float | None,
+    P: np.ndarray | None,
+) -> dict[str, object]:
+    """An export payload ``out`` with the verdict keys every certificate exports:
+    ``certificate`` (the summary), ``decay_rate`` and ``P`` (null without one)."""
+    out["certificate"] = summary
+    out["decay_rate"] = decay_rate
+    out["P"] = None if P is None else P.tolist()
     return out

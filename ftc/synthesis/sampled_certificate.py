@@ -35,7 +35,7 @@ import numpy as np
 from ftc.control.gains import Gains
 from ftc.model.ts import TSModel
 from ftc.synthesis import lmi
-from ftc.synthesis.certificate import KAPPA, bisect_rate
+from ftc.synthesis.certificate import KAPPA, bisect_rate, with_verdict
 from ftc.synthesis.lmi_direct import SteinDecay
 from ftc.synthesis.sampled import SampledLoop, Timing, build_sampled_loop
 
@@ -263,8 +263,4 @@ def certify_sampled(
 
 def export_payload(cert: SampledCertificate) -> dict[str, object]:
     """``--export`` JSON: the maps, ``P`` and the verdict."""
-    out = cert.loop.export()
-    out["certificate"] = cert.summary()
-    out["decay_rate"] = cert.decay_rate
-    out["P"] = None if cert.P is None else cert.P.tolist()
-    return out
+    return with_verdict(cert.loop.export(), cert.summary(), cert.decay_rate, cert.P)
