@@ -29,6 +29,12 @@ def design():
     return ts, design_gains(ts)
 
 
+@pytest.fixture(scope="module")
+def design_partial():
+    ts = build_ts_model(outputs="partial")
+    return ts, design_gains(ts)
+
+
 def rk4_step(f, x, h):
     """Classical RK4, written out (the reference for the software's step)."""
     k1 = f(x)
@@ -136,6 +142,17 @@ def test_map_against_simulated_loop(design, Ts, d_u, d_y):
         used[k] = True
     # and the reference block is its RK4 map
     assert np.allclose(M[np.ix_(xr, xr)], loop.A_ref[1], atol=1e-12)
+
+
+def test_map_against_simulated_loop_partial_outputs(design_partial):
+    """C = [I3 0]: the D term on theta_l (its model derivative is the estimate of omega_l),
+    three measured outputs buffered for a fractional measurement delay."""
+    ts, g = design_partial
+    loop = build_sampled_loop(ts, g, Timing(0.01, 1e-3, 0.0, 0.5), points=1)
+    M = simulated_map(ts, g, np.array([1.0, 0.0]), 0.01, 1e-3, 0.0, 0.5)
+    rest = np.setdiff1d(np.arange(M.shape[0]), np.arange(4, 8))
+    ref = np.abs(np.linalg.eigvals(M[np.ix_(rest, rest)])).max()
+    assert abs(ref - np.abs(np.linalg.eigvals(loop.A[0])).max()) < 1e-9
 
 
 def test_rk4_matrices_are_the_engines_step():
