@@ -50,10 +50,13 @@ def software_eigs(ts: TSModel, g: Gains, observer: str) -> np.ndarray:
     return np.concatenate(out)
 
 
-def first_unstable(ts: TSModel, g: Gains, observer: str, max_steps: int = 60) -> int | None:
+def first_unstable(
+    ts: TSModel, g: Gains, observer: str, max_steps: int = 60, software: str = "rk4"
+) -> int | None:
     """Smallest N (physics steps) at which a frozen map has spectral radius >= 1."""
     for N in range(1, max_steps + 1):
-        loop = build_sampled_loop(ts, g, Timing(N * DT, DT), observer, points=1)
+        tm = Timing(N * DT, DT, software=software)
+        loop = build_sampled_loop(ts, g, tm, observer, points=1)
         if loop.spectral_radius().max() >= 1:
             return N
     return None
@@ -97,9 +100,11 @@ def main() -> None:
         fast = eig[np.argmax(np.abs(eig))]
         h = rk4_stable_step(eig)
         N = first_unstable(model, g, obs)
+        Nx = first_unstable(model, g, obs, software="exact")
         print(f"{label}: fastest software eigenvalue {fast:.4g} 1/s; RK4 of the software "
               f"alone stable up to Ts = {h * 1e3:.2f} ms; first unstable loop at "
-              f"{'none up to 60' if N is None else N} ms")
+              f"{'none up to 60' if N is None else N} ms (software discretised exactly: "
+              f"{'none up to 60' if Nx is None else Nx} ms)")
 
 
 if __name__ == "__main__":

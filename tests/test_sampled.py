@@ -155,6 +155,24 @@ def test_map_against_simulated_loop_partial_outputs(design_partial):
     assert abs(ref - np.abs(np.linalg.eigvals(loop.A[0])).max()) < 1e-9
 
 
+def test_exact_software_option(design):
+    """``software="exact"``: the reference model's block is the matrix exponential, and at
+    1 ms the loop differs from RK4's by less than 1e-5 1/s in its spectral bound."""
+    from scipy.linalg import expm
+
+    ts, g = design
+    ex = build_sampled_loop(ts, g, Timing(0.01, software="exact"), points=1)
+    assert np.allclose(ex.A_ref[0], expm(ts.A[0] * 0.01), rtol=1e-12, atol=1e-14)
+    rates = [
+        -np.log(build_sampled_loop(ts, g, Timing(1e-3, software=sw), points=1)
+                .spectral_radius().max()) / 1e-3
+        for sw in ("rk4", "exact")
+    ]  # fmt: skip
+    assert abs(rates[0] - rates[1]) < 1e-5
+    with pytest.raises(FTCError, match="software"):
+        Timing(0.01, software="euler")
+
+
 def test_rk4_matrices_are_the_engines_step():
     rng = np.random.default_rng(3)
     M, c, x = rng.normal(size=(6, 6)), rng.normal(size=6), rng.normal(size=6)

@@ -63,6 +63,9 @@ from ftc.synthesis.error_system import _check, membership_grid, state_order
 #: Tolerance on "an integer number of physics steps" (periods and delays).
 GRID_TOL = 1e-9
 
+#: Discretisations of the software states over a period (:class:`Timing`).
+SOFTWARE_STEPS = ("rk4", "exact")
+
 
 def steps_of(value: float, dt: float, what: str) -> int:
     """``value / dt`` as an integer, or a one-line :class:`ftc.FTCError`."""
@@ -89,14 +92,24 @@ class Timing:
     input_delay, measurement_delay
         Delays in control periods; an integer, or a fraction when ``delay * N`` is a whole
         number of physics steps (then the map is exact).
+    software
+        How the software states advance over a period: ``"rk4"`` (one explicit RK4 step,
+        the engine's default) or ``"exact"`` (the matrix exponential of their affine
+        dynamics with the inputs held; what RK4 approximates, to tell the integrator's
+        share of a degradation from the sampling's).
     """
 
     period: float
     dt: float = 1e-3
     input_delay: float = 0.0
     measurement_delay: float = 0.0
+    software: str = "rk4"
 
     def __post_init__(self) -> None:
+        if self.software not in SOFTWARE_STEPS:
+            raise FTCError(
+                f"software={self.software!r}: expected one of {', '.join(SOFTWARE_STEPS)}"
+            )
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise FTCError(f"dt={self.dt!r} must be a positive time step [s]")
         if not (math.isfinite(self.period) and self.period > 0):
@@ -366,7 +379,10 @@ def period_map(
     c = np.vstack(
         [B @ u, G @ u_c + L @ y + F @ GPhi @ ICT2 @ y, gains.sigma * GPhi @ ICT2 @ y]
     )
-    Phi4, Psi4 = rk4_matrices(M, Ts)
+    if timing.software == "rk4":
+        Phi4, Psi4 = rk4_matrices(M, Ts)
+    else:
+        Phi4, Psi4 = zoh(M, np.eye(M.shape[0]), Ts)
     soft = Phi4 @ np.vstack([xr, z, q]) + Psi4 @ c
     xI_new = xI + Ts * gains.H_int @ eyr
 
