@@ -326,4 +326,9 @@ def run(args: argparse.Namespace) -> int:
         else (f"plant from {args.params}" if params else "design plant")
     )
     heading = f"gains: {gains.name} (C: {gains.outputs}), {model}"
+    if gains.period is not None:
+        heading += (
+            f"\nnote: designed for a control period of {gains.period:g} s; this is the "
+            f"continuous certificate (its Ts -> 0 limit), see --period {gains.period:g}"
+        )
     return report(args, heading, cert.table(), cert.certified, lambda: export_payload(cert))
