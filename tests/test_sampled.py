@@ -155,6 +155,22 @@ def test_map_against_simulated_loop_partial_outputs(design_partial):
     assert abs(ref - np.abs(np.linalg.eigvals(loop.A[0])).max()) < 1e-9
 
 
+def test_one_millisecond_is_slower_than_the_continuous_certificate(design):
+    """The engine's default period (1 ms): the independently simulated loop decays at
+    about 0.493 1/s at its slowest frozen vertex, not at the continuous certificate's 0.549
+    (the fault channel's 100 1/s against the held measurement: docs/sampled.md)."""
+    ts, g = design
+    rates = []
+    for mu in np.eye(2):
+        M = simulated_map(ts, g, mu, 1e-3, 1e-3, 0.0, 0.0)
+        rest = np.setdiff1d(np.arange(M.shape[0]), np.arange(4, 8))
+        rates.append(-np.log(np.abs(np.linalg.eigvals(M[np.ix_(rest, rest)])).max()) / 1e-3)
+    assert 0.49 < min(rates) < 0.50
+    cert = certify_sampled(ts, g, Timing(1e-3))
+    assert cert.decay_rate is not None and cert.decay_rate <= min(rates)
+    assert cert.decay_rate > 0.99 * min(rates)
+
+
 def test_exact_software_option(design):
     """``software="exact"``: the reference model's block is the matrix exponential, and at
     1 ms the loop differs from RK4's by less than 1e-5 1/s in its spectral bound."""

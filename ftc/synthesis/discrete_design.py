@@ -204,4 +204,5 @@ def design_for_period(
     }
     prov = dict(gains.provenance)
     prov["sampled_certificate"] = cert.summary()
-    return replace(gains, period=period, settings=st, provenance=prov), cert
+    name = gains.name if "name" in settings else f"design_{period * 1e3:g}ms"
+    return replace(gains, name=name, period=period, settings=st, provenance=prov), cert
