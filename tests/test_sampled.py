@@ -13,14 +13,22 @@ from scipy.integrate import solve_ivp
 
 from ftc import FTCError
 from ftc.cli import main
+from ftc.config.scenario import load_scenario
 from ftc.control.gains import gains_from_json, load_gains, save_gains
 from ftc.control.laws import rk4_affine
 from ftc.model.ts import build_ts_model
+from ftc.suite.batch import run_scenarios
 from ftc.synthesis.certificate import max_decay
 from ftc.synthesis.design import design_gains
 from ftc.synthesis.error_system import blended_matrix
-from ftc.synthesis.sampled import Timing, build_sampled_loop, membership_points, rk4_matrices
-from ftc.synthesis.sampled_certificate import certify_sampled
+from ftc.synthesis.sampled import (
+    Timing,
+    build_sampled_loop,
+    membership_points,
+    period_map,
+    rk4_matrices,
+)
+from ftc.synthesis.sampled_certificate import certify_sampled, residual_gain
 
 
 @pytest.fixture(scope="module")
@@ -169,6 +177,58 @@ def test_one_millisecond_is_slower_than_the_continuous_certificate(design):
     cert = certify_sampled(ts, g, Timing(1e-3))
     assert cert.decay_rate is not None and cert.decay_rate <= min(rates)
     assert cert.decay_rate > 0.99 * min(rates)
+
+
+SCENARIO = """
+name = "sampled_residual"
+duration = 4.0
+dt = 0.001
+seed = 1
+
+[controller]
+enabled = true
+gains = "design"
+observer = "corrected"
+derivative = "model"
+
+[disturbance]
+type = "none"
+
+[metrics]
+window_start = 1.0
+"""
+
+
+def test_reference_input_residual_against_mujoco(design, tmp_path):
+    """The map's input path: with no fault and no disturbance the continuous loop tracks
+    exactly (x_r cancels); what is left is the discretisation's. The one-period map at the
+    vertex (theta_l stays below 0.05 rad: memberships within 1e-3 of it), iterated from
+    rest with the default input 0.1 sin(1.5 t), gives the link tracking error the engine
+    measures on the MuJoCo plant (the suite's engine, :func:`ftc.suite.batch.run_scenarios`)."""
+    ts, g = design
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    metrics = run_scenarios([load_scenario(tmp_path / "s.toml")], [g], record=False)[0].metrics
+    pm = period_map(ts, g, np.array([1.0, 0.0]), Timing(1e-3))
+    S = np.zeros(pm.raw.shape[0])
+    w = np.zeros(pm.raw_w.shape[1])
+    err = []
+    for k in range(4000):
+        w[0] = 0.1 * np.sin(1.5 * k * 1e-3)
+        err.append(S[6] - S[2])  # theta_l of x_r minus theta_l of x
+        S = pm.raw @ S + pm.raw_w @ w
+    e = np.array(err[1000:])
+    assert metrics["track_rms.theta_l"] > 1e-5  # nonzero: a discretisation effect
+    assert np.sqrt(np.mean(e**2)) == pytest.approx(metrics["track_rms.theta_l"], rel=0.02)
+    assert np.abs(e).max() == pytest.approx(metrics["track_max.theta_l"], rel=0.02)
+
+
+def test_residual_gain_vanishes_with_the_period(design):
+    """The reference input's residual in the tracking error is a discretisation effect: it
+    is zero in the continuous loop and shrinks linearly with the period."""
+    ts, g = design
+    gain = {Ts: residual_gain(build_sampled_loop(ts, g, Timing(Ts, dt=Ts), points=1)).max()
+            for Ts in (1e-3, 1e-4)}  # fmt: skip
+    assert 0 < gain[1e-4] < gain[1e-3] / 5
 
 
 def test_exact_software_option(design):
