@@ -26,8 +26,8 @@ Coordinates. The raw state is ``S = (x, x_r, z, q, x_I, past commands, past
 measurements)``; the map is then written in ``zeta = (e_t, x_I, e_s, e_f, u_c[k-1..],
 eps[..])`` and ``x_r``, with ``e_t = x_r - x`` (11), ``e_s = x - xhat = T1 x - z`` (23),
 ``e_f = f - q - Gamma Phi C e_s`` (the fault-estimation error ``f - fhat`` when the
-measurement is not delayed, since then ``e_y = C e_s``) and ``eps_j = C x_r - w_j`` for a
-buffered measurement ``w_j``. The reference model runs open loop (nothing feeds back into
+measurement is not delayed, since then ``e_y = C e_s``) and ``eps_j = C x_r - m_j`` for a
+buffered measurement ``m_j``. The reference model runs open loop (nothing feeds back into
 it), so in these coordinates the map is block triangular::
 
     [zeta; x_r]+ = [[A_cl, B_xr], [0, A_ref]] [zeta; x_r] + (exogenous u, f, d)
@@ -427,7 +427,7 @@ def _in_error_coordinates(
     Tw[ef, 1 : 1 + p] = np.eye(p)
     ub = put(p * lay.lu)
     T[ub, sl["ubuf"]] = np.eye(p * lay.lu)
-    wb = put(m * lay.lw)  # eps_j = C x_r - w_j
+    wb = put(m * lay.lw)  # eps_j = C x_r - m_j
     T[wb, sl["wbuf"]] = -np.eye(m * lay.lw)
     T[wb, sl["x_r"]] = np.tile(C, (lay.lw, 1))
     xr = put(n)
