@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 from ftc import FTCError
 from ftc.cli import main
 from ftc.config.scenario import load_scenario
-from ftc.control.gains import gains_from_json, load_gains, save_gains
+from ftc.control.gains import gains_from_json, load_gains, period_note, save_gains
 from ftc.control.laws import rk4_affine
 from ftc.model.ts import build_ts_model
 from ftc.suite.batch import run_scenarios
@@ -324,6 +324,9 @@ def test_gains_period_field(design, tmp_path):
     assert "period" not in data and gains_from_json(data).period is None
     data["period"] = 0.01
     assert gains_from_json(data).period == 0.01
+    gp = gains_from_json(data)
+    assert period_note(gp, 0.01) is None and period_note(g, 0.02) is None
+    assert "designed for a control period of 0.01 s" in period_note(gp, 0.02)
     for bad in ("0.01", -1, True, 1e3):
         data["period"] = bad
         with pytest.raises(FTCError, match="period"):

@@ -38,7 +38,7 @@ from typing import Any
 
 from ftc import DesignError, FTCError
 from ftc.commands.design import add_period_options
-from ftc.control.gains import load_gains, write_json_atomic
+from ftc.control.gains import load_gains, period_note, write_json_atomic
 from ftc.errors import EXIT_DESIGN, EXIT_OK
 from ftc.files.outdir import same_file
 from ftc.model.params import load_params
@@ -249,11 +249,9 @@ def run_sampled(args: argparse.Namespace, kappa: float) -> int:
     gains = load_gains(args.gains)
     params = load_params(args.params) if args.params else None
     ts = model_for_gains(gains, params)
-    if gains.period is not None and abs(gains.period - timing.period) > 1e-12:
-        print(
-            f"warning: gains {gains.name} were designed for a period of {gains.period:g} s, "
-            f"certified here at {timing.period:g} s"
-        )
+    note = period_note(gains, timing.period)
+    if note:
+        print(f"warning: {note}")
     cert = certify_sampled(
         ts, gains, timing, observer=args.observer, kappa=kappa, min_decay=args.min_decay
     )

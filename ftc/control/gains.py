@@ -305,6 +305,18 @@ def anti_windup_gain(g: Gains, tracking_time: float = TRACKING_TIME) -> np.ndarr
     return np.linalg.pinv(np.asarray(g.KI).mean(axis=0)) / tracking_time
 
 
+def period_note(g: Gains, period: float) -> str | None:
+    """The warning for gains designed for one control period and run or certified at
+    another (None when they match or the gains are a continuous design): not an error,
+    the sampled-data certificate at ``period`` says whether they still hold."""
+    if g.period is None or abs(g.period - period) <= 1e-12 * max(1.0, period):
+        return None
+    return (
+        f"gains {g.name} were designed for a control period of {g.period:g} s, used here "
+        f"at {period:g} s"
+    )
+
+
 def max_abs_gains(g: Gains) -> dict[str, float]:
     """Largest absolute entry of every matrix field (a quick look at gain sizes)."""
     return {key: float(np.abs(np.asarray(getattr(g, key))).max()) for key in MATRIX_SHAPES}

@@ -321,6 +321,16 @@ def period_map(
     observer
         ``"corrected"`` (``G fhat`` in z') or ``"printed"`` (``B fhat``), as in
         :func:`ftc.synthesis.error_system.build_error_system`.
+
+    Returns
+    -------
+    PeriodMap
+        The raw map and its blocks in the error coordinates (module docstring).
+
+    Raises
+    ------
+    FTCError
+        When the gains do not fit the T-S model.
     """
     _check(ts, gains, observer, "model")
     mu = np.asarray(mu, dtype=float)
