@@ -20,16 +20,21 @@ from typing import Any
 from ftc import FTCError
 from ftc.config.checks import choice, number, table, text
 from ftc.config.criteria import Criterion, parse_criterion
+from ftc.config.sensing import check_detection_metric, parse_detection, parse_sensor_fault, tables
 from ftc.control.gains import check_gains_file
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
 from ftc.model.ts import output_matrix
 from ftc.sim.actuator import KIND_KEYS, KINDS, PAPER_WINDOWS, FaultSpec
+from ftc.sim.detection import DetectionSpec
 from ftc.sim.metrics import metric_names as engine_metric_names
+from ftc.sim.metrics import output_names
 from ftc.sim.runsize import steps_of
+from ftc.sim.sensor import SensorFaultSpec
 from ftc.sim.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
 from ftc.sim.trajectory import STATE
+from ftc.sim.trigger import TRIGGER_KEYS, parse_trigger
 
 OBSERVERS = ("corrected", "printed")
 DERIVATIVES = ("model", "ideal", "filtered")
@@ -75,6 +80,15 @@ class Scenario:
     record_every: int = 1
     criteria: tuple[Criterion, ...] = ()
     source: str = ""
+    #: ``[[sensor_fault]]`` tables (:mod:`ftc.sim.sensor`).
+    sensor_faults: tuple[SensorFaultSpec, ...] = ()
+    #: ``[detection]`` (:mod:`ftc.sim.detection`); None: not given.
+    detection: DetectionSpec | None = None
+
+    @property
+    def scored(self) -> bool:
+        """Whether the detection metrics are computed (``[detection]`` or a sensor fault)."""
+        return self.detection is not None or bool(self.sensor_faults)
 
     @property
     def steps(self) -> int:
@@ -92,7 +106,7 @@ class Scenario:
 TOP_KEYS = {
     "name", "description", "duration", "dt", "seed", "integrator", "outputs", "plant",
     "plant_scale", "design_params", "controller", "input", "fault", "disturbance", "noise",
-    "actuator", "metrics", "criteria", "record_every",
+    "actuator", "metrics", "criteria", "record_every", "sensor_fault", "detection",
 }  # fmt: skip
 
 
@@ -223,6 +237,14 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
     for i, s in enumerate(specs):
         check_fault(s, kw["duration"], kw["dt"], f"fault[{i}]", notes)
     kw["faults"] = specs
+    channels = output_names(output_matrix(kw["outputs"]))
+    sensor = [parse_sensor_fault(f, f"sensor_fault[{i}]", channels)
+              for i, f in enumerate(tables(data, "sensor_fault"))]  # fmt: skip
+    for i, sf in enumerate(sensor):
+        check_fault(sf, kw["duration"], kw["dt"], f"sensor_fault[{i}]", notes)
+    kw["sensor_faults"] = tuple(sensor)
+    kw["detection"] = parse_detection(data.get("detection"), len(channels), kw["duration"],
+                                      kw["dt"])  # fmt: skip
 
     dist = table("disturbance", data.get("disturbance", {}), {"type", "std", "period"})
     choice("disturbance.type", dist.get("type", "gaussian"), DISTURBANCE_KINDS)
@@ -275,6 +297,8 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
         check_metric(
             f"criteria[{i}].metric", cr.metric, kw["outputs"], kw["record_every"] == 1, why
         )
+        scored = kw["detection"] is not None or bool(kw["sensor_faults"])
+        check_detection_metric(f"criteria[{i}].metric", cr.metric, scored)
         if cr.relative_to == name:
             raise FTCError(
                 f"criteria[{i}].relative_to={name!r} names this scenario itself (a criterion "
@@ -342,7 +366,7 @@ def _on_grid(lo: float, end: float, dt: float, steps: int, hi: float = math.inf)
     return k < steps and t < end and t <= hi
 
 
-def _does_nothing(spec: FaultSpec) -> bool:
+def _does_nothing(spec: FaultSpec | SensorFaultSpec) -> bool:
     """Whether a fault's values make it identically zero (no effect on u_act)."""
     g = spec.get
     if spec.type in ("step", "bias"):
@@ -360,7 +384,7 @@ def _does_nothing(spec: FaultSpec) -> bool:
 
 
 def check_fault(
-    spec: FaultSpec,
+    spec: FaultSpec | SensorFaultSpec,
     duration: float,
     dt: float,
     where: str,
@@ -424,10 +448,12 @@ def parse_fault(raw: dict[str, Any], where: str) -> FaultSpec:
     kind = raw.get("type")
     if kind not in KINDS:
         raise FTCError(f"{where}.type={kind!r}: expected one of {', '.join(KINDS)}")
-    allowed = {"type", "start", "end", *KIND_KEYS[kind]}
+    allowed = {"type", "start", "end", *KIND_KEYS[kind], *TRIGGER_KEYS}
     for key, val in raw.items():
         if key not in allowed:
             raise FTCError(f"{where}: unknown key {key!r} for a {kind} fault")
+        if key in TRIGGER_KEYS:
+            continue
         if key != "type" and not (key == "end" and val == float("inf")):
             number(f"{where}.{key}", val)  # finite (end may be inf), no bool, no subnormal
     start = float(raw.get("start", 0.0))
@@ -436,8 +462,9 @@ def parse_fault(raw: dict[str, Any], where: str) -> FaultSpec:
         raise FTCError(f"{where}: window start={start} end={end} must satisfy 0 <= start < end")
     if kind == "loss" and not 0.0 <= float(raw.get("rho", 0.0)) <= 1.0:
         raise FTCError(f"{where}.rho={raw.get('rho')!r} must lie in [0, 1]")
-    vals = {k: float(v) for k, v in raw.items() if k not in ("type", "start", "end")}
-    return FaultSpec(type=kind, start=start, end=end, values=vals)
+    vals = {k: float(v) for k, v in raw.items() if k not in ("type", "start", "end", *TRIGGER_KEYS)}
+    return FaultSpec(type=kind, start=start, end=end, values=vals,
+                     trigger=parse_trigger(raw, where))  # fmt: skip
 
 
 def load_scenario(path: str | Path, notes: list[str] | None = None) -> Scenario:

@@ -20,9 +20,14 @@ limit-aware law of :mod:`ftc.control.antiwindup`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ftc.sim.trigger import Trigger
 
 ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
 #: The paper fault's own windows [s] (section 4.2), closed: ``paper_fault`` is 0 outside.
@@ -49,6 +54,9 @@ class FaultSpec:
     start: float = 0.0
     end: float = float("inf")
     values: dict[str, float] = field(default_factory=dict)
+    #: A condition starting / ending the fault during the run (:mod:`ftc.sim.trigger`);
+    #: None: the fault acts on its window ``[start, end)``.
+    trigger: Trigger | None = None
 
     def get(self, key: str, default: float = 0.0) -> float:
         return float(self.values.get(key, default))
@@ -104,6 +112,25 @@ class ActuatorArrays:
         return np.clip(u, -self.limit, self.limit)
 
 
+def fault_wave(
+    kind: str, get: Callable[[str, float], Any], t: np.ndarray, tau: np.ndarray
+) -> Any:
+    """The additive value of a fault of kind ``kind`` (one of :data:`ADDITIVE`) at times
+    ``t``, ``tau = t - onset``; ``get(key, default)`` gives its values (floats, or arrays
+    for a group of faults of that kind evaluated together)."""
+    if kind == "paper":
+        return get("scale", 1.0) * paper_fault(t)
+    if kind in ("step", "bias"):
+        return get("value", 0.0)
+    if kind == "ramp":
+        return get("offset", 0.0) + get("slope", 0.0) * tau
+    if kind == "sinusoid":
+        return get("offset", 0.0) + get("amplitude", 0.0) * np.sin(
+            get("frequency", 1.0) * tau + get("phase", 0.0)
+        )
+    raise ValueError(f"{kind!r} is not an additive fault")
+
+
 def fault_arrays(
     faults: list[list[FaultSpec]], t: np.ndarray, limits: np.ndarray
 ) -> ActuatorArrays:
@@ -115,19 +142,12 @@ def fault_arrays(
     stuck_value = np.full((B, T), np.nan)
     for b, specs in enumerate(faults):
         for spec in specs:
+            if spec.trigger is not None:  # evaluated during the run (ftc.sim.trigger)
+                continue
             on = (t >= spec.start) & (t < spec.end)
             tau = t - spec.start
-            if spec.type == "paper":
-                add[b] += np.where(on, spec.get("scale", 1.0) * paper_fault(t), 0.0)
-            elif spec.type in ("step", "bias"):
-                add[b] += np.where(on, spec.get("value"), 0.0)
-            elif spec.type == "ramp":
-                add[b] += np.where(on, spec.get("offset") + spec.get("slope") * tau, 0.0)
-            elif spec.type == "sinusoid":
-                wave = spec.get("offset") + spec.get("amplitude") * np.sin(
-                    spec.get("frequency", 1.0) * tau + spec.get("phase")
-                )
-                add[b] += np.where(on, wave, 0.0)
+            if spec.type in ADDITIVE:
+                add[b] += np.where(on, fault_wave(spec.type, spec.get, t, tau), 0.0)
             elif spec.type == "loss":
                 gain[b] *= np.where(on, 1.0 - spec.get("rho"), 1.0)
             elif spec.type == "stuck":

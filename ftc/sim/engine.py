@@ -42,6 +42,8 @@ from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
 from ftc.sim.actuator import ActuatorArrays
 from ftc.sim.metrics import MetricAccumulator
+from ftc.sim.sensing import Sensing
+from ftc.sim.sensor import measured_columns, output_states
 from ftc.sim.trajectory import COLUMNS, STATE
 
 #: A run is stopped and marked diverged when a state leaves these bounds (or is NaN), and
@@ -121,6 +123,10 @@ class BatchInputs:
     fault_map: tuple[np.ndarray, np.ndarray] | None = None
     #: (B,) bool: the limit-aware law (:mod:`ftc.control.antiwindup`) runs; None: none does.
     anti_windup: np.ndarray | None = None
+    #: Sensor faults, triggered faults and detection (:class:`ftc.sim.sensing.Sensing`);
+    #: None: none of them (no work done). Triggered actuator faults are written into the
+    #: signal windows' actuator arrays.
+    sensing: Sensing | None = None
 
     def source(self) -> SignalSource:
         if self.signals is not None:
@@ -239,6 +245,10 @@ def run_batch(
     premise, memberships = mats.model.premise.fn, mats.model.memberships_from_xi
     mu = np.empty((B, 2))
     acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt, inp.fault_map)
+    sensing = inp.sensing
+    if sensing is not None:
+        acc.detection = sensing.results
+    y_of = output_states(C)
     every = max(1, int(record_every))
     rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
 
@@ -259,6 +269,9 @@ def run_batch(
         t = t_grid[j]
         x = state[:, _XI]
         y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
+        y_meas = y
+        if sensing is not None:  # sensor faults and triggered faults (docs/sensing.md)
+            y_meas, y = sensing.measure(k, t, y, x, ch.actuator, j)
         theta_l = y[:, 2]
         xi = premise(theta_l)
         memberships(xi, out=mu)
@@ -336,9 +349,12 @@ def run_batch(
             rows[:, k // every] = np.concatenate(
                 [np.full((B, 1), t), x, xr, xhat,
                  np.stack([u, u_f, u_act, u_act - u_c, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
-                 mu, (np.abs(theta_l) <= np.pi / 2)[:, None], u_c[:, None]],
+                 mu, (np.abs(theta_l) <= np.pi / 2)[:, None], u_c[:, None],
+                 measured_columns(y_meas, y_of)],
                 axis=1,
             )  # fmt: skip
+        if sensing is not None:
+            sensing.observe(t, alive, ey, fhat)
         acc.add(t, alive, x, xr, xhat, u, u_c, u_act, fhat, theta_l)
         acc.add_limits(dt, alive, exceeded, saturated, u_f, fhat)
         internal = np.abs(np.concatenate([w, xI, w_filt, fhat, xhat], axis=1))

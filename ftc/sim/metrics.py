@@ -23,7 +23,9 @@ Metric names (all over the evaluation window ``t >= window_start`` unless noted)
   detected), ``stuck_detected`` (0/1); for every run ``command_max`` = max |u_f| (the
   law's output before any saturation) and ``fault_est_max`` = max |fhat| over the run,
   which stay bounded when nothing winds up. These are kept for a diverged run (up to
-  its stop).
+  its stop);
+* the detection metrics of :mod:`ftc.sim.detection` (``detection.*``,
+  ``sensor_fault.*``; NaN for a run without ``[detection]`` or a sensor fault).
 
 The fault ``f`` is taken against the command sent, ``u_c`` (``= u_f`` in the paper's law).
 """
@@ -31,9 +33,11 @@ The fault ``f`` is taken against the command sent, ``u_c`` (``= u_f`` in the pap
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
+from ftc.sim.detection import DETECTION_METRICS
 from ftc.sim.trajectory import STATE
 
 #: Metrics measured per output channel ``<kind>.<state>`` (windowed tracking error).
@@ -65,6 +69,7 @@ def metric_names(C: np.ndarray) -> tuple[str, ...]:
         "diverged",
         "diverged_at",
         *LIMIT_METRICS,
+        *DETECTION_METRICS,
     )
 
 
@@ -139,6 +144,9 @@ class MetricAccumulator:
         self.u_f_max = np.zeros(B)
         self.fhat_max = np.zeros(B)
         self.t_now = 0.0
+        #: Set by the engine: the per-run detection metrics (:class:`ftc.sim.sensing.Sensing`
+        #: ``results``); None: NaN for every run.
+        self.detection: Callable[[int], dict[str, float] | None] | None = None
         #: Set by the engine: when a stuck actuator was detected, and its value (NaN: not).
         self.stuck_at = np.full(B, np.nan)
         self.stuck_value = np.full(B, np.nan)
@@ -242,5 +250,7 @@ class MetricAccumulator:
             r["stuck_detected"] = float(not math.isnan(self.stuck_at[b]))
             r["stuck_detected_at"] = float(self.stuck_at[b])
             r["stuck_value"] = float(self.stuck_value[b])
+            found = self.detection(b) if self.detection is not None else None
+            r.update(found if found is not None else dict.fromkeys(DETECTION_METRICS, math.nan))
             out.append(r)
         return out

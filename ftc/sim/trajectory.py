@@ -27,4 +27,6 @@ COLUMNS: dict[str, str] = {
     "mu_2": "membership of vertex 2",
     "in_sector": "1 when |theta_l| <= pi/2 (the T-S model is exact), else 0",
     "u_c": "command sent to the actuator [V]: sat_V(u_f) with anti-windup, else u_f",
+    **{f"y_{s}": f"measurement of {s} the controller got (sensor faults, NaN: sample "
+       "missing; NaN for a state not measured)" for s in STATE},
 }

@@ -20,7 +20,11 @@ from ftc.model.plant import BatchPlant, PlantSettings, load_model
 from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.progress import RunProgress
 from ftc.sim.actuator import fault_arrays
+from ftc.sim.detection import DetectionSpec, Detector, default_scales
 from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
+from ftc.sim.metrics import output_names
+from ftc.sim.sensing import Sensing
+from ftc.sim.sensor import SensorBank
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
 
 
@@ -148,8 +152,34 @@ def prepare(
         window_start=np.array([s.window_start for s in scenarios]),
         fault_map=fault_map(scenarios, models),
         anti_windup=np.array([s.anti_windup == "back_calculation" for s in scenarios]),
+        sensing=sensing(scenarios, mats.C, s0.dt),
     )
     return inp, gains, models
+
+
+def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | None:
+    """The batch's sensor faults, triggered faults and detector
+    (:class:`ftc.sim.sensing.Sensing`); None when no scenario has any of them."""
+    triggered = any(f.trigger is not None for s in scenarios for f in s.faults)
+    if not triggered and not any(s.scored for s in scenarios):
+        return None
+    channels = output_names(C)
+    sensors = None
+    if any(s.sensor_faults for s in scenarios):
+        sensors = SensorBank([list(s.sensor_faults) for s in scenarios], channels,
+                             [s.seed for s in scenarios])  # fmt: skip
+    specs = [s.detection or DetectionSpec() for s in scenarios]
+    scale = []
+    for s, d in zip(scenarios, specs, strict=True):
+        d_std = 0.0 if s.disturbance.type == "none" else s.disturbance.std
+        s_y, s_f = default_scales(channels, d_std, s.noise_std)
+        scale.append([d.fhat_scale or s_f, *(d.scale or s_y)])
+    detector = Detector(
+        np.array([s.scored for s in scenarios]), np.array(scale),
+        *(np.array([getattr(d, k) for d in specs]) for k in
+          ("threshold", "persist", "start", "isolate_after")), dt,
+    )  # fmt: skip
+    return Sensing([list(s.faults) for s in scenarios], sensors, detector)
 
 
 def run_scenarios(
