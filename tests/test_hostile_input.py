@@ -208,6 +208,14 @@ def _fault(**f: Any) -> Mutation:
     return lambda d: d.__setitem__("fault", [f])
 
 
+def _sensor_table(**f: Any) -> dict[str, Any]:
+    return {"sensor_fault": [{"type": "bias", **f}]}
+
+
+def _sensor(**f: Any) -> Mutation:
+    return lambda d: d.update(_sensor_table(**f))
+
+
 def _criterion(**c: Any) -> Mutation:
     return lambda d: d.__setitem__("criteria", [c])
 
@@ -301,6 +309,37 @@ SCENARIO_CASES: list[tuple[str, Mutation, str]] = [
         lambda d: d.update(name="b_fault_no_ftc", criteria=[]),
         "two scenarios are named",
     ),
+    # conditional triggers: code and unknown names refused, the offending token named
+    ("when-import", _fault(type="bias", value=0.1, when="__import__('os') > 0"), "__import__"),
+    ("when-attribute", _fault(type="bias", value=0.1, when="theta_l.real > 0"), "theta_l.real"),
+    ("when-lambda", _fault(type="bias", value=0.1, when="(lambda: 1)() > 0"), "lambda"),
+    ("when-subscript", _fault(type="bias", value=0.1, when="theta_l[0] > 0"), "theta_l[0]"),
+    ("when-name", _fault(type="bias", value=0.1, when="speed > 1"), "'speed'"),
+    ("when-call", _fault(type="bias", value=0.1, when="exec('1') > 0"), "exec"),
+    ("when-not-logical", _fault(type="bias", value=0.1, when="abs(theta_l)"), "fault[0].when"),
+    ("when-syntax", _fault(type="bias", value=0.1, when="theta_l >"), "fault[0].when"),
+    ("when-number", _fault(type="bias", value=0.1, when=5), "fault[0].when"),
+    ("when-long", _fault(type="bias", value=0.1, when="t > 0" + " or t > 0" * 40), "longer"),
+    ("until-alone", _fault(type="bias", value=0.1, until="t > 1"), "fault[0].until"),
+    ("repeat-bad", _fault(type="bias", value=0.1, when="t > 1", repeat="twice"), "fault[0].repeat"),
+    # sensor faults and detection
+    ("sensor-channel", _sensor(type="bias", channel="x", value=0.1), "sensor_fault[0].channel"),
+    (
+        "sensor-partial",
+        lambda d: d.update(outputs="partial", **_sensor_table(channel="omega_l", value=0.1)),
+        "not a measured output",
+    ),
+    ("sensor-no-value", _sensor(type="bias", channel="theta_l"), "sensor_fault[0]"),
+    ("sensor-mode", _sensor(type="dropout", channel="theta_l", mode="zero"), ".mode"),
+    ("sensor-std", _sensor(type="noise", channel="theta_l", std=-1.0), "sensor_fault[0].std"),
+    ("sensor-late", _sensor(type="stuck", channel="theta_l", start=70.0), ".start"),
+    ("sensor-when", _sensor(type="stuck", channel="theta_l", when="globals() > 0"), "globals"),
+    ("sensor-key", _sensor(type="stuck", channel="theta_l", slope=1.0), "'slope'"),
+    ("detection-threshold", lambda d: d.update(detection={"threshold": 0.0}), ".threshold"),
+    ("detection-scale", lambda d: d.update(detection={"scale": [1.0]}), "detection.scale"),
+    ("detection-persist", lambda d: d.update(detection={"persist": 1e-5}), "detection.persist"),
+    ("detection-key", lambda d: d.update(detection={"thresh": 1.0}), "thresh"),
+    ("criterion-detection", _criterion(metric="detection.delay", max=1.0), "[detection]"),
 ]
 SCENARIO_RAW: list[tuple[str, Callable[[str], bytes], str]] = [
     ("non-utf8", lambda t: t.replace('name = "', 'name = "\xff', 1).encode("latin-1"), "UTF-8"),

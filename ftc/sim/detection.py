@@ -18,10 +18,11 @@ a threshold and what the alarms do around the fault's onset. Here (docs/sensing.
   fault-free stretch ``[start, onset)`` (the whole run without a fault) and
   ``detection.false_alarm_rate``: the fraction of that stretch in alarm (DAMADICS' false
   detection rate);
-* isolation, ``isolate_after`` seconds after the detection: the output channel in alarm
+* isolation, ``isolate_after`` seconds after the detection (or at the last step): the output channel in alarm
   with the largest residual (a sensor fault), else the fault estimate's (an actuator
   fault); ``detection.isolation`` = 0 for the actuator, ``i`` (1-based row of ``C``) for
-  sensor ``i``, NaN when nothing is detected or no channel is in alarm then;
+  sensor ``i``, NaN when nothing is detected or no channel is in alarm then (a
+  missing sample at the detection isolates its sensor at once);
   ``detection.isolated`` = 1 when that names the faulty location of the onset,
   ``detection.isolated_kind`` = 1 when it names the right kind (actuator or a sensor);
 * ``sensor_fault.fhat_rms`` / ``sensor_fault.fhat_max`` [V]: the fault estimate while a
@@ -103,15 +104,18 @@ class Detector:
         (B,) the ``[detection]`` values (``persist`` in seconds).
     dt
         The step [s].
+    t_last
+        The time of the run's last step: a fault detected less than ``isolate_after``
+        before it is isolated there.
     """
 
     def __init__(self, enabled: np.ndarray, scale: np.ndarray, threshold: np.ndarray,
                  persist: np.ndarray, start: np.ndarray, isolate_after: np.ndarray,
-                 dt: float) -> None:  # fmt: skip
+                 dt: float, t_last: float = math.inf) -> None:  # fmt: skip
         B, c = scale.shape
         self.enabled, self.scale, self.thr = enabled.astype(bool), scale, threshold[:, None]
         self.P = np.maximum(1, np.round(persist / dt)).astype(int)[:, None]
-        self.start, self.iso_after, self.dt = start, isolate_after, dt
+        self.start, self.iso_after, self.dt, self.t_last = start, isolate_after, dt, t_last
         self.run = np.zeros((B, c), dtype=int)
         self.alarm = np.zeros(B, dtype=bool)
         self.onset = np.full(B, np.nan)
@@ -157,8 +161,13 @@ class Detector:
         hit = after & rise & np.isnan(self.delay)
         if hit.any():
             self.alarm_at[hit] = t
-            self.delay[hit] = np.maximum(t - (self.P[hit, 0] - 1) * self.dt - self.onset[hit], 0.0)
-        due = after & ~np.isnan(self.delay) & ~self.iso_done & (t >= self.alarm_at + self.iso_after)
+            steps = np.round((t - self.onset[hit]) / self.dt) - (self.P[hit, 0] - 1)
+            self.delay[hit] = np.maximum(steps, 0.0) * self.dt  # on the step grid
+            flagged = hit & missing.any(axis=1)  # a missing sample names its sensor at once
+            self.iso[flagged] = 1 + np.argmax(missing[flagged], axis=1)
+            self.iso_done |= flagged
+        late = (t >= self.alarm_at + self.iso_after) | (t >= self.t_last)
+        due = after & ~np.isnan(self.delay) & ~self.iso_done & late
         if due.any():
             self.iso_done |= due
             score = np.where(confirmed[:, 1:], r[:, 1:], -np.inf)

@@ -88,14 +88,13 @@ def _build(node: ast.AST, text: str) -> Fn:
     if isinstance(node, ast.BoolOp):
         parts = [_build(v, text) for v in node.values]
         red = np.logical_and if isinstance(node.op, ast.And) else np.logical_or
-        return lambda env: red.reduce([np.asarray(p(env), dtype=bool) for p in parts])
+        return lambda env: functools.reduce(red, [np.asarray(p(env), dtype=bool) for p in parts])
     if isinstance(node, ast.Compare):
-        terms = [_build(node.left, text)] + [_build(c, text) for c in node.comparators]
-        ops = []
         for o in node.ops:
             if type(o) not in _CMP:
-                raise FTCError(f"operator {_token(node, text)!r} is not allowed")
-            ops.append(_CMP[type(o)])
+                raise FTCError(f"operator {type(o).__name__} in {_token(node, text)!r} is not allowed")
+        ops = [_CMP[type(o)] for o in node.ops]
+        terms = [_build(node.left, text)] + [_build(c, text) for c in node.comparators]
 
         def compare(env: Env) -> np.ndarray:
             vals = [f(env) for f in terms]
@@ -118,11 +117,11 @@ def _build(node: ast.AST, text: str) -> Fn:
         if (arity is not None and len(args) != arity) or (arity is None and len(args) < 2):
             raise FTCError(f"{node.func.id}() takes {arity or '2 or more'} arguments")
         if arity is None:
-            return lambda env: fn.reduce([a(env) for a in args])  # type: ignore[attr-defined]
+            return lambda env: functools.reduce(fn, [a(env) for a in args])
         return lambda env: fn(*(a(env) for a in args))
     kinds = {ast.Attribute: "attribute access", ast.Subscript: "subscripts",
              ast.Lambda: "lambda", ast.Starred: "starred arguments"}  # fmt: skip
-    what = next((v for k, v in kinds.items() if isinstance(node, k)), "this expression")
+    what = next((v for k, v in kinds.items() if isinstance(node, k)), type(node).__name__)
     raise FTCError(f"{what} not allowed: {_token(node, text)!r}")
 
 

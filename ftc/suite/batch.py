@@ -178,6 +178,7 @@ def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | No
         np.array([s.scored for s in scenarios]), np.array(scale),
         *(np.array([getattr(d, k) for d in specs]) for k in
           ("threshold", "persist", "start", "isolate_after")), dt,
+        (scenarios[0].steps - 1) * dt,
     )  # fmt: skip
     return Sensing([list(s.faults) for s in scenarios], sensors, detector)
 
