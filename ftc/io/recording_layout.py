@@ -23,7 +23,8 @@ from ftc.sim.trajectory import STATE
 #: Entity path -> (series name, trajectory column), for the trajectory table.
 TRAJECTORY_ENTITIES: dict[str, tuple[tuple[str, str], ...]] = {
     **{
-        f"/states/{s}": (("plant", s), ("reference", f"ref_{s}"), ("estimate", f"est_{s}"))
+        f"/states/{s}": (("plant", s), ("reference", f"ref_{s}"), ("estimate", f"est_{s}"),
+                         ("measured", f"y_{s}"))  # fmt: skip
         for s in STATE
     },
     "/fault": (("f", "f"), ("fhat", "fhat")),
@@ -68,7 +69,7 @@ WIDTHS = {"plant": 3.0, "reference": 2.0, "estimate": 1.0}
 #: Colour of a series by its name (a name not listed, or taken in its plot, gets the next
 #: free colour of :data:`PALETTE`): never two series of one plot in one colour.
 COLOURS: dict[str, tuple[int, int, int]] = {
-    "plant": SKY, "reference": ORANGE, "estimate": PURPLE,
+    "plant": SKY, "reference": ORANGE, "estimate": PURPLE, "measured": GREEN,
     "f": VERMILLION, "fhat": SKY, "fhat - f": PURPLE,
     "u": GREY, "u_f": ORANGE, "u_c": GREEN, "u_act": SKY,
     "mu_1": ORANGE, "mu_2": SKY, "xi": ORANGE, "in_sector": GREEN, "d": GREY,
@@ -91,7 +92,7 @@ class Line:
 
 
 def _unit(column: str) -> str:
-    return UNITS.get(column.removeprefix("ref_").removeprefix("est_"), "")
+    return UNITS.get(column.removeprefix("ref_").removeprefix("est_").removeprefix("y_"), "")
 
 
 def log10_magnitude(values: np.ndarray) -> np.ndarray:
@@ -184,7 +185,7 @@ def _title(entity: str) -> str:
     if entity in TITLES:
         return TITLES[entity]
     if entity.startswith("/states/"):
-        return f"{entity.removeprefix('/states/')}: plant, reference (5), estimate (7)"
+        return f"{entity.removeprefix('/states/')}: plant, reference (5), estimate (7), measured"
     if entity.startswith(LOG10_ROOT + "/mismatch"):
         rest = entity.removeprefix(LOG10_ROOT + "/mismatch/")
         model = "design model" if rest.startswith("design/") else "plant model"
