@@ -22,6 +22,7 @@ from pathlib import Path
 from ftc.files.outdir import claim
 from ftc.io.report import summary_table
 from ftc.progress import add_progress_arguments, check_progress_arguments, progress_from_args
+from ftc.sim.detection import format_detection
 from ftc.suite.gains import resolve_gains
 from ftc.suite.outputs import (
     append_ci_summary,
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
             figures=not args.no_figures,
             full_rate=args.full_rate_recordings,
         )
-    print(summary_table(runs) + format_certificates(runs))
+    print(summary_table(runs) + format_certificates(runs) + format_detection(runs))
     append_ci_summary(report)
     verdict = "PASS" if report["passed"] else "FAIL"
     print(f"\n{verdict}: report {out / 'report.json'}, JUnit {out / 'junit.xml'}, "

@@ -18,11 +18,11 @@ a threshold and what the alarms do around the fault's onset. Here (docs/sensing.
   fault-free stretch ``[start, onset)`` (the whole run without a fault) and
   ``detection.false_alarm_rate``: the fraction of that stretch in alarm (DAMADICS' false
   detection rate);
-* isolation, ``isolate_after`` seconds after the detection (or at the last step): the output channel in alarm
-  with the largest residual (a sensor fault), else the fault estimate's (an actuator
-  fault); ``detection.isolation`` = 0 for the actuator, ``i`` (1-based row of ``C``) for
-  sensor ``i``, NaN when nothing is detected or no channel is in alarm then (a
-  missing sample at the detection isolates its sensor at once);
+* isolation, ``isolate_after`` seconds after the detection (or at the last step): the
+  output channel in alarm with the largest residual (a sensor fault), else the fault
+  estimate's (an actuator fault); ``detection.isolation`` = 0 for the actuator, ``i``
+  (1-based row of ``C``) for sensor ``i``, NaN when nothing is detected or no channel is
+  in alarm then (a missing sample at the detection isolates its sensor at once);
   ``detection.isolated`` = 1 when that names the faulty location of the onset,
   ``detection.isolated_kind`` = 1 when it names the right kind (actuator or a sensor);
 * ``sensor_fault.fhat_rms`` / ``sensor_fault.fhat_max`` [V]: the fault estimate while a
@@ -210,3 +210,37 @@ class Detector:
             "sensor_fault.fhat_rms": math.sqrt(self.sf_sq[b] / self.sf_n[b]) if sens else math.nan,
             "sensor_fault.fhat_max": float(self.sf_max[b]) if sens else math.nan,
         }
+
+
+def isolation_name(code: float, channels: list[str]) -> str:
+    """``detection.isolation`` in words: ``actuator``, ``sensor <state>`` or ``-``."""
+    if math.isnan(code):
+        return "-"
+    return "actuator" if code == 0 else f"sensor {channels[int(code) - 1]}"
+
+
+def format_detection(runs: list[dict]) -> str:
+    """The printed detection summary of ``ftc validate``: one line per scored run (runs
+    whose ``detection.false_alarms`` is a number), "" when none is scored."""
+    lines = []
+    for run in runs:
+        m = {k: math.nan if v is None else v for k, v in run["metrics"].items()}
+        if math.isnan(m.get("detection.false_alarms", math.nan)):
+            continue
+        chans = [k.removeprefix("track_rms.") for k in m if k.startswith("track_rms.")]
+        delay = m["detection.delay"]
+        found = "no fault" if math.isnan(m["detection.onset"]) else (
+            f"onset {m['detection.onset']:.3f} s, "
+            + ("not detected" if math.isnan(delay) else f"delay {delay * 1e3:.0f} ms")
+        )  # fmt: skip
+        iso = isolation_name(m["detection.isolation"], chans)
+        mis = m["sensor_fault.fhat_max"]
+        lines.append(
+            f"  {run['name']}: {found}, isolated: {iso}, false alarms "
+            f"{m['detection.false_alarms']:.0f} ({100 * m['detection.false_alarm_rate']:.2f} % "
+            "of the fault-free time)"
+            + ("" if math.isnan(mis) else f", fhat under the sensor fault up to {mis:.3g} V")
+        )
+    if not lines:
+        return ""
+    return "\n\nfault detection (docs/sensing.md):\n" + "\n".join(lines)

@@ -92,7 +92,8 @@ def _build(node: ast.AST, text: str) -> Fn:
     if isinstance(node, ast.Compare):
         for o in node.ops:
             if type(o) not in _CMP:
-                raise FTCError(f"operator {type(o).__name__} in {_token(node, text)!r} is not allowed")
+                op = type(o).__name__
+                raise FTCError(f"operator {op} in {_token(node, text)!r} is not allowed")
         ops = [_CMP[type(o)] for o in node.ops]
         terms = [_build(node.left, text)] + [_build(c, text) for c in node.comparators]
 
