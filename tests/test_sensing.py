@@ -279,3 +279,24 @@ def test_no_option_no_work() -> None:
     s = scenario("plain", fault=[{"type": "bias", "value": 0.05, "start": ONSET}])
     assert sensing([s], np.eye(4), DT) is None
     assert math.isnan(run(s)["plain"].metrics["detection.delay"])
+
+
+def test_fhat_misattributes_a_sensor_bias_as_the_motor_equation_says() -> None:
+    """The finding of docs/sensing.md: a constant sensor bias ends up in the fault estimate
+    as the voltage that explains it through the motor's equation,
+    ``Ktau fhat = k (b_theta_m - b_theta_l) + Bv b_omega_m`` (Table 1's k, Bv, Ktau), and a
+    bias on omega_l (not in the motor's row) leaves it at zero."""
+    from ftc.model.params import Params
+
+    p = Params()
+    b = 0.01
+    cases = {"theta_m": p.k * b, "theta_l": -p.k * b, "omega_m": p.Bv * b, "omega_l": 0.0}
+    runs = run(*(
+        scenario(ch, duration=6.0, sensor_fault=[{"type": "bias", "channel": ch, "value": b,
+                                                  "start": ONSET}])
+        for ch in cases
+    ))  # fmt: skip
+    for ch, torque in cases.items():
+        tr = runs[ch].recorded_trajectory()
+        late = tr["fhat"][tr["t"] >= 4.0].mean()  # settled, averaged over the disturbance
+        assert late == pytest.approx(torque / p.Ktau, abs=2e-4), ch
