@@ -117,7 +117,7 @@ class Detector:
         self.P = np.maximum(1, np.round(persist / dt)).astype(int)[:, None]
         self.start, self.iso_after, self.dt, self.t_last = start, isolate_after, dt, t_last
         self.run = np.zeros((B, c), dtype=int)
-        self.alarm = np.zeros(B, dtype=bool)
+        self.alarm: np.ndarray = np.zeros(B, dtype=bool)
         self.onset = np.full(B, np.nan)
         self.where = np.full(B, np.nan)  # faulty location at the onset (0: actuator)
         self.delay = np.full(B, np.nan)
@@ -150,7 +150,7 @@ class Detector:
         over = (r > self.thr) & live[:, None]
         self.run = np.where(over, self.run + 1, 0)
         confirmed = self.run >= self.P
-        alarm = confirmed.any(axis=1)
+        alarm = np.asarray(confirmed.any(axis=1))
         rise = alarm & ~self.alarm
         self.alarm = alarm
         free = live & np.isnan(self.onset)

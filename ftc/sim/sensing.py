@@ -45,7 +45,7 @@ class Sensing:
         for b, w in enumerate(wins):
             if w:
                 self.windows[b, : len(w)] = w
-        self.act_on = np.zeros(self.B, dtype=bool)
+        self.act_on: np.ndarray = np.zeros(self.B, dtype=bool)
         self.y_meas: np.ndarray | None = None
 
     def measure(self, k: int, t: float, y: np.ndarray, x: np.ndarray,
@@ -54,7 +54,7 @@ class Sensing:
         from the true outputs ``y`` and states ``x``; the triggered actuator faults are
         added to column ``j`` of ``act``."""
         w = self.windows
-        self.act_on = ((t >= w[..., 0]) & (t < w[..., 1])).any(axis=1)
+        self.act_on = np.asarray(((t >= w[..., 0]) & (t < w[..., 1])).any(axis=1))
         if self.triggers is not None:
             on = self.triggers.apply(act, j, t, x)
             np.logical_or.at(self.act_on, self.triggers.rows[on], True)

@@ -97,9 +97,9 @@ class SensorBank:
         self.trig_idx = np.array([i for i, f in enumerate(self.specs) if f.trigger], dtype=int)
         self.bank = None
         if self.trig_idx.size:
-            trig = [self.specs[i].trigger for i in self.trig_idx]
+            trig = [t for i in self.trig_idx if (t := self.specs[i].trigger) is not None]
             win = np.stack([self.start[self.trig_idx], self.end[self.trig_idx]], axis=1)
-            self.bank = TriggerBank(self.rows[self.trig_idx], trig, win)  # type: ignore[arg-type]
+            self.bank = TriggerBank(self.rows[self.trig_idx], trig, win)
         self.groups = group_kinds(self.specs)
         self.nan = np.array([f.type == "dropout" and f.mode == "nan" for f in self.specs])
         self.rng = [

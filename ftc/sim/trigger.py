@@ -28,6 +28,7 @@ import ast
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -53,8 +54,8 @@ _BIN = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: n
 _CMP = {ast.Lt: np.less, ast.LtE: np.less_equal, ast.Gt: np.greater,
         ast.GtE: np.greater_equal, ast.Eq: np.equal, ast.NotEq: np.not_equal}  # fmt: skip
 
-Env = dict[str, np.ndarray]
-Fn = Callable[[Env], np.ndarray]
+Env = dict[str, Any]
+Fn = Callable[[Env], Any]
 
 
 def _token(node: ast.AST, text: str) -> str:
@@ -65,7 +66,7 @@ def _token(node: ast.AST, text: str) -> str:
 def _build(node: ast.AST, text: str) -> Fn:
     """The numpy evaluator of one whitelisted node; FTCError naming any other."""
     if isinstance(node, ast.Constant) and type(node.value) in (int, float):
-        c = float(node.value)
+        c = float(node.value)  # type: ignore[arg-type]
         return lambda env: np.float64(c)
     if isinstance(node, ast.Name):
         if node.id in NAMES:
@@ -92,8 +93,8 @@ def _build(node: ast.AST, text: str) -> Fn:
     if isinstance(node, ast.Compare):
         for o in node.ops:
             if type(o) not in _CMP:
-                op = type(o).__name__
-                raise FTCError(f"operator {op} in {_token(node, text)!r} is not allowed")
+                name = type(o).__name__
+                raise FTCError(f"operator {name} in {_token(node, text)!r} is not allowed")
         ops = [_CMP[type(o)] for o in node.ops]
         terms = [_build(node.left, text)] + [_build(c, text) for c in node.comparators]
 
@@ -297,7 +298,7 @@ def group_kinds(specs: list) -> list[tuple[str, np.ndarray, Getter]]:
     """Faults grouped by kind: (kind, their indices (G,), ``get(key, default)`` giving
     a (G,) array of that value), so that each kind is evaluated once per step for all its
     faults (no loop over scenarios)."""
-    out = []
+    out: list[tuple[str, np.ndarray, Getter]] = []
     for kind in dict.fromkeys(s.type for s in specs):
         idx = np.array([i for i, s in enumerate(specs) if s.type == kind], dtype=int)
         members = [specs[i] for i in idx]

@@ -174,10 +174,12 @@ def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | No
         d_std = 0.0 if s.disturbance.type == "none" else s.disturbance.std
         s_y, s_f = default_scales(channels, d_std, s.noise_std)
         scale.append([d.fhat_scale or s_f, *(d.scale or s_y)])
+    def per_run(key: str) -> np.ndarray:
+        return np.array([getattr(d, key) for d in specs])
+
     detector = Detector(
-        np.array([s.scored for s in scenarios]), np.array(scale),
-        *(np.array([getattr(d, k) for d in specs]) for k in
-          ("threshold", "persist", "start", "isolate_after")), dt,
+        np.array([s.scored for s in scenarios]), np.array(scale), per_run("threshold"),
+        per_run("persist"), per_run("start"), per_run("isolate_after"), dt,
         (scenarios[0].steps - 1) * dt,
     )  # fmt: skip
     return Sensing([list(s.faults) for s in scenarios], sensors, detector)
