@@ -44,6 +44,7 @@ def make_run(seed: int = 0, T: int = T) -> dict[str, np.ndarray]:
     for s in STATE:  # reference and estimate distinct from the plant, arbitrary bits
         traj[f"ref_{s}"] = rng.standard_normal(T)
         traj[f"est_{s}"] = traj[s] + 1e-3 * rng.standard_normal(T)
+        traj[f"y_{s}"] = traj[s] + 1e-4 * rng.standard_normal(T)  # a noisy measurement
     traj["u_f"] = traj["u"] + rng.standard_normal(T)
     traj["f"] = traj["u_act"] - traj["u_f"]
     traj["fhat"] = rng.standard_normal(T)
@@ -131,7 +132,7 @@ def test_events_info_and_blueprint(run_and_file):
     info = rec.static["/run/info"]["TextDocument:text"][0]
     assert "unit test run" in info and "Design parameters" in info and '"design"' in info
     names = rec.static["/states/theta_l"]["SeriesLines:names"]
-    assert names == ["plant [rad]", "reference [rad]", "estimate [rad]"]
+    assert names == ["plant [rad]", "reference [rad]", "estimate [rad]", "measured [rad]"]
 
 
 def test_sector_events_are_derived_unless_given(tmp_path):
@@ -302,7 +303,8 @@ def test_series_names_carry_units_and_colours_differ_within_each_plot(run_and_fi
     for state in STATE:
         want = PAPER_UNITS[state]
         assert rec.static[f"/states/{state}"]["SeriesLines:names"] == [
-            f"plant [{want}]", f"reference [{want}]", f"estimate [{want}]"]  # fmt: skip
+            f"plant [{want}]", f"reference [{want}]", f"estimate [{want}]",
+            f"measured [{want}]"]  # fmt: skip
     assert rec.static["/control"]["SeriesLines:names"] == [
         "u [V]", "u_f [V]", "u_c [V]", "u_act [V]"
     ]

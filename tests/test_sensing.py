@@ -18,7 +18,7 @@ import pytest
 from ftc import FTCError
 from ftc.config.scenario import parse_scenario
 from ftc.sim.detection import default_scales
-from ftc.sim.trajectory import STATE
+from ftc.sim.trajectory import MEASURED, STATE
 from ftc.sim.trigger import parse_condition
 from ftc.suite.batch import run_scenarios, sensing
 from ftc.suite.gains import resolve_gains
@@ -252,7 +252,7 @@ def test_detection_delay_of_a_known_bias() -> None:
     scale = np.array([s_f, *s_y])
     for name in ("bias", "act", "free"):
         tr, m = res[name].recorded_trajectory(), res[name].metrics
-        ey = np.stack([tr[f"y_{s}"] - tr[f"est_{s}"] for s in STATE], axis=1)
+        ey = np.stack([tr.get(f"y_{s}", tr[s]) - tr[f"est_{s}"] for s in STATE], axis=1)
         r = np.abs(np.concatenate([tr["fhat"][:, None], ey], axis=1)) / scale
         P = 10
         if name == "free":
@@ -275,10 +275,13 @@ def test_detection_delay_of_a_known_bias() -> None:
 
 
 def test_no_option_no_work() -> None:
-    """Without a sensor fault, trigger or [detection] the engine gets no sensing object."""
+    """Without a sensor fault, trigger or [detection] the engine gets no sensing object,
+    and the trajectory holds no measured columns (they would repeat the true state)."""
     s = scenario("plain", fault=[{"type": "bias", "value": 0.05, "start": ONSET}])
     assert sensing([s], np.eye(4), DT) is None
-    assert math.isnan(run(s)["plain"].metrics["detection.delay"])
+    r = run(s)["plain"]
+    assert math.isnan(r.metrics["detection.delay"])
+    assert not set(MEASURED) & set(r.recorded_trajectory())
 
 
 def test_fhat_misattributes_a_sensor_bias_as_the_motor_equation_says() -> None:

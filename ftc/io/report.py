@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ftc.files.atomic import atomic_write, check_parquet, write_json_atomic
-from ftc.sim.trajectory import COLUMNS
+from ftc.sim.trajectory import COLUMNS, MEASURED
 
 #: How trajectory tables are encoded: every column float64 as BYTE_STREAM_SPLIT (the
 #: bytes of each significance grouped, which zstd compresses far better than whole
@@ -42,7 +42,8 @@ def write_trajectory(path: Path, traj: dict[str, np.ndarray]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.table({k: np.asarray(traj[k], dtype=float) for k in COLUMNS})
+    cols = [*COLUMNS, *(k for k in MEASURED if k in traj)]  # measured: docs/sensing.md
+    table = pa.table({k: np.asarray(traj[k], dtype=float) for k in cols})
     atomic_write(
         path,
         lambda tmp: pq.write_table(table, tmp, **PARQUET_OPTIONS),

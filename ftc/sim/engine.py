@@ -44,7 +44,7 @@ from ftc.sim.actuator import ActuatorArrays
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.sensing import Sensing
 from ftc.sim.sensor import measured_columns, output_states
-from ftc.sim.trajectory import COLUMNS, STATE
+from ftc.sim.trajectory import COLUMNS, MEASURED, STATE
 
 #: A run is stopped and marked diverged when a state leaves these bounds (or is NaN), and
 #: also on any non-finite value or MuJoCo warning (see :func:`divergence_cause`).
@@ -250,7 +250,7 @@ def run_batch(
         acc.detection = sensing.results
     y_of = output_states(C)
     every = max(1, int(record_every))
-    rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
+    rows = np.full((B, -(-T // every), len(COLUMNS) + len(MEASURED)), np.nan) if record else None
 
     # diverging runs produce inf/NaN for one step before they are frozen; that is expected
     err_state = np.seterr(over="ignore", invalid="ignore")
@@ -413,7 +413,7 @@ def run_batch(
     if rows is not None:
         for b in np.flatnonzero(~np.isnan(diverged_at)):
             rows[b, -(-int(round(diverged_at[b] / dt)) // every) :, 1:] = np.nan
-        traj = {name: rows[:, :, j] for j, name in enumerate(COLUMNS)}
+        traj = {name: rows[:, :, j] for j, name in enumerate((*COLUMNS, *MEASURED))}
     if detector is not None:
         acc.stuck_at, acc.stuck_value = detector.at, detector.stuck_value
     for b in np.flatnonzero(n_exceed > MAX_AUTHORITY_EVENTS):

@@ -27,6 +27,13 @@ COLUMNS: dict[str, str] = {
     "mu_2": "membership of vertex 2",
     "in_sector": "1 when |theta_l| <= pi/2 (the T-S model is exact), else 0",
     "u_c": "command sent to the actuator [V]: sat_V(u_f) with anti-windup, else u_f",
-    **{f"y_{s}": f"measurement of {s} the controller got (sensor faults, NaN: sample "
-       "missing; NaN for a state not measured)" for s in STATE},
+}
+
+#: The measured outputs (docs/sensing.md), after :data:`COLUMNS` in the engine's table;
+#: kept in a run's trajectory only when they can differ from the true state (a sensor
+#: fault or measurement noise: :func:`ftc.suite.batch.run_scenarios`).
+MEASURED: dict[str, str] = {
+    f"y_{s}": f"measurement of {s} the controller got (with its sensor faults and noise; "
+    "NaN: a missing sample, or a state not measured)"
+    for s in STATE
 }

@@ -26,6 +26,7 @@ from ftc.sim.metrics import output_names
 from ftc.sim.sensing import Sensing
 from ftc.sim.sensor import SensorBank
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
+from ftc.sim.trajectory import MEASURED
 
 
 @dataclass
@@ -213,6 +214,9 @@ def run_scenarios(
             traj = None
             if out.trajectory is not None:
                 traj = {k: v[b] for k, v in out.trajectory.items()}
+                if not (scenarios[i].sensor_faults or any(scenarios[i].noise_std)):
+                    for k in MEASURED:  # the measurement is the true state itself
+                        del traj[k]
             results[i] = RunResult(
                 scenario=scenarios[i],
                 gains=batch_gains[b],
