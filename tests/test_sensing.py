@@ -10,6 +10,7 @@ recomputed from the recorded trajectory (residual ``y_meas - xhat`` over the sca
 from __future__ import annotations
 
 import math
+import pickle
 from typing import Any
 
 import numpy as np
@@ -139,6 +140,10 @@ def test_conditions_evaluate_like_numpy() -> None:
     }
     for text, expected in cases.items():
         assert np.array_equal(np.asarray(parse_condition(text)(env), dtype=bool), expected), text
+    # a scenario with a trigger survives pickling (campaign workers get scenarios so)
+    sc = scenario("p", fault=[{"type": "bias", "value": 0.1, "when": "abs(theta_l) > 0.1"}])
+    back = pickle.loads(pickle.dumps(sc)).faults[0].trigger.when
+    assert np.array_equal(back(env), np.abs(env["theta_l"]) > 0.1)
 
 
 @pytest.mark.parametrize(
@@ -222,6 +227,8 @@ def test_triggered_faults_start_and_end_as_documented() -> None:
     assert np.all(f[:k0] == 0) and np.allclose(f[k0:], 0.2, atol=1e-12)
     for s in STATE:
         assert np.array_equal(a[s][: k0 + 1], ref[s][: k0 + 1])
+    (t_ev, level, text), *_ = res["act"].events  # the run's event: when it fired
+    assert (t_ev, level) == (t[k0], "WARN") and "when theta_l > 0.02" in text
 
 
 # --------------------------------------------------------------------------------------

@@ -15,7 +15,10 @@ import numpy as np
 from ftc.sim.actuator import ActuatorArrays, FaultSpec
 from ftc.sim.detection import Detector
 from ftc.sim.sensor import SensorBank
-from ftc.sim.trigger import ActuatorTriggers
+from ftc.sim.trigger import ActuatorTriggers, TriggerBank
+
+#: At most this many start / end events per triggered fault (then one note).
+MAX_TRIGGER_EVENTS = 10
 
 
 class Sensing:
@@ -47,6 +50,9 @@ class Sensing:
                 self.windows[b, : len(w)] = w
         self.act_on: np.ndarray = np.zeros(self.B, dtype=bool)
         self.y_meas: np.ndarray | None = None
+        #: Per run, the triggered faults' starts and ends as (t, level, text) events.
+        self.events: list[list[tuple[float, str, str]]] = [[] for _ in range(self.B)]
+        self._logged: dict[tuple[str, int], int] = {}
 
     def measure(self, k: int, t: float, y: np.ndarray, x: np.ndarray,
                 act: ActuatorArrays, j: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
@@ -58,11 +64,52 @@ class Sensing:
         if self.triggers is not None:
             on = self.triggers.apply(act, j, t, x)
             np.logical_or.at(self.act_on, self.triggers.rows[on], True)
+            self._log(t, "fault", self.triggers.bank, self.triggers.specs)
         if self.sensors is None:
             self.y_meas = y
             return y, y
         self.y_meas, y_ctrl = self.sensors.measure(k, t, y, x)
+        bank = self.sensors.bank
+        if bank is not None:
+            self._log(
+                t, "sensor fault", bank, [self.sensors.specs[i] for i in self.sensors.trig_idx]
+            )
         return self.y_meas, y_ctrl
+
+    def _log(self, t: float, what: str, bank: TriggerBank, specs: list) -> None:
+        """Events for the faults of ``bank`` that started or ended at ``t`` (at most
+        :data:`MAX_TRIGGER_EVENTS` per fault, then one note)."""
+        if not (bank.started.any() or bank.stopped.any()):
+            return
+        for i in np.flatnonzero(bank.started | bank.stopped):
+            n = self._logged.get((what, int(i)), 0) + 1
+            self._logged[(what, int(i))] = n
+            row, spec = int(bank.rows[i]), specs[i]
+            where = f" on {spec.channel}" if what == "sensor fault" else ""
+            if n <= MAX_TRIGGER_EVENTS:
+                edge = "onset" if bank.started[i] else "end"
+                tr = spec.trigger
+                if bank.started[i]:
+                    cond = f"when {tr.when.text}"
+                elif tr.until is not None:
+                    cond = f"until {tr.until.text}"
+                else:
+                    cond = "when no longer holds" if tr.repeat == "every" else "end of its window"
+                self.events[row].append(
+                    (
+                        float(t),
+                        "WARN" if bank.started[i] else "INFO",
+                        f"{what} {edge}: {spec.type}{where} ({cond})",
+                    )
+                )
+            elif n == MAX_TRIGGER_EVENTS + 1:
+                self.events[row].append(
+                    (
+                        float(t),
+                        "INFO",
+                        f"{what} {spec.type}{where}: further starts and ends not listed",
+                    )
+                )
 
     def observe(self, t: float, alive: np.ndarray, ey: np.ndarray, fhat: np.ndarray) -> None:
         """The observer's output error ``ey`` (B, m) and fault estimate ``fhat`` (B, p)

@@ -233,6 +233,7 @@ class TriggerBank:
         self.t_on = np.full(F, np.nan)
         #: (F,) the first activation time of each fault (NaN: never started).
         self.first_on = np.full(F, np.nan)
+        self.started = self.stopped = np.zeros(F, dtype=bool)
 
     def update(self, t: float, x: np.ndarray) -> np.ndarray:
         """Advance to step ``t`` on the true states ``x`` (B, 4); the (F,) active mask."""
@@ -245,7 +246,10 @@ class TriggerBank:
         stop = self.active & ((self.until >= 0) & until | level & ~when)
         self.done |= stop & ~self.every
         start = ~self.active & ~self.done & when
+        was = self.active
         self.active = (self.active & ~stop | start) & inside
+        #: (F,) the faults that started / ended at this step.
+        self.started, self.stopped = self.active & ~was, was & ~self.active
         self.t_on = np.where(start & inside, t, self.t_on)
         self.first_on = np.where(np.isnan(self.first_on) & self.active, t, self.first_on)
         return self.active

@@ -225,18 +225,27 @@ def run_scenarios(
                 diverged_at=float(out.diverged_at[b]),
                 trajectory=traj,
                 diverged_cause=out.diverged_cause[b] if out.diverged_cause else "",
-                events=out.events[b] if out.events else [],
+                events=(out.events[b] if out.events else [])
+                + (inp.sensing.events[b] if inp.sensing is not None else []),
             )
     return [r for r in results if r is not None]
 
 
 def fault_events(s: Scenario) -> list[tuple[float, str, str]]:
-    """Onset and end of every window of every fault (the paper fault: two) as (t, level,
-    text) events."""
+    """Onset and end of every window of every untriggered fault (the paper fault: two) and
+    sensor fault as (t, level, text) events (a triggered fault's are the run's events,
+    :class:`ftc.sim.sensing.Sensing`)."""
     ev = []
     for f in s.faults:
+        if f.trigger is not None:  # its onsets and ends are events of the run
+            continue
         for a, b in f.windows:
             ev.append((a, "WARN", f"fault onset: {f.type}"))
             if math.isfinite(b) and b < s.duration:
                 ev.append((b, "INFO", f"fault end: {f.type}"))
+    for sf in s.sensor_faults:
+        if sf.trigger is None:
+            ev.append((sf.start, "WARN", f"sensor fault onset: {sf.type} on {sf.channel}"))
+            if math.isfinite(sf.end) and sf.end < s.duration:
+                ev.append((sf.end, "INFO", f"sensor fault end: {sf.type} on {sf.channel}"))
     return sorted(ev)
