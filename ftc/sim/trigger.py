@@ -137,7 +137,8 @@ class Condition:
         object.__setattr__(self, "_fn", parse_condition(self.text))
 
     def __call__(self, env: Env) -> np.ndarray:
-        return np.asarray(self._fn(env), dtype=bool)  # type: ignore[attr-defined]
+        with np.errstate(all="ignore"):  # 1/0 is inf, 0/0 NaN (which compares false)
+            return np.asarray(self._fn(env), dtype=bool)  # type: ignore[attr-defined]
 
     def __reduce__(self) -> tuple:
         return (Condition, (self.text,))  # pickled by its text (campaign workers)
