@@ -268,10 +268,12 @@ def run_batch(
         j = k - k0
         t = t_grid[j]
         x = state[:, _XI]
+        if sensing is not None:  # triggered actuator faults (docs/sensing.md)
+            sensing.trigger(t, x, ch.actuator, j)
         y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
         y_meas = y
-        if sensing is not None:  # sensor faults and triggered faults (docs/sensing.md)
-            y_meas, y = sensing.measure(k, t, y, x, ch.actuator, j)
+        if sensing is not None:  # sensor faults: y_meas, and y with NaN held (docs/sensing.md)
+            y_meas, y = sensing.measure(k, t, y, x)
         theta_l = y[:, 2]
         xi = premise(theta_l)
         memberships(xi, out=mu)

@@ -1,9 +1,10 @@
 """The engine's hooks for sensor faults, conditional triggers and detection metrics.
 
 One object per batch, None when no scenario of the batch uses any of them (the engine
-then does none of this work). Per step the engine calls :meth:`Sensing.measure` with the
-true outputs (it returns the measurement and what the controller uses, and writes the
-triggered actuator faults into the current window of actuator arrays) and
+then does none of this work). Per physics step the engine calls :meth:`Sensing.trigger`
+(it writes the triggered actuator faults into the current window of actuator arrays), per
+sample :meth:`Sensing.measure` with the true outputs (it returns the measurement and what
+the controller uses) and
 :meth:`Sensing.observe` with the observer's output error and fault estimate; the metrics
 of :mod:`ftc.sim.detection` come from :meth:`Sensing.results`.
 """
@@ -54,17 +55,22 @@ class Sensing:
         self.events: list[list[tuple[float, str, str]]] = [[] for _ in range(self.B)]
         self._logged: dict[tuple[str, int], int] = {}
 
-    def measure(self, k: int, t: float, y: np.ndarray, x: np.ndarray,
-                act: ActuatorArrays, j: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """Step ``k`` at time ``t``: (the measurement y_meas, what the controller uses)
-        from the true outputs ``y`` and states ``x``; the triggered actuator faults are
-        added to column ``j`` of ``act``."""
+    def trigger(self, t: float, x: np.ndarray, act: ActuatorArrays, j: int) -> None:
+        """Physics step at time ``t``, true states ``x``: the triggered actuator faults
+        acting now are added to column ``j`` of ``act`` (call at every physics step)."""
         w = self.windows
         self.act_on = np.asarray(((t >= w[..., 0]) & (t < w[..., 1])).any(axis=1))
         if self.triggers is not None:
             on = self.triggers.apply(act, j, t, x)
             np.logical_or.at(self.act_on, self.triggers.rows[on], True)
             self._log(t, "fault", self.triggers.bank, self.triggers.specs)
+
+    def measure(
+        self, k: int, t: float, y: np.ndarray, x: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The sample at step ``k``, time ``t``: (the measurement y_meas, what the
+        controller uses) from the true outputs ``y`` and states ``x`` (call when the
+        controller samples)."""
         if self.sensors is None:
             self.y_meas = y
             return y, y
