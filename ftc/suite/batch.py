@@ -20,8 +20,13 @@ from ftc.model.plant import BatchPlant, PlantSettings, load_model
 from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.progress import RunProgress
 from ftc.sim.actuator import fault_arrays
+from ftc.sim.detection import DetectionSpec, Detector, default_scales
 from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
+from ftc.sim.metrics import output_names
+from ftc.sim.sensing import Sensing
+from ftc.sim.sensor import SensorBank
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
+from ftc.sim.trajectory import MEASURED
 
 
 @dataclass
@@ -148,8 +153,37 @@ def prepare(
         window_start=np.array([s.window_start for s in scenarios]),
         fault_map=fault_map(scenarios, models),
         anti_windup=np.array([s.anti_windup == "back_calculation" for s in scenarios]),
+        sensing=sensing(scenarios, mats.C, s0.dt),
     )
     return inp, gains, models
+
+
+def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | None:
+    """The batch's sensor faults, triggered faults and detector
+    (:class:`ftc.sim.sensing.Sensing`); None when no scenario has any of them."""
+    triggered = any(f.trigger is not None for s in scenarios for f in s.faults)
+    if not triggered and not any(s.scored for s in scenarios):
+        return None
+    channels = output_names(C)
+    sensors = None
+    if any(s.sensor_faults for s in scenarios):
+        sensors = SensorBank([list(s.sensor_faults) for s in scenarios], channels,
+                             [s.seed for s in scenarios])  # fmt: skip
+    specs = [s.detection or DetectionSpec() for s in scenarios]
+    scale = []
+    for s, d in zip(scenarios, specs, strict=True):
+        d_std = 0.0 if s.disturbance.type == "none" else s.disturbance.std
+        s_y, s_f = default_scales(channels, d_std, s.noise_std)
+        scale.append([d.fhat_scale or s_f, *(d.scale or s_y)])
+    def per_run(key: str) -> np.ndarray:
+        return np.array([getattr(d, key) for d in specs])
+
+    detector = Detector(
+        np.array([s.scored for s in scenarios]), np.array(scale), per_run("threshold"),
+        per_run("persist"), per_run("start"), per_run("isolate_after"), dt,
+        (scenarios[0].steps - 1) * dt,
+    )  # fmt: skip
+    return Sensing([list(s.faults) for s in scenarios], sensors, detector)
 
 
 def run_scenarios(
@@ -180,6 +214,9 @@ def run_scenarios(
             traj = None
             if out.trajectory is not None:
                 traj = {k: v[b] for k, v in out.trajectory.items()}
+                if not (scenarios[i].sensor_faults or any(scenarios[i].noise_std)):
+                    for k in MEASURED:  # the measurement is the true state itself
+                        del traj[k]
             results[i] = RunResult(
                 scenario=scenarios[i],
                 gains=batch_gains[b],
@@ -188,18 +225,27 @@ def run_scenarios(
                 diverged_at=float(out.diverged_at[b]),
                 trajectory=traj,
                 diverged_cause=out.diverged_cause[b] if out.diverged_cause else "",
-                events=out.events[b] if out.events else [],
+                events=(out.events[b] if out.events else [])
+                + (inp.sensing.events[b] if inp.sensing is not None else []),
             )
     return [r for r in results if r is not None]
 
 
 def fault_events(s: Scenario) -> list[tuple[float, str, str]]:
-    """Onset and end of every window of every fault (the paper fault: two) as (t, level,
-    text) events."""
+    """Onset and end of every window of every untriggered fault (the paper fault: two) and
+    sensor fault as (t, level, text) events (a triggered fault's are the run's events,
+    :class:`ftc.sim.sensing.Sensing`)."""
     ev = []
     for f in s.faults:
+        if f.trigger is not None:  # its onsets and ends are events of the run
+            continue
         for a, b in f.windows:
             ev.append((a, "WARN", f"fault onset: {f.type}"))
             if math.isfinite(b) and b < s.duration:
                 ev.append((b, "INFO", f"fault end: {f.type}"))
+    for sf in s.sensor_faults:
+        if sf.trigger is None:
+            ev.append((sf.start, "WARN", f"sensor fault onset: {sf.type} on {sf.channel}"))
+            if math.isfinite(sf.end) and sf.end < s.duration:
+                ev.append((sf.end, "INFO", f"sensor fault end: {sf.type} on {sf.channel}"))
     return sorted(ev)
