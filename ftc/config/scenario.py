@@ -36,6 +36,8 @@ DERIVATIVES = ("model", "ideal", "filtered")
 #: ``[controller] anti_windup``: the limit-aware law (docs/closed_loop.md, "Actuator
 #: limits") or the paper's unlimited law; the default is the first with a voltage limit.
 ANTI_WINDUP = ("back_calculation", "none")
+#: ``[controller] discretisation``: of the software states over a control period.
+DISCRETISATIONS = ("rk4", "exact")
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,13 @@ class ControllerSpec:
     #: ``"back_calculation"`` or ``"none"``; None: the default, resolved by
     #: :attr:`Scenario.anti_windup` (``"back_calculation"`` with a voltage limit).
     anti_windup: str | None = None
+    #: Control period [s], an integer multiple of dt; None: dt (the controller at every
+    #: physics step). Delays in control periods (``docs/timing.md``).
+    period: float | None = None
+    input_delay: float = 0.0
+    measurement_delay: float = 0.0
+    #: How the software states advance over a period: ``"rk4"`` or ``"exact"``.
+    discretisation: str = "rk4"
 
 
 @dataclass(frozen=True)
@@ -79,6 +88,14 @@ class Scenario:
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    @property
+    def timing_steps(self) -> tuple[int, int, int]:
+        """``(N, d_y, d_u)``: the control period and the measurement and input delays in
+        physics steps (checked to be whole numbers when the file was read)."""
+        c = self.controller
+        n = 1 if c.period is None else int(round(c.period / self.dt))
+        return n, int(round(c.measurement_delay * n)), int(round(c.input_delay * n))
 
     @property
     def anti_windup(self) -> str:
@@ -193,6 +210,7 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
             else None
         ),
     )
+    ctrl = _timing(ctrl, c, kw["dt"], kw["duration"])
     if ctrl.gains not in ("design", "paper"):
         p = Path(ctrl.gains)
         if not p.is_absolute() and source not in ("scenario", ""):
@@ -281,6 +299,37 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
                 "relative to itself always compares a metric with itself)"
             )
     return Scenario(**kw)
+
+
+def _timing(ctrl: ControllerSpec, c: dict[str, Any], dt: float, duration: float) -> ControllerSpec:
+    """``[controller] period``, ``input_delay``, ``measurement_delay`` and
+    ``discretisation``, checked: the period a whole number of physics steps inside the
+    run, each delay >= 0 and a whole number of physics steps (``docs/timing.md``)."""
+    period = None
+    n = 1
+    if "period" in c:
+        period = float(number("controller.period", c["period"], positive=True))
+        n = int(round(period / dt))
+        if n < 1 or abs(n * dt - period) > 1e-9 * period:
+            raise FTCError(f"controller.period={period!r} is not an integer multiple of dt={dt!r}")
+        if period > duration:
+            raise FTCError(
+                f"controller.period={period!r} is longer than the run (duration={duration!r})"
+            )
+    delays = {}
+    for key in ("input_delay", "measurement_delay"):
+        d = float(number(f"controller.{key}", c.get(key, 0.0), nonnegative=True))
+        steps = d * n
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise FTCError(
+                f"controller.{key}={d!r} control periods is {steps:.6g} physics steps of "
+                f"dt={dt!r}: only a whole number of steps is exact"
+            )
+        if round(steps) * dt >= duration:
+            raise FTCError(f"controller.{key}={d!r} control periods is not shorter than the run")
+        delays[key] = d
+    disc = choice("controller.discretisation", c.get("discretisation", "rk4"), DISCRETISATIONS)
+    return replace(ctrl, period=period, discretisation=disc, **delays)
 
 
 @functools.cache

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from ftc import FTCError, InternalError
 from ftc.control.gains import Gains, anti_windup_gain
@@ -161,3 +162,17 @@ def vertex_blocks(
     Cin[n:, 1 + p + m :] = F
     K = np.concatenate([g.KP[i], g.KI[i], -g.Kf[i], g.KD[i]], axis=1)
     return {"M": M, "Cin": Cin, "K": K, "GPhi": g.Gamma @ g.Phi[i], "Bm": Bm}
+
+
+def expm_affine(M: np.ndarray, c: np.ndarray, x: np.ndarray, h: float) -> np.ndarray:
+    """The exact step of x' = M x + c over ``h`` with M (B, n, n) and c (B, n) held.
+
+    ``x(h) = e^{hM} x + int_0^h e^{sM} ds c``, both from one matrix exponential of the
+    augmented matrix ``[[M, c], [0, 0]] h`` (Van Loan), batched over the leading axis.
+    """
+    B, n = x.shape
+    Z = np.zeros((B, n + 1, n + 1))
+    Z[:, :n, :n] = M * h
+    Z[:, :n, n] = c * h
+    E = scipy.linalg.expm(Z)
+    return matvec(E[:, :n, :n], x) + E[:, :n, n]

@@ -1,21 +1,33 @@
 """The batched closed-loop engine: MuJoCo plant + reference model + observer + PID-FTTC.
 
-One call runs a batch of scenarios together. Each control step (= one physics step):
+One call runs a batch of scenarios together. The controller runs at the control instants
+``t_k = k Ts``, ``Ts = N dt`` (:class:`Timing`; by default ``N = 1``, every physics step,
+as in the paper's continuous-time loop) and holds its command in between; the plant and
+the measurement are stepped at every physics step ``dt``. At a control instant:
 
-1. measure ``y = C x (+ noise)``; memberships from the measured link angle (clipped
-   outside the sector, and the time out of sector counted);
+1. measure ``y = C x (+ noise)`` (every physics step; the controller reads the one taken
+   ``measurement_delay`` earlier through a :class:`ftc.sim.delay.DelayLine`); memberships
+   from the measured link angle (clipped outside the sector, and the time out of sector
+   counted);
 2. observer output ``xhat = z + T2 y``, ``e_y = y - C xhat``; fault estimate by the exact
    sum of (7) over the step, ``fhat[k] = fhat[k-1] + Gamma Phi (e_y[k] - e_y[k-1]) +
    sigma Gamma Phi int e_y`` (no numerical derivative);
 3. control law (8) with the D term's algebraic loop solved exactly (see
    :func:`run_batch`), or ``u_f = u`` with the controller off;
-4. the actuator model (faults, saturation), the disturbance split of
+4. (every physics step) the actuator model (faults, saturation) applied to the held
+   command, received ``input_delay`` later (0 V before the first one arrives), the
+   disturbance split of
    :mod:`ftc.model.disturbance`, one MuJoCo step for the whole batch
    (:class:`ftc.model.plant.BatchPlant`: ``mujoco.batch`` on one model with per-scenario
    parameter fields);
-5. one RK4 step of the reference model (5) and of the observer (7) with y, u and u_f
-   held, the fault estimate coupled inside the step (``q = fhat - Gamma Phi e_y``), and
-   the integral state ``x_I += dt H_int e_yr``.
+5. one RK4 step of size ``Ts`` (or the exact step, ``discretisation = "exact"``) of the
+   reference model (5) and of the observer (7) with y, u and u_f held, the fault estimate
+   coupled inside the step (``q = fhat - Gamma Phi e_y``), and the integral state
+   ``x_I += Ts H_int e_yr``. The paper's loop is continuous-time: this is its
+   implementation at the period, a departure documented in ``docs/timing.md``.
+
+Metrics and trajectory rows stay per physics step (the estimates are the values held
+since the last control instant).
 
 With a voltage limit the limit-aware law of :mod:`ftc.control.antiwindup` runs (by
 default): the command sent is ``u_c = sat_V(u_f)``, the observer and the fault estimate get
@@ -37,10 +49,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ftc.control.antiwindup import StuckDetector, integral_step, saturate
-from ftc.control.laws import LoopMatrices, matvec, rk4_affine, solve_p
+from ftc.control.laws import LoopMatrices, expm_affine, matvec, rk4_affine, solve_p
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
 from ftc.sim.actuator import ActuatorArrays
+from ftc.sim.delay import DelayLine
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.trajectory import COLUMNS, STATE
 
@@ -91,6 +104,24 @@ class ArraySignals(SignalSource):
         return SignalChunk(self.u[:, k0:k1], self.d[:, k0:k1], noise, act)
 
 
+@dataclass(frozen=True)
+class Timing:
+    """When the controller runs and how late its signals are, in physics steps ``dt``.
+
+    The controller runs at the control instants ``t_k = k N dt`` and holds its command in
+    between (zero-order hold); it reads the measurement taken ``measurement_steps``
+    earlier, and the actuator receives each command ``input_steps`` later (0 V before the
+    first one arrives). ``discretisation`` is how the software states advance over a
+    period: ``"rk4"`` (one RK4 step of size ``N dt``) or ``"exact"`` (the matrix
+    exponential of the affine dynamics with the inputs held). See ``docs/timing.md``.
+    """
+
+    period_steps: int = 1
+    measurement_steps: int = 0
+    input_steps: int = 0
+    discretisation: str = "rk4"
+
+
 @dataclass
 class BatchInputs:
     """Everything the engine needs for a batch of B scenarios, as plain arrays.
@@ -121,6 +152,9 @@ class BatchInputs:
     fault_map: tuple[np.ndarray, np.ndarray] | None = None
     #: (B,) bool: the limit-aware law (:mod:`ftc.control.antiwindup`) runs; None: none does.
     anti_windup: np.ndarray | None = None
+    #: The control period and the delays, shared by the batch (default: the paper's loop,
+    #: the controller at every physics step, no delay).
+    timing: Timing = field(default_factory=Timing)
 
     def source(self) -> SignalSource:
         if self.signals is not None:
@@ -185,6 +219,11 @@ def run_batch(
       actuator model ``u_act = a u_f + b`` (saturation and stuck windows ignored here);
     * ``filtered``: a first-order filtered difference of the measured e_yr
       (time constant ``tau``), ``gain = 0``.
+
+    At a control period ``Ts`` all three are evaluated at the control instants: ``model``
+    unchanged, ``ideal`` with the true state, fault and disturbance at ``t_k`` (not the
+    delayed measurement), ``filtered`` as the backward-Euler filter at ``Ts``,
+    ``w_k = (tau w_{k-1} + e_yr[k] - e_yr[k-1]) / (tau + Ts)`` (``docs/timing.md``).
     """
     mats, dt = inp.mats, inp.dt
     src = inp.source()
@@ -241,6 +280,12 @@ def run_batch(
     acc = MetricAccumulator(B, C, inp.window_start, dt, T * dt, inp.fault_map)
     every = max(1, int(record_every))
     rows = np.full((B, -(-T // every), len(COLUMNS)), np.nan) if record else None
+    # the control period Ts = N dt and the delays in physics steps (docs/timing.md)
+    N, d_y, d_u = inp.timing.period_steps, inp.timing.measurement_steps, inp.timing.input_steps
+    Ts = N * dt
+    exact = inp.timing.discretisation == "exact"
+    y_line: DelayLine | None = None
+    u_line = DelayLine(d_u, np.zeros((2, B))) if d_u else None  # [u_c; u], 0 V before
 
     # diverging runs produce inf/NaN for one step before they are frozen; that is expected
     err_state = np.seterr(over="ignore", invalid="ignore")
@@ -259,87 +304,97 @@ def run_batch(
         t = t_grid[j]
         x = state[:, _XI]
         y = x @ C.T if ch.noise is None else x @ C.T + ch.noise[:, j]
-        theta_l = y[:, 2]
-        xi = premise(theta_l)
-        memberships(xi, out=mu)
-        bl = mats.blend(mu)
+        if d_y:  # the controller reads the measurement taken d_y steps earlier
+            if y_line is None:  # before the first one arrives: the measurement at t = 0
+                y_line = DelayLine(d_y, y)
+            y = y_line.push(y)
+        control = k % N == 0  # a control instant t_k: the software runs, else it holds
+        if control:
+            theta_l = y[:, 2]
+            xi = premise(theta_l)
+            memberships(xi, out=mu)
+            bl = mats.blend(mu)
 
-        xr, z = w[:, :n], w[:, n : 2 * n]
-        xhat = z + matvec(mats.T2, y)
-        ey = y - xhat @ C.T
-        # fault estimate, the exact sum of (7) over the last step (see docs/closed_loop.md)
-        fhat = w[:, 2 * n :] + (matvec(gphi_prev, ey) if gphi_prev is not None else 0.0)
-        if any_frozen:  # a stuck actuator: the fault estimate is frozen at 0 (u_c = s held)
-            fhat = np.where(frozen[:, None], 0.0, fhat)
-        eyr = xr @ C.T - y
-        u = ch.u[:, j]
+            xr, z = w[:, :n], w[:, n : 2 * n]
+            xhat = z + matvec(mats.T2, y)
+            ey = y - xhat @ C.T
+            # fault estimate, the exact sum of (7) over the last period (docs/closed_loop.md)
+            fhat = w[:, 2 * n :] + (matvec(gphi_prev, ey) if gphi_prev is not None else 0.0)
+            if any_frozen:  # a stuck actuator: the fault estimate is frozen at 0 (u_c = s held)
+                fhat = np.where(frozen[:, None], 0.0, fhat)
+            eyr = xr @ C.T - y
+            u = ch.u[:, j]
 
-        # x_r' is the first RK4 stage of the reference block
-        c_ref = bl.Bm[:, :, 0] * u[:, None]
-        xr_dot = matvec(bl.A, xr) + c_ref
-        CB = C @ bl.Bm  # (B, m, p)
-        rhs = (xr_dot - matvec(bl.A, xhat) - matvec(bl.Bm, fhat + u[:, None])) @ C.T
-        gain = CB
-        if any_special:
-            a, b_add = ch.actuator.gain[:, j], ch.actuator.add[:, j]
-            ideal = xr_dot - matvec(bl.A, x) - bl.Bm[:, :, 0] * (a * u + b_add)[:, None]
-            ideal -= ch.d[:, j] @ R.T
-            rhs = np.where(use_ideal[:, None], ideal @ C.T, rhs)
-            gain = np.where(use_ideal[:, None, None], CB * a[:, None, None], gain)
-            if eyr_prev is not None:
-                w_filt = (inp.tau[:, None] * w_filt + (eyr - eyr_prev)) / (inp.tau[:, None] + dt)
-            rhs = np.where(use_filtered[:, None], w_filt, rhs)
-            gain = np.where(use_filtered[:, None, None], 0.0, gain)
-        KD = bl.K[:, :, -m:]
-        v = solve_p(eye_p + KD @ gain, matvec(bl.K, np.concatenate([eyr, xI, fhat, rhs], axis=1)))
-        u_f = u + on * v[:, 0]
-        u_c = u_f  # the command sent: u_f itself in the paper's law
-        exceeded = saturated = no_run
-        if any_aw:
-            limit = ch.actuator.limit
-            u_c = saturate(u_f, limit, aw)
-            if any_frozen:
-                u_c = np.where(frozen, s_hold, u_c)
-            # authority: the input and the fault compensation need |u - Kf fhat| > V
-            need = u + matvec(bl.K[:, :, m + nI : m + nI + p], fhat)[:, 0]
-            exceeded = aw & alive & (np.abs(need) > limit)
-            saturated = aw & alive & (np.abs(u_f) > limit)
-            for b in np.flatnonzero(exceeded & (t - last_exceed > AUTHORITY_GAP)):
-                n_exceed[b] += 1
-                if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
-                    events[b].append((float(t), "WARN", "fault exceeds actuator authority: "
-                                      f"|u + compensation| = {abs(need[b]):.5g} V, beyond the "
-                                      f"{limit[b]:g} V limit"))
-            last_exceed = np.where(exceeded, t, last_exceed)
-            if detector is None:
-                detector = StuckDetector(B, dt, aw, limit)
-            new = detector.update(t, u, u_c + fhat[:, 0], alive)
-            for b in np.flatnonzero(new):
-                v_s = detector.stuck_value[b]
-                text = (f"actuator stuck at {v_s:.3g} V from {t:.3f} s (detected; integral "
-                        "and adaptation frozen, command held)")  # fmt: skip
-                events[b].append((float(t), "ERROR", text))
-            if new.any():  # from the next step on
-                frozen |= new
-                any_frozen = True
-                s_hold = np.where(new, detector.stuck_value, s_hold)
+            # x_r' is the first RK4 stage of the reference block
+            c_ref = bl.Bm[:, :, 0] * u[:, None]
+            xr_dot = matvec(bl.A, xr) + c_ref
+            CB = C @ bl.Bm  # (B, m, p)
+            rhs = (xr_dot - matvec(bl.A, xhat) - matvec(bl.Bm, fhat + u[:, None])) @ C.T
+            gain = CB
+            if any_special:
+                a, b_add = ch.actuator.gain[:, j], ch.actuator.add[:, j]
+                ideal = xr_dot - matvec(bl.A, x) - bl.Bm[:, :, 0] * (a * u + b_add)[:, None]
+                ideal -= ch.d[:, j] @ R.T
+                rhs = np.where(use_ideal[:, None], ideal @ C.T, rhs)
+                gain = np.where(use_ideal[:, None, None], CB * a[:, None, None], gain)
+                if eyr_prev is not None:
+                    tau = inp.tau[:, None]
+                    w_filt = (tau * w_filt + (eyr - eyr_prev)) / (tau + Ts)
+                rhs = np.where(use_filtered[:, None], w_filt, rhs)
+                gain = np.where(use_filtered[:, None, None], 0.0, gain)
+            KD = bl.K[:, :, -m:]
+            sig = np.concatenate([eyr, xI, fhat, rhs], axis=1)
+            v = solve_p(eye_p + KD @ gain, matvec(bl.K, sig))
+            u_f = u + on * v[:, 0]
+            u_c = u_f  # the command sent: u_f itself in the paper's law
+            exceeded = saturated = no_run
+            if any_aw:
+                limit = ch.actuator.limit
+                u_c = saturate(u_f, limit, aw)
+                if any_frozen:
+                    u_c = np.where(frozen, s_hold, u_c)
+                # authority: the input and the fault compensation need |u - Kf fhat| > V
+                need = u + matvec(bl.K[:, :, m + nI : m + nI + p], fhat)[:, 0]
+                exceeded = aw & alive & (np.abs(need) > limit)
+                saturated = aw & alive & (np.abs(u_f) > limit)
+                for b in np.flatnonzero(exceeded & (t - last_exceed > AUTHORITY_GAP)):
+                    n_exceed[b] += 1
+                    if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
+                        events[b].append((float(t), "WARN", "fault exceeds actuator authority: "
+                                          f"|u + compensation| = {abs(need[b]):.5g} V, beyond "
+                                          f"the {limit[b]:g} V limit"))
+                last_exceed = np.where(exceeded, t, last_exceed)
+                if detector is None:
+                    detector = StuckDetector(B, Ts, aw, limit)
+                new = detector.update(t, u, u_c + fhat[:, 0], alive)
+                for b in np.flatnonzero(new):
+                    v_s = detector.stuck_value[b]
+                    text = (f"actuator stuck at {v_s:.3g} V from {t:.3f} s (detected; integral "
+                            "and adaptation frozen, command held)")  # fmt: skip
+                    events[b].append((float(t), "ERROR", text))
+                if new.any():  # from the next control instant on
+                    frozen |= new
+                    any_frozen = True
+                    s_hold = np.where(new, detector.stuck_value, s_hold)
 
+        # the command the actuator receives: u_c held (ZOH), d_u steps late (0 V before)
+        u_cmd, u_in = (u_c, u) if u_line is None else u_line.push(np.stack([u_c, u]))
         stuck_now = ch.actuator.stuck[:, j]
         if stuck_now.any() or was_stuck.any():
             onset = stuck_now & ~was_stuck
             sv = ch.actuator.stuck_value[:, j]
-            held = np.where(onset, np.where(np.isnan(sv), u_c, sv), held)
+            held = np.where(onset, np.where(np.isnan(sv), u_cmd, sv), held)
             was_stuck = stuck_now
-        u_act = ch.actuator.apply(j, np.where(alive, u_c, 0.0), held)
+        u_act = ch.actuator.apply(j, np.where(alive, u_cmd, 0.0), held)
 
         if rows is not None and k % every == 0:  # rows is None unless record
             rows[:, k // every] = np.concatenate(
                 [np.full((B, 1), t), x, xr, xhat,
-                 np.stack([u, u_f, u_act, u_act - u_c, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
+                 np.stack([u, u_f, u_act, u_act - u_cmd, fhat[:, 0], ch.d[:, j, 0], xi], axis=1),
                  mu, (np.abs(theta_l) <= np.pi / 2)[:, None], u_c[:, None]],
                 axis=1,
             )  # fmt: skip
-        acc.add(t, alive, x, xr, xhat, u, u_c, u_act, fhat, theta_l)
+        acc.add(t, alive, x, xr, xhat, u_in, u_cmd, u_act, fhat, theta_l)
         acc.add_limits(dt, alive, exceeded, saturated, u_f, fhat)
         internal = np.abs(np.concatenate([w, xI, w_filt, fhat, xhat], axis=1))
         np.maximum(internal_max, np.where(alive[:, None], internal, 0.0), out=internal_max)
@@ -349,27 +404,28 @@ def run_batch(
         new_state = plant.step(state, u_plant, qfrc_w[:, j])
         new_state[:, _QPOS] += inc_w[:, j]
 
-        # [x_r; z; q] over the step with y, u, u_c held and fhat = q + Gamma Phi e_y(z):
-        # z' = N z + G u_c + L y + F fhat, q' = sigma Gamma Phi e_y(z) (u_c = u_f in the
-        # paper's law); a run with a stuck actuator detected has fhat frozen at 0
-        F = bl.Cin[:, n:, -p:]
-        sigma = mats.sigma
-        np.matmul(bl.GPhi, C, out=GPhiC)
-        ey_y = matvec(bl.GPhi, matvec(ICT2, y))  # Gamma Phi (I - C T2) y
-        if any_frozen:
-            keep = (~frozen).astype(float)
-            F, sigma, ey_y = F * keep[:, None, None], sigma * keep, ey_y * keep[:, None]
-        Mfull[:, : 2 * n, : 2 * n] = bl.M
-        Mfull[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
-        Mfull[:, n : 2 * n, 2 * n :] = F
-        Mfull[:, 2 * n :, n : 2 * n] = -sigma[:, None, None] * GPhiC
-        c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_c[:, None], y, ey_y], axis=1))
-        w[:, 2 * n :] = fhat - matvec(bl.GPhi, ey)  # q at the start of the step
-        c = np.concatenate([c_in, sigma[:, None] * ey_y], axis=1)
-        w = rk4_affine(Mfull, c, w, dt)
-        xI_new = integral_step(xI, eyr, (u_c - u_f)[:, None], mats.H, E_aw, dt, aw & ~frozen)
-        xI = np.where(frozen[:, None], xI, xI_new) if any_frozen else xI_new
-        gphi_prev, eyr_prev = bl.GPhi, eyr
+        if control:
+            # [x_r; z; q] over the period Ts with y, u, u_c held and fhat = q + Gamma Phi
+            # e_y(z): z' = N z + G u_c + L y + F fhat, q' = sigma Gamma Phi e_y(z) (u_c = u_f
+            # in the paper's law); a run with a stuck actuator detected has fhat frozen at 0
+            F = bl.Cin[:, n:, -p:]
+            sigma = mats.sigma
+            np.matmul(bl.GPhi, C, out=GPhiC)
+            ey_y = matvec(bl.GPhi, matvec(ICT2, y))  # Gamma Phi (I - C T2) y
+            if any_frozen:
+                keep = (~frozen).astype(float)
+                F, sigma, ey_y = F * keep[:, None, None], sigma * keep, ey_y * keep[:, None]
+            Mfull[:, : 2 * n, : 2 * n] = bl.M
+            Mfull[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
+            Mfull[:, n : 2 * n, 2 * n :] = F
+            Mfull[:, 2 * n :, n : 2 * n] = -sigma[:, None, None] * GPhiC
+            c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_c[:, None], y, ey_y], axis=1))
+            w[:, 2 * n :] = fhat - matvec(bl.GPhi, ey)  # q at the start of the period
+            c = np.concatenate([c_in, sigma[:, None] * ey_y], axis=1)
+            w = rk4_affine(Mfull, c, w, Ts) if not exact else expm_affine(Mfull, c, w, Ts)
+            xI_new = integral_step(xI, eyr, (u_c - u_f)[:, None], mats.H, E_aw, Ts, aw & ~frozen)
+            xI = np.where(frozen[:, None], xI, xI_new) if any_frozen else xI_new
+            gphi_prev, eyr_prev = bl.GPhi, eyr
 
         ok = (np.abs(new_state[:, _XI]) <= bound).all(axis=1) & (np.abs(u_f) <= COMMAND_BOUND)
         # a non-finite number anywhere else: the actuator's output, the software states

@@ -1,7 +1,7 @@
 """From scenarios and their gains to engine inputs and back: build plants and signals, run.
 
-Scenarios that share dt, duration, outputs and decimation run together as one batch of
-:func:`ftc.sim.engine.run_batch`. The gains are handed in, one per scenario, already
+Scenarios that share dt, duration, outputs, decimation and controller timing run together
+as one batch of :func:`ftc.sim.engine.run_batch`. The gains are handed in, one per scenario, already
 resolved (:class:`ftc.suite.gains.GainsResolver`): nothing here designs or reads gains.
 """
 
@@ -20,7 +20,7 @@ from ftc.model.plant import BatchPlant, PlantSettings, load_model
 from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.progress import RunProgress
 from ftc.sim.actuator import fault_arrays
-from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
+from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, Timing, run_batch
 from ftc.sim.signals import DisturbanceStream, NoiseStream, streams
 
 
@@ -110,6 +110,12 @@ class ScenarioSignals(SignalSource):
         return SignalChunk(u, d, noise, fault_arrays(self.faults, t, self.limits))
 
 
+def timing_key(s: Scenario) -> tuple[int, int, int, str]:
+    """What a batch must share of the controller's timing: period and delays in physics
+    steps, discretisation (:class:`ftc.sim.engine.Timing`)."""
+    return (*s.timing_steps, s.controller.discretisation)
+
+
 def prepare(
     scenarios: list[Scenario], gains: list[Gains]
 ) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
@@ -123,6 +129,8 @@ def prepare(
     for s in scenarios:
         if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
             raise InternalError("a batch must share dt, duration and outputs")
+        if timing_key(s) != timing_key(s0):
+            raise InternalError("a batch must share the control period and delays")
     if len(gains) != len(scenarios):
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     models = [design_model(s, g) for s, g in zip(scenarios, gains, strict=True)]
@@ -148,6 +156,7 @@ def prepare(
         window_start=np.array([s.window_start for s in scenarios]),
         fault_map=fault_map(scenarios, models),
         anti_windup=np.array([s.anti_windup == "back_calculation" for s in scenarios]),
+        timing=Timing(*s0.timing_steps, s0.controller.discretisation),
     )
     return inp, gains, models
 
@@ -166,7 +175,8 @@ def run_scenarios(
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
-        groups.setdefault((s.dt, s.steps, s.outputs, s.record_every), []).append(i)
+        key = (s.dt, s.steps, s.outputs, s.record_every, timing_key(s))
+        groups.setdefault(key, []).append(i)
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():
         batch = [scenarios[i] for i in idx]
