@@ -176,3 +176,23 @@ def expm_affine(M: np.ndarray, c: np.ndarray, x: np.ndarray, h: float) -> np.nda
     Z[:, :n, n] = c * h
     E = scipy.linalg.expm(Z)
     return matvec(E[:, :n, :n], x) + E[:, :n, n]
+
+
+def software_matrix(
+    M: np.ndarray, F: np.ndarray, GPhiC: np.ndarray, sigma: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """The matrix of the controller's software state ``[x_r; z; q]`` (B, 2n + p, 2n + p).
+
+    With ``fhat = q + Gamma Phi e_y`` and ``e_y = (I - C T2) y - C z``, (5) and (7) read
+    ``x_r' = A x_r + ...``, ``z' = (N - F Gamma Phi C) z + F q + ...``,
+    ``q' = -sigma Gamma Phi C z + ...`` (the inputs u, u_c, y enter the affine term).
+    ``M`` = blockdiag(A, N) blended (B, 2n, 2n), ``F`` (B, n, p) the observer's fault
+    input, ``GPhiC`` = Gamma Phi C (B, p, n), ``sigma`` (B,). Written into ``out``, whose
+    blocks not listed here must be zero (they are never written).
+    """
+    n = M.shape[1] // 2
+    out[:, : 2 * n, : 2 * n] = M
+    out[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
+    out[:, n : 2 * n, 2 * n :] = F
+    out[:, 2 * n :, n : 2 * n] = -sigma[:, None, None] * GPhiC
+    return out

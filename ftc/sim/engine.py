@@ -49,7 +49,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ftc.control.antiwindup import StuckDetector, integral_step, saturate
-from ftc.control.laws import LoopMatrices, expm_affine, matvec, rk4_affine, solve_p
+from ftc.control.laws import (
+    LoopMatrices,
+    expm_affine,
+    matvec,
+    rk4_affine,
+    software_matrix,
+    solve_p,
+)
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
 from ftc.sim.actuator import ActuatorArrays
@@ -396,8 +403,9 @@ def run_batch(
             )  # fmt: skip
         acc.add(t, alive, x, xr, xhat, u_in, u_cmd, u_act, fhat, theta_l)
         acc.add_limits(dt, alive, exceeded, saturated, u_f, fhat)
-        internal = np.abs(np.concatenate([w, xI, w_filt, fhat, xhat], axis=1))
-        np.maximum(internal_max, np.where(alive[:, None], internal, 0.0), out=internal_max)
+        if control:  # the software states only change at the control instants
+            internal = np.abs(np.concatenate([w, xI, w_filt, fhat, xhat], axis=1))
+            np.maximum(internal_max, np.where(alive[:, None], internal, 0.0), out=internal_max)
 
         # a stopped run's plant gets no input (a fault would keep MuJoCo resetting it)
         u_plant = u_act if all_alive else np.where(alive, u_act, 0.0)
@@ -415,10 +423,7 @@ def run_batch(
             if any_frozen:
                 keep = (~frozen).astype(float)
                 F, sigma, ey_y = F * keep[:, None, None], sigma * keep, ey_y * keep[:, None]
-            Mfull[:, : 2 * n, : 2 * n] = bl.M
-            Mfull[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
-            Mfull[:, n : 2 * n, 2 * n :] = F
-            Mfull[:, 2 * n :, n : 2 * n] = -sigma[:, None, None] * GPhiC
+            software_matrix(bl.M, F, GPhiC, sigma, out=Mfull)
             c_in = matvec(bl.Cin, np.concatenate([u[:, None], u_c[:, None], y, ey_y], axis=1))
             w[:, 2 * n :] = fhat - matvec(bl.GPhi, ey)  # q at the start of the period
             c = np.concatenate([c_in, sigma[:, None] * ey_y], axis=1)
