@@ -4,7 +4,8 @@ For the certified design (``validation/paper/c_fault_ftc_design.toml``) and the 
 gains (``validation/paper/d_fault_ftc_paper_printed.toml``), both discretisations of the
 software states (``rk4``, the default, and ``exact``), it prints the tracking RMS and peak
 of the link angle over t > 10 s, the fault-estimate RMS, whether the run diverged, and the
-wall time of each batch (the controller runs at 1/N of the physics steps). Then the
+wall time of each batch (the controller runs at 1/N of the physics steps); then the same
+with an input delay of 1 to 20 ms at a 1 ms period. Then the
 stability limit of explicit RK4 on the software states' own dynamics: the largest period
 ``h`` with ``|R(h lambda)| <= 1`` for every eigenvalue ``lambda`` of
 :func:`ftc.control.laws.software_matrix` at each vertex, ``R(z) = 1 + z + z^2/2 + z^3/6 +
@@ -28,6 +29,10 @@ from ftc.suite.batch import design_model, run_scenarios
 from ftc.suite.gains import resolve_gains
 
 PERIODS = (0.001, 0.002, 0.005, 0.01, 0.02)
+#: The matrix exponential costs a batched expm per control instant: only the long periods.
+EXACT_PERIODS = (0.005, 0.01, 0.02)
+#: Input delays [s] at a 1 ms period.
+DELAYS = (0.001, 0.002, 0.005, 0.01, 0.02)
 FILES = {"design": "c_fault_ftc_design.toml", "printed": "d_fault_ftc_paper_printed.toml"}
 
 
@@ -81,7 +86,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     wall1 = {}
     for disc in ("rk4", "exact"):
-        for period in PERIODS:
+        for period in PERIODS if disc == "rk4" else EXACT_PERIODS:
             runs = [
                 dataclasses.replace(
                     s, name=f"{k}_{period}", controller=dataclasses.replace(
@@ -98,6 +103,23 @@ def main() -> None:
                 print(f"| {k} | {period * 1e3:g} | {disc} | {m['track_rms.theta_l']:.3e} | "
                       f"{m['track_max.theta_l']:.3e} | {m['fault_est_rms']:.3e} | {div} | "
                       f"{wall:.1f} (x{wall1[disc] / wall:.1f}) |")  # fmt: skip
+    print()
+    print("| gains | input delay [ms] | track RMS theta_l [rad] | track peak theta_l [rad] | "
+          "fault-est RMS [V] | diverged |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for delay in DELAYS:
+        runs = [
+            dataclasses.replace(
+                s, name=f"{k}_d{delay}", controller=dataclasses.replace(
+                    s.controller, input_delay=round(delay / s.dt)))
+            for k, s in base.items()
+        ]  # fmt: skip
+        for k, r in zip(base, run_scenarios(runs, [gains[k] for k in base], record=False),
+                        strict=True):  # fmt: skip
+            m = r.metrics
+            div = "no" if np.isnan(r.diverged_at) else f"at {r.diverged_at:.3f} s"
+            print(f"| {k} | {delay * 1e3:g} | {m['track_rms.theta_l']:.3e} | "
+                  f"{m['track_max.theta_l']:.3e} | {m['fault_est_rms']:.3e} | {div} |")
     print()
     print("| gains | vertex | fastest eigenvalue of [x_r; z; q] | abs [1/s] | RK4 limit h [ms] |")
     print("|---|---|---|---|---|")

@@ -1,9 +1,13 @@
-"""Column names of a run's trajectory table (one row per control step).
+"""Column names of a run's trajectory table (one row per physics step).
 
 A trajectory is plain data: ``dict[str, numpy.ndarray]``, every column of shape ``(T,)``
 for one run, or ``(B, T)`` for a batch of runs. Row ``k`` holds the signals at
 ``t = k * dt``: the plant state measured at that instant, and the inputs applied over
-``[t, t + dt)`` (so the last row's inputs are those of the final step).
+``[t, t + dt)`` (so the last row's inputs are those of the final step). With a control
+period (``[controller] period``) the controller's columns (references, estimates, ``u``,
+``u_f``, ``u_c``, ``fhat``, ``xi``, memberships) hold their values of the last control
+instant, and ``f`` is ``u_act`` minus the command the actuator received
+(``docs/timing.md``).
 """
 
 from __future__ import annotations

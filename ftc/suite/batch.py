@@ -110,6 +110,20 @@ class ScenarioSignals(SignalSource):
         return SignalChunk(u, d, noise, fault_arrays(self.faults, t, self.limits))
 
 
+def period_warning(s: Scenario, g: Gains) -> str | None:
+    """A warning when gains designed for a control period (the gains file's optional
+    ``period``) run at another one (``[controller] period``, default dt); None otherwise.
+    Gains without a period are a continuous design, implemented at any period."""
+    designed = getattr(g, "period", None)
+    runs = s.controller.period if s.controller.period is not None else s.dt
+    if designed is None or abs(designed - runs) <= 1e-9 * max(designed, runs):
+        return None
+    return (
+        f"warning: {s.source}: controller.gains were designed for a control period of "
+        f"{designed:g} s; the scenario runs them at {runs:g} s"
+    )
+
+
 def timing_key(s: Scenario) -> tuple[int, int, int, str]:
     """What a batch must share of the controller's timing: period and delays in physics
     steps, discretisation (:class:`ftc.sim.engine.Timing`)."""

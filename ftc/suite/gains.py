@@ -17,7 +17,8 @@ from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains, load_gains, paper_gains
 from ftc.model.params import Params
 from ftc.model.ts import build_ts_model, output_matrix
-from ftc.suite.batch import design_model
+from ftc.sim.runsize import notify
+from ftc.suite.batch import design_model, period_warning
 from ftc.synthesis.design import design_gains
 
 __all__ = ["GainsResolver", "resolve_gains"]
@@ -28,6 +29,7 @@ class GainsResolver:
 
     def __init__(self) -> None:
         self._designs: dict[tuple[Params, str], Gains] = {}
+        self._warned: set[str] = set()  # each gains-period warning once
 
     def __call__(self, s: Scenario) -> Gains:
         """The gains scenario ``s`` asks for, checked against its outputs and T-S model."""
@@ -46,6 +48,10 @@ class GainsResolver:
             except FTCError as exc:  # the message names the gains file; say which scenario
                 raise FTCError(f"{s.source}: controller.gains: {exc}") from None
         _check_fit(s, g)
+        warning = period_warning(s, g)
+        if warning is not None and warning not in self._warned:
+            self._warned.add(warning)
+            notify([warning])
         return g
 
     def all(self, scenarios: list[Scenario]) -> list[Gains]:
