@@ -29,8 +29,6 @@ from ftc.suite.batch import design_model, run_scenarios
 from ftc.suite.gains import resolve_gains
 
 PERIODS = (0.001, 0.002, 0.005, 0.01, 0.02)
-#: The matrix exponential costs a batched expm per control instant: only the long periods.
-EXACT_PERIODS = (0.005, 0.01, 0.02)
 #: Input delays [s] at a 1 ms period.
 DELAYS = (0.001, 0.002, 0.005, 0.01, 0.02)
 FILES = {"design": "c_fault_ftc_design.toml", "printed": "d_fault_ftc_paper_printed.toml"}
@@ -86,7 +84,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     wall1 = {}
     for disc in ("rk4", "exact"):
-        for period in PERIODS if disc == "rk4" else EXACT_PERIODS:
+        for period in PERIODS:
             runs = [
                 dataclasses.replace(
                     s, name=f"{k}_{period}", controller=dataclasses.replace(

@@ -224,3 +224,36 @@ def test_cli_refuses_bad_timing_keys(tmp_path, controller, needle):
     assert proc.returncode == 2 and len(err) == 1, proc.stderr
     assert needle in err[0] and "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def test_gains_designed_for_another_period_warn():
+    """Gains carrying a design period warn when run at another one, not at their own."""
+    from types import SimpleNamespace
+
+    from ftc.suite.batch import period_warning
+
+    at_10ms = SimpleNamespace(period=0.01)
+    msg = period_warning(scenario({"period": 0.005}), at_10ms)
+    assert msg is not None and "0.01 s" in msg and "0.005 s" in msg
+    assert period_warning(scenario({"period": 0.01}), at_10ms) is None
+    assert period_warning(scenario({}), SimpleNamespace(period=None)) is None
+
+
+def test_exact_step_matches_scipy():
+    """``expm_affine`` against scipy's ODE solver on x' = M x + c, and ``expm_batched``
+    against ``scipy.linalg.expm``, for stable and fast matrices alike."""
+    from scipy.integrate import solve_ivp
+    from scipy.linalg import expm
+
+    from ftc.control.laws import expm_affine, expm_batched
+
+    rng = np.random.default_rng(5)
+    M = rng.normal(size=(3, 6, 6)) * np.array([1.0, 30.0, 300.0])[:, None, None]
+    M -= np.eye(6) * (np.abs(np.linalg.eigvals(M)).max(axis=1) + 1.0)[:, None, None]
+    c, x = rng.normal(size=(3, 6)), rng.normal(size=(3, 6))
+    got = expm_affine(M, c, x, 0.01)
+    for b in range(3):
+        ref = solve_ivp(lambda _t, v, b=b: M[b] @ v + c[b], (0, 0.01), x[b], method="DOP853",
+                        rtol=1e-12, atol=1e-12).y[:, -1]  # fmt: skip
+        assert np.allclose(got[b], ref, rtol=1e-9, atol=1e-10)
+        assert np.allclose(expm_batched(M * 0.01)[b], expm(M[b] * 0.01), rtol=1e-12, atol=1e-14)

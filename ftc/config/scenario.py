@@ -329,7 +329,13 @@ def _timing(ctrl: ControllerSpec, c: dict[str, Any], dt: float, duration: float)
             raise FTCError(f"controller.{key}={d!r} control periods is not shorter than the run")
         delays[key] = d
     disc = choice("controller.discretisation", c.get("discretisation", "rk4"), DISCRETISATIONS)
-    return replace(ctrl, period=period, discretisation=disc, **delays)
+    return replace(
+        ctrl,
+        period=period,
+        discretisation=disc,
+        input_delay=delays["input_delay"],
+        measurement_delay=delays["measurement_delay"],
+    )
 
 
 @functools.cache
