@@ -178,7 +178,7 @@ def expm_affine(M: np.ndarray, c: np.ndarray, x: np.ndarray, h: float) -> np.nda
     return matvec(E[:, :n, :n], x) + E[:, :n, n]
 
 
-def expm_batched(Z: np.ndarray, order: int = 12) -> np.ndarray:
+def expm_batched(Z: np.ndarray, order: int = 16) -> np.ndarray:
     """Matrix exponentials of a batch (B, n, n): scaling and squaring of a Taylor series.
 
     Each matrix is scaled by ``2^-s`` to a 1-norm at most 1/2, its Taylor series summed to
@@ -186,7 +186,9 @@ def expm_batched(Z: np.ndarray, order: int = 12) -> np.ndarray:
     batched matmuls (``scipy.linalg.expm`` on a stack is about 100 times slower here).
     """
     norm = np.abs(Z).sum(axis=1).max(axis=1)  # 1-norm of each matrix
-    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.5))).astype(int)
+    # a non-finite or absurd matrix (a diverging run) gives a non-finite result, no warning
+    norm = np.clip(np.nan_to_num(norm, nan=0.0, posinf=0.0), 1e-300, 2.0**60)
+    s = np.maximum(0, np.ceil(np.log2(norm / 0.5))).astype(int)
     A = Z / (2.0 ** s)[:, None, None]
     eye = np.broadcast_to(np.eye(Z.shape[-1]), Z.shape)
     E = eye + A / order
