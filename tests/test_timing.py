@@ -3,7 +3,8 @@
 References: an independent re-implementation of the sampled loop written here with numpy
 and ``mujoco.mj_step`` on one ``MjData`` (memberships from sin(x)/x, the observer (7) in
 its ``[x_r; z; q]`` form advanced by a hand-written RK4 of its vector field, law (8) with
-the D term's loop solved by hand, from the certified design's matrices); the run without delay
+the D term's loop solved by hand or its filtered difference, from the certified design's
+matrices); the run without delay
 for the exact shift of an open-loop input; the recorded command for the closed-loop shift;
 the CLI for the refusals.
 """
@@ -58,13 +59,16 @@ def run(s):
     return r.recorded_trajectory()
 
 
-def reference_loop(steps: int, N: int, d_y: int, d_u: int, dt: float = 1e-3) -> dict:
+def reference_loop(
+    steps: int, N: int, d_y: int, d_u: int, dt: float = 1e-3, filtered: float | None = None
+) -> dict:
     """The sampled loop with the design's gains, written out independently of the engine.
 
     Physics steps of ``dt`` by ``mujoco.mj_step``; at every N-th step the controller reads
     the measurement of ``d_y`` steps before (x(0) before there is one), computes law (8)
     and advances its states by one RK4 step of size ``N dt``; the actuator receives each
-    command ``d_u`` steps later (0 V before) plus the bias fault.
+    command ``d_u`` steps later (0 V before) plus the bias fault. ``filtered``: the D term
+    on the backward-Euler filtered difference of e_yr at the period, this time constant.
     """
     g, ts = design(), build_ts_model(Params(), "full")
     A, Bm, C = ts.A, ts.B, g.C
@@ -75,7 +79,8 @@ def reference_loop(steps: int, N: int, d_y: int, d_u: int, dt: float = 1e-3) -> 
     t_in = np.arange(steps) * dt
     u_nom = parse_scenario({"name": "u"}).input.evaluate(t_in)  # the default input u(t)
     xr, z, q, xI = np.zeros(4), np.zeros(4), np.zeros(1), np.zeros(g.H_int.shape[0])
-    gphi_prev = None
+    gphi_prev = eyr_prev = None
+    w_filt = np.zeros(4)
     ys, cmds, out = [], [], {"x": [], "u_c": [], "fhat": [], "u_act": []}
     for k in range(steps):
         x = np.array([data.qpos[0], data.qvel[0], data.qpos[1], data.qvel[1]])
@@ -100,7 +105,13 @@ def reference_loop(steps: int, N: int, d_y: int, d_u: int, dt: float = 1e-3) -> 
             KP, KI, KD, Kf = bl(g.KP), bl(g.KI), bl(g.KD), bl(g.Kf)
             # (8) with e_yr' = C (x_r' - A xhat - B (u_f + fhat)) and u_f = u + v
             rhs = C @ (xr_dot - Ab @ xhat - Bb @ (fhat + u))
-            v = (KP @ eyr + KI @ xI - Kf @ fhat + KD @ rhs) / (1 + (KD @ C @ Bb)[0, 0])
+            if filtered is None:
+                v = (KP @ eyr + KI @ xI - Kf @ fhat + KD @ rhs) / (1 + (KD @ C @ Bb)[0, 0])
+            else:
+                if eyr_prev is not None:
+                    w_filt = (filtered * w_filt + eyr - eyr_prev) / (filtered + Ts)
+                v = KP @ eyr + KI @ xI - Kf @ fhat + KD @ w_filt
+                eyr_prev = eyr
             u_c = float(u + v[0])
             q = fhat - GPhi @ ey
 
@@ -257,3 +268,14 @@ def test_exact_step_matches_scipy():
                         rtol=1e-12, atol=1e-12).y[:, -1]  # fmt: skip
         assert np.allclose(got[b], ref, rtol=1e-9, atol=1e-10)
         assert np.allclose(expm_batched(M * 0.01)[b], expm(M[b] * 0.01), rtol=1e-12, atol=1e-14)
+
+
+def test_filtered_derivative_at_a_period_is_the_backward_euler_filter():
+    """``derivative = "filtered"`` at 5 ms: the filtered difference at the period, as the
+    loop written out here computes it."""
+    s = scenario({"period": 0.005, "derivative": "filtered", "derivative_tau": 0.02})
+    traj = run(s)
+    ref = reference_loop(s.steps, 5, 0, 0, filtered=0.02)
+    x = np.stack([traj[c] for c in STATE], axis=1)
+    assert np.allclose(x, ref["x"], rtol=0, atol=1e-9)
+    assert np.allclose(traj["u_c"], ref["u_c"], rtol=0, atol=1e-9)
