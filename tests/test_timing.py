@@ -4,9 +4,9 @@ References: an independent re-implementation of the sampled loop written here wi
 and ``mujoco.mj_step`` on one ``MjData`` (memberships from sin(x)/x, the observer (7) in
 its ``[x_r; z; q]`` form advanced by a hand-written RK4 of its vector field, law (8) with
 the D term's loop solved by hand or its filtered difference, from the certified design's
-matrices); the run without delay
-for the exact shift of an open-loop input; the recorded command for the closed-loop shift;
-the CLI for the refusals.
+matrices); the run without delay for the exact shift of an open-loop input; the recorded
+command for the closed-loop shift; scipy (``expm``, DOP853) for the exact step; the CLI
+for the refusals.
 """
 
 from __future__ import annotations
