@@ -161,3 +161,60 @@ def vertex_blocks(
     Cin[n:, 1 + p + m :] = F
     K = np.concatenate([g.KP[i], g.KI[i], -g.Kf[i], g.KD[i]], axis=1)
     return {"M": M, "Cin": Cin, "K": K, "GPhi": g.Gamma @ g.Phi[i], "Bm": Bm}
+
+
+def expm_affine(M: np.ndarray, c: np.ndarray, x: np.ndarray, h: float) -> np.ndarray:
+    """The exact step of x' = M x + c over ``h`` with M (B, n, n) and c (B, n) held.
+
+    ``x(h) = e^{hM} x + int_0^h e^{sM} ds c``, both from one matrix exponential of the
+    augmented matrix ``[[M, c], [0, 0]] h`` (Van Loan, :func:`expm_batched`), batched over
+    the leading axis.
+    """
+    B, n = x.shape
+    Z = np.zeros((B, n + 1, n + 1))
+    Z[:, :n, :n] = M * h
+    Z[:, :n, n] = c * h
+    E = expm_batched(Z)
+    return matvec(E[:, :n, :n], x) + E[:, :n, n]
+
+
+def expm_batched(Z: np.ndarray, order: int = 16) -> np.ndarray:
+    """Matrix exponentials of a batch (B, n, n): scaling and squaring of a Taylor series.
+
+    Each matrix is scaled by ``2^-s`` to a 1-norm at most 1/2, its Taylor series summed to
+    ``order`` (truncation below 1e-16 relative) and squared back ``s`` times; all in
+    batched matmuls (``scipy.linalg.expm`` on a stack is about 100 times slower here).
+    """
+    norm = np.abs(Z).sum(axis=1).max(axis=1)  # 1-norm of each matrix
+    # a non-finite or absurd matrix (a diverging run) gives a non-finite result, no warning
+    norm = np.clip(np.nan_to_num(norm, nan=0.0, posinf=0.0), 1e-300, 2.0**60)
+    s = np.maximum(0, np.ceil(np.log2(norm / 0.5))).astype(int)
+    A = Z / (2.0 ** s)[:, None, None]
+    eye = np.broadcast_to(np.eye(Z.shape[-1]), Z.shape)
+    E = eye + A / order
+    for k in range(order - 1, 0, -1):  # Horner: I + A/1 (I + A/2 (... (I + A/order)))
+        E = eye + (A @ E) / k
+    for _ in range(int(s.max(initial=0))):
+        E = np.where((s > 0)[:, None, None], E @ E, E)
+        s = s - 1
+    return E
+
+
+def software_matrix(
+    M: np.ndarray, F: np.ndarray, GPhiC: np.ndarray, sigma: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """The matrix of the controller's software state ``[x_r; z; q]`` (B, 2n + p, 2n + p).
+
+    With ``fhat = q + Gamma Phi e_y`` and ``e_y = (I - C T2) y - C z``, (5) and (7) read
+    ``x_r' = A x_r + ...``, ``z' = (N - F Gamma Phi C) z + F q + ...``,
+    ``q' = -sigma Gamma Phi C z + ...`` (the inputs u, u_c, y enter the affine term).
+    ``M`` = blockdiag(A, N) blended (B, 2n, 2n), ``F`` (B, n, p) the observer's fault
+    input, ``GPhiC`` = Gamma Phi C (B, p, n), ``sigma`` (B,). Written into ``out``, whose
+    blocks not listed here must be zero (they are never written).
+    """
+    n = M.shape[1] // 2
+    out[:, : 2 * n, : 2 * n] = M
+    out[:, n : 2 * n, n : 2 * n] -= F @ GPhiC
+    out[:, n : 2 * n, 2 * n :] = F
+    out[:, 2 * n :, n : 2 * n] = -sigma[:, None, None] * GPhiC
+    return out
