@@ -1,8 +1,15 @@
-"""Benchmark: wall time of the default suite (`ftc validate`, 5 runs x 60 s at 1 ms).
+"""Benchmark: time of the default suite (`ftc validate`, 5 runs x 60 s at 1 ms) by phase.
 
-Target: under 30 s on this machine. Prints the wall time of each phase measured
-in one run, and the engine's cost per scenario-step beside MuJoCo's own ``mj_step`` loop,
-as a ratio (the machines are shared and noisy: compare ratios, not seconds).
+Target: under 30 s on this machine. Prints the wall and CPU time of each phase measured in
+one run, the share of the model-mismatch statistics in the simulation (the engine run
+plus the statistics, target at most 10 %), and the engine's cost per scenario-step beside
+MuJoCo's own ``mj_step`` loop, as a ratio (the machines are shared and noisy: compare
+ratios, and CPU time rather than wall time, not seconds).
+
+The statistics (:func:`ftc.suite.validate.run_mismatch`) are timed on their own after the
+engine run (:func:`ftc.suite.batch.run_scenarios`), twice: the first pass includes loading
+(or, with an empty cache, compiling) the compiled kernels of :mod:`ftc.sim.compiled`, the
+second is the steady cost.
 
     .venv/bin/python bench/bench_validate.py
 """
@@ -11,7 +18,9 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import mujoco
 import numpy as np
@@ -20,49 +29,74 @@ from ftc.io.figures import paper_figures
 from ftc.io.recording import write_recording
 from ftc.io.report import write_trajectory
 from ftc.model.plant import load_model
+from ftc.suite.batch import run_scenarios
 from ftc.suite.gains import resolve_gains
 from ftc.suite.outputs import recording_meta
-from ftc.suite.validate import collect_scenarios, run_suite
+from ftc.suite.validate import collect_scenarios, run_mismatch
+
+T = TypeVar("T")
+
+
+def timed(fn: Callable[[], T]) -> tuple[T, float, float]:
+    """``fn()`` with its wall and CPU time [s] (CPU: this process, all threads)."""
+    w, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w, time.process_time() - c
 
 
 def main() -> None:
-    t0 = time.perf_counter()
-    scenarios = collect_scenarios([])
-    gains = resolve_gains(scenarios)  # includes the LMI design of run c
-    t1 = time.perf_counter()
-    results, series, summaries = run_suite(scenarios, gains)
-    t2 = time.perf_counter()
+    phases: list[tuple[str, float, float]] = []
+
+    def phase(name: str, fn: Callable[[], T]) -> T:
+        out, wall, cpu = timed(fn)
+        phases.append((name, wall, cpu))
+        return out
+
+    scenarios = phase("scenarios + design", lambda: collect_scenarios([]))
+    gains = phase("gains (LMI design of run c)", lambda: resolve_gains(scenarios))
+    results = phase("simulation (engine)", lambda: run_scenarios(scenarios, gains, record=True))
+    mism = phase("mismatch, first pass", lambda: [run_mismatch(r) for r in results])
+    phase("mismatch, second pass", lambda: [run_mismatch(r) for r in results])
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        for r, ser, summ in zip(results, series, summaries, strict=True):
-            write_trajectory(out / f"{r.scenario.name}.parquet", r.trajectory)
-            write_recording(
-                out / f"{r.scenario.name}.rrd", r.trajectory, recording_meta(r, summ), ser
-            )
-        t3 = time.perf_counter()
-        paper_figures({r.scenario.name: r.trajectory for r in results}, out)
-        t4 = time.perf_counter()
+
+        def write() -> None:
+            for r, (ser, summ) in zip(results, mism, strict=True):
+                write_trajectory(out / f"{r.scenario.name}.parquet", r.trajectory)
+                write_recording(
+                    out / f"{r.scenario.name}.rrd", r.trajectory, recording_meta(r, summ), ser
+                )
+
+        phase("tables + recordings", write)
+        trajs = {r.scenario.name: r.trajectory for r in results}
+        phase("figures", lambda: paper_figures(trajs, out))
 
     steps = sum(s.steps for s in scenarios)
     m = load_model()
     d = mujoco.MjData(m)
     n = 20000
-    ts = time.perf_counter()
-    for k in range(n):
-        d.ctrl[0] = 0.1 * np.sin(1.5 * k * 1e-3)
-        mujoco.mj_step(m, d)
-    mj = (time.perf_counter() - ts) / n
 
-    total = t4 - t0
-    print(f"scenarios + design      {t1 - t0:7.2f} s")
-    print(f"simulation + mismatch   {t2 - t1:7.2f} s  ({steps} scenario-steps)")
-    print(f"tables + recordings     {t3 - t2:7.2f} s")
-    print(f"figures                 {t4 - t3:7.2f} s")
-    print(f"total                   {total:7.2f} s  (target < 30 s: {total < 30})")
-    per = (t2 - t1) / steps
+    def bare() -> None:
+        for k in range(n):
+            d.ctrl[0] = 0.1 * np.sin(1.5 * k * 1e-3)
+            mujoco.mj_step(m, d)
+
+    _, mj_wall, mj_cpu = timed(bare)
+
+    t = {name: (wall, cpu) for name, wall, cpu in phases}
+    for name, wall, cpu in phases:
+        print(f"{name:30s} {wall:7.2f} s wall {cpu:7.2f} s CPU")
+    total = [sum(p[i] for p in phases if p[0] != "mismatch, second pass") for i in (1, 2)]
+    print(f"{'total':30s} {total[0]:7.2f} s wall {total[1]:7.2f} s CPU "
+          f"(target < 30 s: {total[0] < 30})")  # fmt: skip
+    sim = t["simulation (engine)"][1]
+    for which in ("first", "second"):
+        mm = t[f"mismatch, {which} pass"][1]
+        print(f"mismatch share of engine + mismatch ({which} pass): {mm / (sim + mm):6.1%} CPU")
+    per = sim / steps
     print(
-        f"engine per scenario-step {per * 1e6:6.1f} us; bare mj_step loop {mj * 1e6:.1f} us; "
-        f"ratio {per / mj:.1f}"
+        f"engine per scenario-step {per * 1e6:6.1f} us CPU; bare mj_step loop "
+        f"{mj_cpu / n * 1e6:.1f} us CPU; ratio {per / (mj_cpu / n):.1f}"
     )
 
 

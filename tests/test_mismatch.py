@@ -161,6 +161,9 @@ def test_flexible_joint_code_equals_the_general_rows(model):
     assert got[1] == want[1] == 2500
     assert same_bits(np.array(got[0]), np.array(want[0]))
     states = np.array(got[0])
+    # the compiled kernel: the same bits, then NaN from the overflowing step on
+    compiled = fast.shadow_compiled(x0[None], np.array(cols).T[None], DT)[0]
+    assert same_bits(compiled[:2501], states) and np.isnan(compiled[2501:]).all()
     args = (states, u[:2501], g[:2501], inc[:2501], DT)
     with np.errstate(all="ignore"):  # the step with u = 1e308 overflows
         assert same_bits(fast.step_array(*args), general.step_array(*args))

@@ -25,15 +25,18 @@ integrator's round-off (about 1e-13), because MuJoCo's RK4 integrates the same v
 field with the same held input; outside the sector they measure the clipping of the
 memberships, and with swapped parameters (iv) measures the parameter error.
 
-The shadow simulation is sequential in time. For a single run it is a loop over Python
-floats (:meth:`Kernels.shadow_scalar`; written out by hand for the flexible joint's
-sparsity, :func:`_shadow_flexible_joint`), for a batch of at least
-:data:`BATCH_THRESHOLD` runs one loop over time of numpy operations on arrays of shape
-``(B,)`` (:meth:`Kernels.shadow_batch`); the one-step predictions are one vectorised step
-(:meth:`Kernels.step_array`). All three evaluate the same terms in the same order, so a
-state gets the same bits on every path except for the premise: the float loops compute
-sin(x3)/x3 as ``math.sin(z) / z``, the numpy paths as :func:`ftc.model.ts.sinc`, which may
-differ in the last bit. ``bench/bench_mismatch.py`` measures their cost.
+The shadow simulation is sequential in time. For the flexible joint's sparsity (124), the
+model of every run here, it is compiled code (:func:`_shadow_flexible_joint`, numba through
+:mod:`ftc.sim.compiled`: compiled on first use, cached on disk), one loop over the runs
+and the steps, for one run or a batch alike. Any other two-rule model runs on general term
+lists: a loop over Python floats per run (:meth:`Kernels.shadow_scalar`), or, for a batch
+of at least :data:`BATCH_THRESHOLD` runs, one loop over time of numpy operations on arrays
+of shape ``(B,)`` (:meth:`Kernels.shadow_batch`). The one-step predictions are one
+vectorised numpy step (:meth:`Kernels.step_array`). All evaluate the same terms in the
+same order, so a state gets the same bits on every path except for the premise: the float
+loops and the compiled kernel compute sin(x3)/x3 as ``sin(z) / z``, the numpy paths as
+:func:`ftc.model.ts.sinc`, which may differ in the last bit. ``bench/bench_mismatch.py``
+measures their cost (``docs/speed.md``).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ import mujoco
 import numpy as np
 
 from ftc import FTCError
+from ftc.errors import InternalError
 from ftc.model.disturbance import POSITION_ROWS, VELOCITY_ROWS, disturbance_qfrc, position_increment
 from ftc.model.params import Params
 from ftc.model.plant import (
@@ -58,6 +62,7 @@ from ftc.model.plant import (
     load_model,
 )
 from ftc.model.ts import TSModel, build_ts_model, sinc
+from ftc.sim.compiled import kernel
 from ftc.sim.trajectory import STATE
 
 #: Batches at least this large use the numpy (batch-axis) shadow simulation.
@@ -157,7 +162,7 @@ class _FlexibleJoint:
         omega_l' = a30 theta_m + (a32 + mu d32) theta_l + g3
 
     with the premise sin(theta_l)/theta_l. For such a model :class:`Kernels` uses these
-    rows written out (:meth:`rhs`, and inline in the scalar loop
+    rows written out (:meth:`rhs`, and inline in the compiled shadow simulation
     :func:`_shadow_flexible_joint`) instead of its term lists: the same terms in the same
     order, with ``a*v`` also where a coefficient happens to be 1 (``1.0*v == v``).
     """
@@ -211,65 +216,89 @@ class _FlexibleJoint:
         ]
 
 
+@kernel
 def _shadow_flexible_joint(
-    c: _FlexibleJoint,
-    weight: Callable[[float], float],
-    x0: tuple[float, ...],
-    cols: list[list[float]],
-    dt: float,
-) -> tuple[list[tuple[float, ...]], int]:
-    """:meth:`Kernels.shadow_scalar` written out for the flexible joint (see there).
+    c: np.ndarray, lo: float, hi: float, x0: np.ndarray, cols: np.ndarray, dt: float,
+    out: np.ndarray,
+) -> None:  # fmt: skip
+    """The shadow simulation of a batch of runs of a flexible-joint model, compiled.
 
-    The four RK4 stages of :meth:`_FlexibleJoint.rhs` on Python floats, straight-line
-    with :func:`_sinc_float` inline (no function call per stage but the membership: this
-    loop is the hot path of the statistics). ``weight`` is
-    :meth:`ftc.model.ts.TSModel.blend_weight`.
+    The four RK4 stages of :meth:`_FlexibleJoint.rhs`, straight-line, per run and step,
+    with the premise ``sin(z) / z`` (:func:`_sinc_float`) and the clipped weight of
+    :meth:`ftc.model.ts.TSModel.blend_weight` (``(xi - lo) * (1 / (hi - lo))``) inline:
+    the arithmetic of :meth:`Kernels.shadow_scalar` on the same model, term for term, so
+    the same bits (compiled by :func:`ftc.sim.compiled.kernel`: no fastmath, no fused
+    multiply-add).
+
+    Parameters
+    ----------
+    c
+        ``(a10, a11, a12, b1, a30, a32, d32)`` of :class:`_FlexibleJoint`.
+    lo, hi
+        The premise's sector bounds of the T-S model.
+    x0
+        Initial states ``(B, 4)``.
+    cols
+        Per run and step ``(B, T - 1, 5)``: input, the two velocity-row accelerations,
+        the two position-row increments.
+    dt
+        Step length [s].
+    out
+        ``(B, T, 4)``, filled with NaN by the caller: rows 0 .. k of run b are written,
+        up to the last finite state (a non-finite next state ends the run).
     """
-    a10, a11, a12, b1, a30, a32, d32 = c.a10, c.a11, c.a12, c.b1, c.a30, c.a32, c.d32
+    a10, a11, a12, b1, a30, a32, d32 = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
+    inv = 1.0 / (hi - lo)
     h2 = 0.5 * dt
     h6 = dt / 6.0
-    sin = math.sin
-    y0, y1, y2, y3 = x0
-    rows = [tuple(x0)]
-    append = rows.append
-    for u, g1, g3, q0, q2 in zip(*cols, strict=True):
-        mu = weight(sin(y2) / y2 if y2 != 0.0 else 1.0)
-        k10 = y1
-        k11 = a10 * y0 + a11 * y1 + a12 * y2 + b1 * u + g1
-        k12 = y3
-        k13 = a30 * y0 + (a32 + mu * d32) * y2 + g3
+    for b in range(x0.shape[0]):
+        y0, y1, y2, y3 = x0[b, 0], x0[b, 1], x0[b, 2], x0[b, 3]
+        first = out[b, 0]
+        first[0], first[1], first[2], first[3] = y0, y1, y2, y3
+        for k in range(cols.shape[1]):
+            u, g1, g3 = cols[b, k, 0], cols[b, k, 1], cols[b, k, 2]
+            q0, q2 = cols[b, k, 3], cols[b, k, 4]
+            xi = math.sin(y2) / y2 if y2 != 0.0 else 1.0
+            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
+            k10 = y1
+            k11 = a10 * y0 + a11 * y1 + a12 * y2 + b1 * u + g1
+            k12 = y3
+            k13 = a30 * y0 + (a32 + mu * d32) * y2 + g3
 
-        z0, z1, z2, z3 = y0 + h2 * k10, y1 + h2 * k11, y2 + h2 * k12, y3 + h2 * k13
-        mu = weight(sin(z2) / z2 if z2 != 0.0 else 1.0)
-        k20 = z1
-        k21 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
-        k22 = z3
-        k23 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+            z0, z1, z2, z3 = y0 + h2 * k10, y1 + h2 * k11, y2 + h2 * k12, y3 + h2 * k13
+            xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
+            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
+            k20 = z1
+            k21 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+            k22 = z3
+            k23 = a30 * z0 + (a32 + mu * d32) * z2 + g3
 
-        z0, z1, z2, z3 = y0 + h2 * k20, y1 + h2 * k21, y2 + h2 * k22, y3 + h2 * k23
-        mu = weight(sin(z2) / z2 if z2 != 0.0 else 1.0)
-        k30 = z1
-        k31 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
-        k32 = z3
-        k33 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+            z0, z1, z2, z3 = y0 + h2 * k20, y1 + h2 * k21, y2 + h2 * k22, y3 + h2 * k23
+            xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
+            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
+            k30 = z1
+            k31 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+            k32 = z3
+            k33 = a30 * z0 + (a32 + mu * d32) * z2 + g3
 
-        z0, z1, z2, z3 = y0 + dt * k30, y1 + dt * k31, y2 + dt * k32, y3 + dt * k33
-        mu = weight(sin(z2) / z2 if z2 != 0.0 else 1.0)
-        k40 = z1
-        k41 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
-        k42 = z3
-        k43 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+            z0, z1, z2, z3 = y0 + dt * k30, y1 + dt * k31, y2 + dt * k32, y3 + dt * k33
+            xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
+            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
+            k40 = z1
+            k41 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+            k42 = z3
+            k43 = a30 * z0 + (a32 + mu * d32) * z2 + g3
 
-        n0 = y0 + h6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40) + q0
-        n1 = y1 + h6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
-        n2 = y2 + h6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42) + q2
-        n3 = y3 + h6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
-        s = n0 + n1 + n2 + n3
-        if s - s != 0.0:  # inf or NaN
-            break
-        y0, y1, y2, y3 = n0, n1, n2, n3
-        append((y0, y1, y2, y3))
-    return rows, len(rows) - 1
+            n0 = y0 + h6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40) + q0
+            n1 = y1 + h6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+            n2 = y2 + h6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42) + q2
+            n3 = y3 + h6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
+            s = n0 + n1 + n2 + n3
+            if s - s != 0.0:  # inf or NaN
+                break
+            y0, y1, y2, y3 = n0, n1, n2, n3
+            row = out[b, k + 1]
+            row[0], row[1], row[2], row[3] = y0, y1, y2, y3
 
 
 class Kernels:
@@ -291,9 +320,9 @@ class Kernels:
     model
         A T-S model with two vertices.
     specialise
-        Use the written-out rows of :class:`_FlexibleJoint` (and the loop
-        :func:`_shadow_flexible_joint`) when the model has that structure; False keeps
-        the general term lists (same bits, slower; for tests and benchmarks).
+        Use the written-out rows of :class:`_FlexibleJoint` (and the compiled shadow
+        simulation :meth:`shadow_compiled`) when the model has that structure; False
+        keeps the general term lists (same bits, slower; for tests and benchmarks).
 
     Raises
     ------
@@ -394,10 +423,6 @@ class Kernels:
             Steps taken: the column length, or fewer when the next state was non-finite
             (that state is not in ``rows``).
         """
-        if self.flexible_joint is not None:
-            return _shadow_flexible_joint(
-                self.flexible_joint, self.model.blend_weight, x0, cols, dt
-            )
         p, nv = self.p, self.n_vel
         y: list[float] = list(x0)
         rows = [tuple(x0)]
@@ -411,6 +436,30 @@ class Kernels:
             y = nxt
             rows.append(tuple(y))
         return rows, len(rows) - 1
+
+    def shadow_compiled(self, x0: np.ndarray, cols: np.ndarray, dt: float) -> np.ndarray:
+        """Simulate a batch of runs of a flexible-joint model in compiled code.
+
+        ``x0`` is ``(B, 4)``, ``cols`` ``(B, T - 1, 5)`` (the columns of
+        :meth:`shadow_scalar` on a last axis); returns the states ``(B, T, 4)``, NaN from
+        the first non-finite state of a run on. The bits of :meth:`shadow_scalar`
+        (:func:`_shadow_flexible_joint`).
+
+        Raises
+        ------
+        InternalError
+            When the model has not the flexible joint's structure.
+        """
+        c = self.flexible_joint
+        if c is None:
+            raise InternalError("shadow_compiled needs a flexible-joint model")
+        coef = np.array([c.a10, c.a11, c.a12, c.b1, c.a30, c.a32, c.d32])
+        nb, steps = cols.shape[:2]
+        out = np.full((nb, steps + 1, 4), np.nan)
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        cols = np.ascontiguousarray(cols, dtype=float)
+        _shadow_flexible_joint(coef, float(self.model.lo), float(self.model.hi), x0, cols, dt, out)
+        return out
 
     def shadow_batch(
         self, x0: list[np.ndarray], cols: list[np.ndarray], dt: float, outs: list[np.ndarray]
@@ -533,6 +582,9 @@ def shadow_simulation(
     if single:
         x0, u, g, inc = x0[None], u[None], g[None], inc[None]
     nb, T = u.shape[:2]
+    if ker.flexible_joint is not None:
+        out = ker.shadow_compiled(x0, np.concatenate([u, g, inc], axis=-1)[:, : T - 1], float(dt))
+        return out[0] if single else out
     out = np.full((nb, T, x0.shape[-1]), np.nan)
     if nb < BATCH_THRESHOLD:
         for b in range(nb):
