@@ -82,12 +82,17 @@ def test_wheel_ftc_model_json_from_another_directory(installed: Path, tmp_path: 
 
 def test_wheel_runs_a_scenario_and_finds_shipped_suites(installed: Path, tmp_path: Path) -> None:
     (tmp_path / "one_second.toml").write_text(ONE_SECOND)
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env.update(MPLBACKEND="Agg", XDG_CACHE_HOME=str(tmp_path / "cache"))
     ftc = str(installed / "ftc")
     run([ftc, "validate", "one_second.toml", "--out", "out", "--no-recordings"], tmp_path, env)
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["runs"][0]["name"] == "one_second" and report["passed"] is True
     assert (tmp_path / "out" / "one_second.parquet").is_file()
+    # the compiled mismatch kernel is cached per user, never inside site-packages (which
+    # may be read-only): ftc.sim.compiled
+    assert list((tmp_path / "cache" / "ftc" / "numba").rglob("*.nbi"))
+    assert not list(installed.parent.rglob("*.nb[ic]"))
     plan = run([ftc, "campaign", "campaigns/smoke", "--dry-run"], tmp_path)
     assert "campaign smoke" in plan
     check = textwrap.dedent(
