@@ -223,12 +223,12 @@ def _shadow_flexible_joint(
 ) -> None:  # fmt: skip
     """The shadow simulation of a batch of runs of a flexible-joint model, compiled.
 
-    The four RK4 stages of :meth:`_FlexibleJoint.rhs`, straight-line, per run and step,
-    with the premise ``sin(z) / z`` (:func:`_sinc_float`) and the clipped weight of
+    The four RK4 stages of :meth:`_FlexibleJoint.rhs` per run and step, with the premise
+    ``sin(z) / z`` (:func:`_sinc_float`) and the clipped weight of
     :meth:`ftc.model.ts.TSModel.blend_weight` (``(xi - lo) * (1 / (hi - lo))``) inline:
-    the arithmetic of :meth:`Kernels.shadow_scalar` on the same model, term for term, so
-    the same bits (compiled by :func:`ftc.sim.compiled.kernel`: no fastmath, no fused
-    multiply-add).
+    the arithmetic of :meth:`Kernels.shadow_scalar` on the same model, term for term and
+    in the same order (``k1 + 2 k2 + 2 k3 + k4`` summed left to right), so the same bits
+    (compiled by :func:`ftc.sim.compiled.kernel`: no fastmath, no fused multiply-add).
 
     Parameters
     ----------
@@ -257,44 +257,29 @@ def _shadow_flexible_joint(
         first[0], first[1], first[2], first[3] = y0, y1, y2, y3
         for k in range(cols.shape[1]):
             u, g1, g3 = cols[b, k, 0], cols[b, k, 1], cols[b, k, 2]
-            q0, q2 = cols[b, k, 3], cols[b, k, 4]
-            xi = math.sin(y2) / y2 if y2 != 0.0 else 1.0
-            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
-            k10 = y1
-            k11 = a10 * y0 + a11 * y1 + a12 * y2 + b1 * u + g1
-            k12 = y3
-            k13 = a30 * y0 + (a32 + mu * d32) * y2 + g3
-
-            z0, z1, z2, z3 = y0 + h2 * k10, y1 + h2 * k11, y2 + h2 * k12, y3 + h2 * k13
-            xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
-            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
-            k20 = z1
-            k21 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
-            k22 = z3
-            k23 = a30 * z0 + (a32 + mu * d32) * z2 + g3
-
-            z0, z1, z2, z3 = y0 + h2 * k20, y1 + h2 * k21, y2 + h2 * k22, y3 + h2 * k23
-            xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
-            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
-            k30 = z1
-            k31 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
-            k32 = z3
-            k33 = a30 * z0 + (a32 + mu * d32) * z2 + g3
-
-            z0, z1, z2, z3 = y0 + dt * k30, y1 + dt * k31, y2 + dt * k32, y3 + dt * k33
-            xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
-            mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
-            k40 = z1
-            k41 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
-            k42 = z3
-            k43 = a30 * z0 + (a32 + mu * d32) * z2 + g3
-
-            n0 = y0 + h6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40) + q0
-            n1 = y1 + h6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
-            n2 = y2 + h6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42) + q2
-            n3 = y3 + h6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
-            s = n0 + n1 + n2 + n3
-            if s - s != 0.0:  # inf or NaN
+            z0, z1, z2, z3 = y0, y1, y2, y3
+            s0 = s1 = s2 = s3 = 0.0
+            for stage in range(4):  # k1 .. k4, summed as k1 + 2 k2 + 2 k3 + k4
+                xi = math.sin(z2) / z2 if z2 != 0.0 else 1.0
+                mu = ((hi if xi > hi else (lo if xi < lo else xi)) - lo) * inv
+                r0 = z1
+                r1 = a10 * z0 + a11 * z1 + a12 * z2 + b1 * u + g1
+                r2 = z3
+                r3 = a30 * z0 + (a32 + mu * d32) * z2 + g3
+                if stage == 0:
+                    s0, s1, s2, s3 = r0, r1, r2, r3
+                elif stage == 3:
+                    s0, s1, s2, s3 = s0 + r0, s1 + r1, s2 + r2, s3 + r3
+                else:
+                    s0, s1, s2, s3 = s0 + 2.0 * r0, s1 + 2.0 * r1, s2 + 2.0 * r2, s3 + 2.0 * r3
+                h = dt if stage == 2 else h2
+                z0, z1, z2, z3 = y0 + h * r0, y1 + h * r1, y2 + h * r2, y3 + h * r3
+            n0 = y0 + h6 * s0 + cols[b, k, 3]
+            n1 = y1 + h6 * s1
+            n2 = y2 + h6 * s2 + cols[b, k, 4]
+            n3 = y3 + h6 * s3
+            total = n0 + n1 + n2 + n3
+            if total - total != 0.0:  # inf or NaN
                 break
             y0, y1, y2, y3 = n0, n1, n2, n3
             row = out[b, k + 1]
