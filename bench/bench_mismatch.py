@@ -110,7 +110,8 @@ import json
 import time
 t0 = time.process_time()
 import numpy as np
-import ftc.suite.validate  # what `ftc validate` has imported before the statistics
+import ftc.suite.gains  # with ftc.suite.validate: what `ftc validate` has imported
+import ftc.suite.validate  # before the statistics (numba's set-up shares scipy.linalg)
 from ftc.model.params import Params
 from ftc.sim.mismatch import _shadow_flexible_joint, shadow_simulation
 t1 = time.process_time()
@@ -204,7 +205,7 @@ def main() -> None:
     print(f"mismatch_stats, plant + design model:   {stats * 1e3:7.1f} ms for the run "
           f"= {stats / (per_mj * T):6.3f} x the run's mj_steps")  # fmt: skip
     for name, st in zip(("cold (empty cache)", "warm (cached)"), starts, strict=True):
-        print(f"start, {name + ':':19s} import ftc.suite.validate {st['ftc']:5.2f} s, "
+        print(f"start, {name + ':':19s} import ftc.suite.* {st['ftc']:5.2f} s, "
               f"import numba {st['numba']:5.2f} s, first call {st['first']:5.2f} s CPU "
               f"(cache on disk: {st['cached']})")  # fmt: skip
 
