@@ -65,7 +65,8 @@ from ftc.model.ts import TSModel, build_ts_model, sinc
 from ftc.sim.compiled import kernel
 from ftc.sim.trajectory import STATE
 
-#: Batches at least this large use the numpy (batch-axis) shadow simulation.
+#: Batches at least this large of a model other than the flexible joint's use the numpy
+#: (batch-axis) shadow simulation; the flexible joint's always runs compiled.
 BATCH_THRESHOLD = 32
 
 #: Keys of the series returned by :func:`mismatch_stats` for the plant-parameter model;
