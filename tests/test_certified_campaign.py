@@ -11,6 +11,7 @@ is stable and how fast.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -203,4 +204,27 @@ def test_certificate_section_checks_the_excitation(tmp_path, certified) -> None:
     f = write_campaign(tmp_path, cert_file, "{ k = 0.1 }", 1, 0)
     f.write_text(f.read_text().replace('input = { type = "zero" }', ""))
     with pytest.raises(FTCError, match="input.type must be 'zero'"):
+        load_campaign(f)
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ("controller = { period = 0.005 }", "control period or a delay"),
+        ("controller = { measurement_delay = 2 }", "control period or a delay"),
+        ('sensor_fault = [{ type = "bias", channel = "theta_l", value = 0.01 }]',
+         "no [[sensor_fault]]"),
+    ],
+)
+def test_certificate_section_refuses_what_the_certificate_does_not_cover(
+    tmp_path, certified, extra: str, needle: str
+) -> None:
+    """A control period, a delay or a sensor fault is outside the continuous certificate
+    the section compares against: refused when the campaign is read, before any run."""
+    from ftc import FTCError
+
+    cert_file, _, _ = certified
+    f = write_campaign(tmp_path, cert_file, "{ k = 0.1 }", 1, 0)
+    f.write_text(f.read_text().replace("[certificate]", f"{extra}\n[certificate]"))
+    with pytest.raises(FTCError, match=re.escape(needle)):
         load_campaign(f)

@@ -378,7 +378,15 @@ def _check_excitation(base: Scenario) -> float:
         why.append("no actuator saturation")
     if not base.controller.enabled or base.controller.derivative != "model":
         why.append("the controller on with derivative = 'model' (what the certificate covers)")
+    if base.timing_steps != (1, 0, 0):
+        why.append("the controller at every physics step without delay (the continuous "
+                   "certificate does not cover a control period or a delay; "
+                   "`ftc certify --period` does, docs/sampled.md)")
+    if base.sensor_faults:
+        why.append("no [[sensor_fault]]")
     f = base.faults
+    if any(spec.trigger is not None for spec in f):
+        why.append("no triggered fault (when/until)")
     if len(f) != 1 or f[0].type != "step" or f[0].end < base.duration or f[0].get("value") == 0:
         why.append("exactly one [[fault]] of type 'step' with a non-zero value and no end")
     if why:
