@@ -5,8 +5,9 @@ matrix of the closed-loop error system over every vertex) covers the loop on its
 model: a point of the search is *covered* when its plant is the design model (the plant
 parameters equal ``design_params``), every fault component is additive
 (:data:`ftc.sim.actuator.ADDITIVE`: with ``K_f = I`` and the corrected observer the fault
-itself cancels and only its rate enters, docs/design.md), there is no voltage limit and the
-derivative is the model-based one. The certificate says the error loop decays there for any
+itself cancels and only its rate enters, docs/design.md), there is no voltage limit, the
+derivative is the model-based one, the controller runs at every physics step without delay
+and no sensor is faulty. The certificate says the error loop decays there for any
 bounded input; it says nothing of a criterion's threshold, so a covered point may fail a
 criterion (a large fault's tracking transient), but a covered point that *diverged* is a
 contradiction between the simulation and the certificate: the report says so and
@@ -16,8 +17,10 @@ set (except a plant factor of exactly 1).
 With a box (``--box``, :mod:`ftc.config.box`) the robust certificate over that box of
 plants (:func:`ftc.synthesis.robust.certify_box`, hull polytope) is checked the same way:
 a point is covered when every plant factor (against the design parameters) lies in the
-box, with the same conditions on faults, limit and controller. The saturation certificate
-(:mod:`ftc.synthesis.saturation`) is not consulted yet.
+box, with the same conditions on faults, limit and controller. Neither covers a control
+period, a delay (the sampled-data loop, docs/sampled.md) or a sensor fault. Points under a
+voltage limit are checked against the saturation certificate by
+:mod:`ftc.envelope.saturation`.
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ def covered(s: Scenario, box: ParamBox | None = None) -> bool:
         and s.controller.enabled
         and s.controller.observer == "corrected"
         and s.controller.derivative == "model"
+        and s.timing_steps == (1, 0, 0)  # the continuous loop (docs/sampled.md: a period)
+        and not s.sensor_faults
     )
 
 
