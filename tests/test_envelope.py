@@ -232,6 +232,13 @@ def test_points_covered_by_the_certificates() -> None:
     assert not at({"k": 1.1}, fault="loss") and not at({"k": 1.1}, limit=5.0)
     nominal = parse_scenario({"fault": [{"type": "ramp", "slope": 0.1}]}, where="")
     assert covered(nominal) and not covered(parse_scenario({"plant_scale": {"k": 1.1}}, where=""))
+    # the continuous loop only: a control period, a delay or a sensor fault is not covered
+    ramp = [{"type": "ramp", "slope": 0.1}]
+    for extra in ({"controller": {"period": 0.005}},
+                  {"controller": {"input_delay": 2}},
+                  {"sensor_fault": [{"type": "bias", "channel": "theta_l", "value": 0.01}]}):
+        assert not covered(parse_scenario({"fault": ramp, **extra}, where=""))
+        assert not covered(parse_scenario({"fault": ramp, **extra}, where=""), box)
 
 
 def test_envelope_page_and_figure_in_the_browser(
