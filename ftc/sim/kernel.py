@@ -33,25 +33,32 @@ Not wired into the engine. Missing before it can replace the engine's step:
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from ftc import FTCError
 from ftc.model.disturbance import disturbance_qfrc
-from ftc.model.plant import fullphysics_from_x
+from ftc.model.plant import CONTROL_SPEC, STATE_SPEC, fullphysics_from_x
 from ftc.sim.engine import ANGLE_BOUND, CHUNK, COMMAND_BOUND, RATE_BOUND, BatchInputs, BatchOutput
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.trajectory import COLUMNS
 
 #: Codes of :attr:`KernelArrays.cause` (why a run stopped), see :func:`run_kernel`.
-CAUSES = ("", "MuJoCo warned (unstable simulation)",
-          "a non-finite actuator input or controller / observer state",
-          "a plant state beyond its bound or non-finite", "command u_f beyond its bound")  # fmt: skip
+CAUSES = (
+    "",
+    "MuJoCo warned (unstable simulation)",
+    "a non-finite actuator input or controller / observer state",
+    "a plant state beyond its bound or non-finite",
+    "command u_f beyond its bound",
+)
 
 
 def _step(
@@ -376,6 +383,84 @@ def _record(row, t, x, wb, xhat, u, u_f, u_act, u_c, fhat, d0, xi, mu0, mu1, the
     row[o + 10] = u_c
 
 
+#: numba intrinsics calling a C function by address, made by :func:`compiled`.
+_call_step: Any = None
+_call_state: Any = None
+
+
+def _window(fns, maddr, daddr, timestep, specs, row, crow, k0, K, every, record, t_done,
+            t_grid, dt, inc_prev, mj, win, consts, state, metric):  # fmt: skip
+    """Steps ``k0 .. k0 + K - 1`` (one signal window) in one compiled call: per step
+    :func:`_step` for the batch, then MuJoCo's ``mj_setState`` / ``mj_step`` /
+    ``mj_getState`` of ``libmujoco`` called by address for each scenario (its own model
+    and data), as ``rollout`` does; a reset is seen from the time stamp
+    (:class:`ftc.model.plant.BatchPlant`). Returns the time at the end of the window."""
+    phys, ctrl, qfrc, warn = mj[0], mj[4], mj[5], mj[3]
+    B = phys.shape[0]
+    for j in range(K):
+        k = k0 + j
+        t = t_grid[j]
+        rec_row = k // every if record and k % every == 0 else -1
+        if j > 0:
+            _step(k == 0, t_done, t, dt, k > 0, j, j - 1, rec_row, *mj, *win[:3], win[7],
+                  *win[3:7], *consts, *state, *metric)  # fmt: skip
+        else:
+            _step(k == 0, t_done, t, dt, k > 0, j, inc_prev.shape[1] - 1, rec_row, *mj,
+                  *win[:3], inc_prev, *win[3:7], *consts, *state, *metric)  # fmt: skip
+        for b in range(B):
+            for i in range(5):
+                row[i] = phys[b, i]
+            _call_state(fns[1], maddr[b], daddr[b], row, specs[0])
+            crow[0] = ctrl[b]
+            crow[1] = qfrc[b, 0]
+            crow[2] = qfrc[b, 1]
+            _call_state(fns[1], maddr[b], daddr[b], crow, specs[1])
+            _call_step(fns[0], maddr[b], daddr[b])
+            _call_state(fns[2], maddr[b], daddr[b], row, specs[0])
+            warn[b, 0] = 1 if row[0] != phys[b, 0] + timestep[b] else 0
+            for i in range(5):
+                phys[b, i] = row[i]
+        t_done = t + dt
+    return t_done
+
+
+def _intrinsics(numba: Any) -> tuple[Any, Any]:
+    """numba intrinsics calling a C function by address: ``f(m, d)`` and
+    ``f(m, d, double* state, int spec)`` (mj_step, mj_setState / mj_getState)."""
+    from llvmlite import ir
+
+    types = numba.types
+    vp = ir.IntType(8).as_pointer()
+
+    @numba.extending.intrinsic
+    def call_step(typingctx, f, m, d):
+        def codegen(context, builder, signature, args):
+            fty = ir.FunctionType(ir.VoidType(), [vp, vp])
+            fp = builder.inttoptr(args[0], fty.as_pointer())
+            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64), codegen
+
+    @numba.extending.intrinsic
+    def call_state(typingctx, f, m, d, arr, spec):
+        def codegen(context, builder, signature, args):
+            dp = ir.DoubleType().as_pointer()
+            fty = ir.FunctionType(ir.VoidType(), [vp, vp, dp, ir.IntType(32)])
+            fp = builder.inttoptr(args[0], fty.as_pointer())
+            ary = context.make_array(signature.args[3])(context, builder, args[3])
+            data = builder.bitcast(ary.data, dp)
+            spec32 = builder.trunc(args[4], ir.IntType(32))
+            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                              data, spec32])  # fmt: skip
+            return context.get_dummy_value()
+
+        sig = types.void(types.int64, types.int64, types.int64, arr, types.int64)
+        return sig, codegen
+
+    return call_step, call_state
+
+
 _COMPILED: dict[str, Any] = {}
 
 
@@ -396,10 +481,13 @@ def compiled() -> Callable[..., None]:
             numba = importlib.import_module("numba")
         except ImportError:
             raise FTCError("the compiled kernel needs numba (pip install numba)") from None
+        importlib.import_module("numba.extending")
         g = globals()
-        for name in ("_mv", "_rk4", "_record", "_step"):
+        g["_call_step"], g["_call_state"] = _intrinsics(numba)
+        for name in ("_mv", "_rk4", "_record", "_step", "_window"):
             g[name] = numba.njit(cache=True)(g[name])
         _COMPILED["step"] = g["_step"]
+        _COMPILED["window"] = g["_window"]
     return _COMPILED["step"]
 
 
@@ -459,10 +547,11 @@ def run_kernel(
 
     ``stepper``: ``"batch"`` (the kernel works on the state rows of the plant's
     ``mujoco.batch.Batch``, stepped by ``Batch.step``), ``"batch-raw"`` (the same, calling
-    the C++ binding's step directly) or ``"plant"`` (around
-    :meth:`ftc.model.plant.BatchPlant.step`). Refuses (FTCError) what the kernel does not
-    implement yet (the module docstring's list). ``events`` stay empty; a stopped run's
-    cause is one of :data:`CAUSES`.
+    the C++ binding's step directly), ``"plant"`` (around
+    :meth:`ftc.model.plant.BatchPlant.step`) or ``"compiled"`` (a whole signal window in
+    one compiled call, MuJoCo stepped from inside it: :func:`_window`). Refuses
+    (FTCError) what the kernel does not implement yet (the module docstring's list).
+    ``events`` stay empty; a stopped run's cause is one of :data:`CAUSES`.
     """
     kern = compiled()
     mats, dt = inp.mats, inp.dt
@@ -486,10 +575,12 @@ def run_kernel(
     x0 = np.ascontiguousarray(np.broadcast_to(inp.x0, (B, n)), dtype=float)
     if stepper in ("batch", "batch-raw"):
         s = _batch_stepper(inp, x0, raw=stepper == "batch-raw")
-    elif stepper == "plant":
+    elif stepper in ("plant", "compiled"):
         s = _plant_stepper(inp, x0)
     else:
-        raise FTCError(f"stepper={stepper!r}: expected 'batch', 'batch-raw' or 'plant'")
+        raise FTCError(
+            f"stepper={stepper!r}: expected 'batch', 'batch-raw', 'plant' or 'compiled'"
+        )
     T2 = np.ascontiguousarray(mats.T2)
     w = np.concatenate([x0, x0 - (T2 @ (x0 @ C.T)[..., None])[..., 0], np.zeros((B, p))],
                        axis=1)  # fmt: skip
@@ -521,40 +612,15 @@ def run_kernel(
               acc.run_sq, acc.run_max, acc.total, acc.out_steps, acc.first_sq, acc.last_sq,
               acc.u_f_max, acc.fhat_max, internal_max, rows)  # fmt: skip
     mj = (s.phys, np.array([1, 3, 2, 4]), 0, s.warn, s.ctrl, s.qfrc)
-    k0 = k1 = 0
-    win: tuple[Any, ...] = ()
-    inc_w = inc_prev = np.zeros((B, 1, 2))
-    t_grid = np.zeros(1)
-    t_done = 0.0
+    lp = _Loop(src, T, dt, every, record, mj, consts, state, metric, inp.R, J, R_pos, m)
     err_state = np.seterr(over="ignore", invalid="ignore")
-    for k in range(T):
-        if k == k1:
-            k0, k1 = k, min(k + CHUNK, T)
-            ch = src.chunk(k0, k1)
-            t_grid = np.arange(k0, k1) * dt
-            qfrc_w = np.ascontiguousarray(disturbance_qfrc(R, ch.d, J[..., 0], J[..., 1]))
-            inc_prev, inc_w = inc_w, np.ascontiguousarray(ch.d @ R_pos.T)
-            noise = np.zeros((B, k1 - k0, m)) if ch.noise is None else ch.noise
-            a = ch.actuator
-            if a.stuck.any():
-                raise FTCError("the kernel does not implement stuck actuators yet")
-            win = (np.ascontiguousarray(ch.u, dtype=float),
-                   np.ascontiguousarray(ch.d[:, :, 0], dtype=float), qfrc_w,
-                   np.ascontiguousarray(noise, dtype=float),
-                   np.ascontiguousarray(a.gain, dtype=float),
-                   np.ascontiguousarray(a.add, dtype=float),
-                   np.ascontiguousarray(a.limit, dtype=float))  # fmt: skip
-        j = k - k0
-        inc_fin, fin_j = (inc_w, j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
-        rec_row = k // every if record and k % every == 0 else -1
-        t = float(t_grid[j])
-        kern(k == 0, t_done, t, dt, k > 0, j, fin_j, rec_row, *mj,
-             *win[:3], inc_fin, *win[3:], *consts, *state, *metric)  # fmt: skip
-        s.step()
-        t_done = t + dt
+    if stepper == "compiled":
+        t_done, k0, win = _run_compiled(inp, lp)
+    else:
+        t_done, k0, win = _run_per_step(kern, s, lp)
     if T:
-        kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], inc_w, *win[3:],
-             *consts, *state, *metric)  # fmt: skip
+        kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[7],
+             *win[3:7], *consts, *state, *metric)  # fmt: skip
     np.seterr(**err_state)
     traj = None
     if record:
@@ -564,3 +630,99 @@ def run_kernel(
     causes = [CAUSES[int(c)] for c in cause]
     return BatchOutput(acc.results(dead_at), dead_at, traj, causes,
                        [[] for _ in range(B)], internal_max)  # fmt: skip
+
+
+
+@dataclass
+class _Loop:
+    """What every step of :func:`run_kernel` passes to the compiled kernel."""
+
+    src: Any
+    T: int
+    dt: float
+    every: int
+    record: bool
+    mj: tuple[Any, ...]
+    consts: tuple[Any, ...]
+    state: tuple[Any, ...]
+    metric: tuple[Any, ...]
+    R: np.ndarray
+    J: np.ndarray
+    R_pos: np.ndarray
+    m: int
+
+    def window(self, k0: int, k1: int) -> tuple[np.ndarray, ...]:
+        """The kernel's signal arrays of steps ``k0 .. k1 - 1``: (u, d_1, qfrc, noise,
+        gain, add, limit, position increments), as :func:`ftc.sim.engine.run_batch`
+        computes them."""
+        ch = self.src.chunk(k0, k1)
+        a = ch.actuator
+        if a.stuck.any():
+            raise FTCError("the kernel does not implement stuck actuators yet")
+        B = ch.u.shape[0]
+        noise = np.zeros((B, k1 - k0, self.m)) if ch.noise is None else ch.noise
+        c = np.ascontiguousarray
+        J = self.J
+        return (c(ch.u, dtype=float), c(ch.d[:, :, 0], dtype=float),
+                c(disturbance_qfrc(self.R, ch.d, J[..., 0], J[..., 1])), c(noise, dtype=float),
+                c(a.gain, dtype=float), c(a.add, dtype=float), c(a.limit, dtype=float),
+                c(ch.d @ self.R_pos.T))  # fmt: skip
+
+
+def _run_per_step(
+    kern: Callable[..., None], s: _Stepper, lp: _Loop
+) -> tuple[float, int, tuple[np.ndarray, ...]]:
+    """The Python loop: one compiled call and one MuJoCo call per step. Returns the time
+    at the end of the run, the first step of the last window and its arrays."""
+    k0 = k1 = 0
+    win: tuple[np.ndarray, ...] = ()
+    inc_prev = np.zeros((lp.state[0].shape[0], 1, 2))
+    t_grid = np.zeros(1)
+    t_done = 0.0
+    for k in range(lp.T):
+        if k == k1:
+            k0, k1 = k, min(k + CHUNK, lp.T)
+            if win:
+                inc_prev = win[7]
+            win = lp.window(k0, k1)
+            t_grid = np.arange(k0, k1) * lp.dt
+        j = k - k0
+        inc_fin, fin_j = (win[7], j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
+        rec_row = k // lp.every if lp.record and k % lp.every == 0 else -1
+        t = float(t_grid[j])
+        kern(k == 0, t_done, t, lp.dt, k > 0, j, fin_j, rec_row, *lp.mj,
+             *win[:3], inc_fin, *win[3:7], *lp.consts, *lp.state, *lp.metric)  # fmt: skip
+        s.step()
+        t_done = t + lp.dt
+    return t_done, k0, win
+
+
+def _run_compiled(inp: BatchInputs, lp: _Loop) -> tuple[float, int, tuple[np.ndarray, ...]]:
+    """One compiled call per signal window (:func:`_window`), MuJoCo stepped inside it on
+    one MjData per scenario's own model."""
+    window = _COMPILED["window"]
+    lib = ctypes.CDLL(str(next(Path(mujoco.__file__).parent.glob("libmujoco.so*"))))
+    fns = np.array([ctypes.cast(f, ctypes.c_void_p).value
+                    for f in (lib.mj_step, lib.mj_setState, lib.mj_getState)])  # fmt: skip
+    models = inp.plant.models
+    datas = [mujoco.MjData(mo) for mo in models]
+    maddr = np.array([mo._address for mo in models])
+    daddr = np.array([d._address for d in datas])
+    timestep = np.array([mo.opt.timestep for mo in models])
+    specs = np.array([int(STATE_SPEC), int(CONTROL_SPEC)])
+    row, crow = np.zeros(5), np.zeros(3)
+    win: tuple[np.ndarray, ...] = ()
+    inc_prev = np.zeros((maddr.shape[0], 1, 2))
+    t_done = 0.0
+    k0 = 0
+    for k0 in range(0, lp.T, CHUNK):
+        k1 = min(k0 + CHUNK, lp.T)
+        if win:
+            inc_prev = win[7]
+        win = lp.window(k0, k1)
+        t_grid = np.arange(k0, k1) * lp.dt
+        t_done = window(fns, maddr, daddr, timestep, specs, row, crow, k0, k1 - k0, lp.every,
+                        lp.record, t_done, t_grid, lp.dt, inc_prev, lp.mj, win, lp.consts,
+                        lp.state, lp.metric)  # fmt: skip
+    del datas  # kept alive until here: the compiled calls use their addresses
+    return t_done, k0, win
