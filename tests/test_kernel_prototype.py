@@ -89,3 +89,11 @@ def test_refuses_what_it_does_not_implement():
     inp = prepare([sc], resolve_gains([sc]))[0]
     with pytest.raises(FTCError, match="limit-aware law"):
         run_kernel(inp)
+
+
+def test_compiled_stepping_is_mujoco_batch(runs):
+    """MuJoCo stepped from compiled code (mj_setState / mj_step / mj_getState by address,
+    one MjData per scenario) gives exactly the trajectory of stepping ``mujoco.batch``."""
+    _, out = runs
+    for name, want in out["batch"].trajectory.items():
+        np.testing.assert_array_equal(out["compiled"].trajectory[name], want, err_msg=name)

@@ -51,7 +51,7 @@ from ftc.sim.engine import ANGLE_BOUND, CHUNK, COMMAND_BOUND, RATE_BOUND, BatchI
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.trajectory import COLUMNS
 
-#: Codes of :attr:`KernelArrays.cause` (why a run stopped), see :func:`run_kernel`.
+#: Why a run stopped, by the code the kernel records (:func:`run_kernel` gives the text).
 CAUSES = (
     "",
     "MuJoCo warned (unstable simulation)",
@@ -402,10 +402,10 @@ def _window(fns, maddr, daddr, timestep, specs, row, crow, k0, K, every, record,
         t = t_grid[j]
         rec_row = k // every if record and k % every == 0 else -1
         if j > 0:
-            _step(k == 0, t_done, t, dt, k > 0, j, j - 1, rec_row, *mj, *win[:3], win[7],
+            _step(k == 0, t_done, t, dt, k > 0, j, j - 1, rec_row, *mj, *win[:3], win[7],  # type: ignore[call-arg]
                   *win[3:7], *consts, *state, *metric)  # fmt: skip
         else:
-            _step(k == 0, t_done, t, dt, k > 0, j, inc_prev.shape[1] - 1, rec_row, *mj,
+            _step(k == 0, t_done, t, dt, k > 0, j, inc_prev.shape[1] - 1, rec_row, *mj,  # type: ignore[call-arg]
                   *win[:3], inc_prev, *win[3:7], *consts, *state, *metric)  # fmt: skip
         for b in range(B):
             for i in range(5):
@@ -427,8 +427,7 @@ def _window(fns, maddr, daddr, timestep, specs, row, crow, k0, K, every, record,
 def _intrinsics(numba: Any) -> tuple[Any, Any]:
     """numba intrinsics calling a C function by address: ``f(m, d)`` and
     ``f(m, d, double* state, int spec)`` (mj_step, mj_setState / mj_getState)."""
-    from llvmlite import ir
-
+    ir = importlib.import_module("llvmlite.ir")
     types = numba.types
     vp = ir.IntType(8).as_pointer()
 
@@ -677,7 +676,7 @@ def _run_per_step(
     k0 = k1 = 0
     win: tuple[np.ndarray, ...] = ()
     inc_prev = np.zeros((lp.state[0].shape[0], 1, 2))
-    t_grid = np.zeros(1)
+    t_grid: np.ndarray = np.zeros(1)
     t_done = 0.0
     for k in range(lp.T):
         if k == k1:
