@@ -13,6 +13,7 @@ Rows (microseconds per scenario-step, wall and CPU time; ratios to (a) and (c)):
 (d)  :func:`ftc.sim.engine.run_batch` on 5 s of ``c_fault_ftc_design`` (B seeds);
 (e)  :func:`ftc.sim.kernel.run_kernel` on the same batch, each stepper (``compiled``: a
      whole signal window per compiled call, MuJoCo stepped from inside it);
+(e0) the compiled per-step call alone, replayed (CPU time only);
 plus the kernel's compile time with an empty numba cache (cold) and from the cache (warm),
 each in a fresh process.
 
@@ -183,6 +184,35 @@ def rollout_reference(B: int, T: int) -> Callable[[], None]:
                                       nstep=T, state=out)  # fmt: skip
 
 
+def kernel_alone(B: int, duration: float, n: int = 2000) -> float:
+    """CPU seconds per scenario-step of the compiled per-step call alone (no MuJoCo, no
+    Python loop): the arguments of one mid-run call captured and replayed, best of 5."""
+    captured: list[tuple] = []
+    loop = kernel._run_per_step
+
+    def spy(kern, s, lp):
+        def keep(*args):
+            if not captured and args[5] == 5:  # step j = 5 of the first window
+                captured.append(args)
+            kern(*args)
+
+        return loop(keep, s, lp)
+
+    kernel._run_per_step = spy
+    try:
+        kernel.run_kernel(batch_inputs(B, duration), stepper="batch-raw")
+    finally:
+        kernel._run_per_step = loop
+    kern, args = kernel._COMPILED["step"], captured[0]
+    best = float("inf")
+    for _ in range(5):
+        c0 = time.process_time()
+        for _ in range(n):
+            kern(*args)
+        best = min(best, (time.process_time() - c0) / (n * B))
+    return best
+
+
 def cold_warm() -> tuple[tuple[float, float], tuple[float, float]]:
     """Seconds (wall, CPU) to compile or load the kernel and run 10 steps, in a fresh
     process (numba imported, inputs built beforehand): with an empty numba cache, then
@@ -236,6 +266,8 @@ def main() -> None:
             inp = batch_inputs(B, args.duration)
             w, c = timed(lambda inp=inp, s=stepper: kernel.run_kernel(inp, stepper=s))
             rows.append((f"(e)  run_kernel stepper={stepper}", B, w / (B * T), c / (B * T)))
+        c = kernel_alone(B, args.duration)
+        rows.append(("(e0) the compiled per-step call alone (CPU)", B, c, c))
     print(f"\n{'':52s} {'B':>3s} {'wall us':>8s} {'cpu us':>7s} {'/(a)':>6s} {'/(c)':>6s}")
     for name, B, w, c in rows:
         rc = ref_c.get(B, (float("nan"),) * 2)[1]
