@@ -7,7 +7,9 @@ from t = 1 s (the paper fault starts at 10 s). The two are not bit-identical: th
 mat-vecs and blends sum in a fixed order without FMA, numpy's batched matmul uses BLAS
 kernels with their own order; the per-operation round-off (1e-16 relative) stays near that
 size in a contracting closed loop. Tolerance: 1e-12 of each column's largest magnitude,
-1e-12 relative on the metrics (measured: about 2e-13 and 5e-15).
+1e-12 relative on the metrics (measured: about 2e-13 and 5e-15). A run driven past a state
+bound stops at the engine's step with the same NaN tail. MuJoCo stepped from compiled code
+gives exactly what ``mujoco.batch`` gives.
 
 Skipped without numba (the dependency comes with the mismatch statistics' change).
 """
@@ -97,3 +99,24 @@ def test_compiled_stepping_is_mujoco_batch(runs):
     _, out = runs
     for name, want in out["batch"].trajectory.items():
         np.testing.assert_array_equal(out["compiled"].trajectory[name], want, err_msg=name)
+
+
+@pytest.mark.parametrize("stepper", STEPPERS)
+def test_divergence_matches_engine(stepper):
+    """A 10 kV step fault from 0.3 s drives omega_m past its bound: the run stops at the
+    engine's step, with the same NaN tail and the metrics up to the stop."""
+    sc = replace(scenarios()[0], duration=1.0, window_start=0.1)
+    big = replace(sc, seed=3, faults=(FaultSpec("step", 0.3, math.inf, {"value": 1e4}),))
+    scen = [sc, big]
+    gains = resolve_gains(scen)
+    ref = run_batch(prepare(scen, gains)[0], record=True)
+    out = run_kernel(prepare(scen, gains)[0], record=True, stepper=stepper)
+    assert math.isnan(ref.diverged_at[0]) and 0.3 < ref.diverged_at[1] < 1.0
+    np.testing.assert_array_equal(out.diverged_at, ref.diverged_at)
+    assert "beyond" in ref.diverged_cause[1] and "beyond its bound" in out.diverged_cause[1]
+    for name, want in ref.trajectory.items():
+        np.testing.assert_array_equal(np.isnan(out.trajectory[name]), np.isnan(want), name)
+    for k, v in ref.metrics[1].items():
+        assert (math.isnan(v) and math.isnan(out.metrics[1][k])) or out.metrics[1][
+            k
+        ] == pytest.approx(v, rel=TOL), k
