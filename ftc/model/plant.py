@@ -12,6 +12,7 @@ the velocity rows of the disturbance R d (see :mod:`ftc.model.disturbance`).
 from __future__ import annotations
 
 import collections
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -310,6 +311,52 @@ class BatchPlant:
         out[:, 3:5] = self._qvel
         return out
 
+    def live(self, state: np.ndarray) -> LiveStep:
+        """The plant as rows a compiled loop reads and writes in place (:class:`LiveStep`),
+        starting from full-physics states ``state`` (B, 5).
+
+        On ``mujoco.batch`` the rows are the Batch's own state rows (no copies per step);
+        on the ``rollout`` method they are a (B, 8) array copied through :meth:`step`.
+        After each :meth:`LiveStep.step` :attr:`unstable`, :attr:`causes` and
+        :attr:`reset` are as after :meth:`step`.
+        """
+        state = np.ascontiguousarray(state, dtype=float)
+        if state.shape != (self.nbatch, 5):
+            raise InternalError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
+        warn = np.zeros(self.nbatch, dtype=np.int64)
+        if self._batch is None:
+            rows = np.zeros((self.nbatch, 8))
+            rows[:, :5] = state
+            cols = np.arange(8)
+
+            def step_rollout() -> None:
+                rows[:, :5] = self.step(rows[:, :5], rows[:, 5], rows[:, 6:8])
+                if self.unstable is not None:
+                    warn[self.unstable] = 1
+
+            return LiveStep(rows, cols, warn, step_rollout)
+        self._time[:] = state[:, 0]
+        self._qpos[:] = state[:, 1:3]
+        self._qvel[:] = state[:, 3:5]
+        rows = self._batch.state
+        qpos, qvel, qfrc = self._qpos, self._qvel, self._qfrc
+        views = (self._time, qpos[:, 0], qpos[:, 1], qvel[:, 0], qvel[:, 1],
+                 self._bctrl[:, 0], qfrc[:, 0], qfrc[:, 1])  # fmt: skip
+        base = rows.__array_interface__["data"][0]
+        cols = np.array([(v.__array_interface__["data"][0] - base) // rows.itemsize
+                         for v in views], dtype=np.int64)  # fmt: skip
+        batch, warned = self._batch, self._warned
+
+        def step_batch() -> None:
+            batch.step()
+            if warned.any():
+                self.unstable = self._read_warnings()
+                warn[self.unstable] = 1
+            else:
+                self.unstable = None
+
+        return LiveStep(rows, cols, warn, step_batch)
+
     def _step_rollout(
         self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None
     ) -> np.ndarray:
@@ -341,6 +388,24 @@ class BatchPlant:
             )
         self._warning[hit] = 0
         return hit
+
+
+@dataclass
+class LiveStep:
+    """A :class:`BatchPlant` as in-place rows for a compiled loop (:meth:`BatchPlant.live`).
+
+    ``rows`` (B, k) float64, C-contiguous; ``cols`` (8,) the columns of, in order: the
+    time, ``qpos[0]``, ``qpos[1]``, ``qvel[0]``, ``qvel[1]`` (the full-physics state), the
+    voltage ``ctrl[0]`` and the generalised forces ``qfrc_applied[0:2]``. ``step()``
+    advances every simulation by one time step from the rows' state and inputs and sets
+    ``warn[b]`` to 1 where MuJoCo warned (the reader clears it); the warning's text is then
+    in :attr:`BatchPlant.causes`.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    warn: np.ndarray
+    step: Callable[[], None]
 
 
 #: MuJoCo warnings on which it resets the simulation (mj_checkPos / Vel / Acc).

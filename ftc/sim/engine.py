@@ -13,7 +13,7 @@ the measurement are stepped at every physics step ``dt``. At a control instant:
    sum of (7) over the step, ``fhat[k] = fhat[k-1] + Gamma Phi (e_y[k] - e_y[k-1]) +
    sigma Gamma Phi int e_y`` (no numerical derivative);
 3. control law (8) with the D term's algebraic loop solved exactly (see
-   :func:`run_batch`), or ``u_f = u`` with the controller off;
+   :func:`run_numpy`), or ``u_f = u`` with the controller off;
 4. (every physics step) the actuator model (faults, saturation) applied to the held
    command, received ``input_delay`` later (0 V before the first one arrives), the
    disturbance split of
@@ -43,11 +43,14 @@ is requested.
 
 from __future__ import annotations
 
+import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ftc import FTCError
 from ftc.control.antiwindup import StuckDetector, integral_step, saturate
 from ftc.control.laws import (
     LoopMatrices,
@@ -207,6 +210,46 @@ MAX_AUTHORITY_EVENTS = 10
 AUTHORITY_GAP = 0.5
 
 
+#: The environment variable that forces the engine's path (:func:`engine_path`):
+#: ``numpy`` or ``kernel`` (for debugging and the tests).
+ENGINE_ENV = "FTC_ENGINE"
+_warned_no_numba: list[bool] = []
+
+
+def engine_path(inp: BatchInputs) -> str:
+    """Which loop runs batch ``inp``: ``"kernel"`` (the compiled loop of
+    :mod:`ftc.sim.kernel`) when every run of the batch is in its supported set
+    (:func:`ftc.sim.kernel.supported`), else ``"numpy"`` (:func:`run_numpy`).
+
+    ``FTC_ENGINE=numpy`` or ``FTC_ENGINE=kernel`` in the environment forces a path; forcing
+    the kernel on a batch it does not support, or without numba, is an FTCError. Without
+    numba (a declared dependency) the numpy loop runs, with one warning per process.
+    """
+    from ftc.sim import kernel
+
+    forced = os.environ.get(ENGINE_ENV, "")
+    if forced not in ("", "numpy", "kernel"):
+        raise FTCError(f"{ENGINE_ENV}={forced!r}: expected 'numpy' or 'kernel'")
+    if forced == "numpy":
+        return "numpy"
+    why = kernel.supported(inp)
+    if forced == "kernel":
+        if why:
+            raise FTCError(f"{ENGINE_ENV}=kernel: the compiled engine supports {why}")
+        if not kernel.available():
+            raise FTCError(f"{ENGINE_ENV}=kernel: numba cannot be imported")
+        return "kernel"
+    if why:
+        return "numpy"
+    if not kernel.available():
+        if not _warned_no_numba:
+            _warned_no_numba.append(True)
+            warnings.warn("numba cannot be imported: the engine runs its numpy loop (slower)",
+                          RuntimeWarning, stacklevel=2)  # fmt: skip
+        return "numpy"
+    return "kernel"
+
+
 def run_batch(
     inp: BatchInputs,
     record: bool = False,
@@ -214,6 +257,28 @@ def run_batch(
     progress: Callable[[int, int], None] | None = None,
 ) -> BatchOutput:
     """Run the closed loop for every scenario of the batch; see the module docstring.
+
+    The compiled kernel (:func:`ftc.sim.kernel.run_kernel`) runs the batch when
+    :func:`engine_path` says so, else the numpy loop (:func:`run_numpy`); both take these
+    arguments and give the same result within round-off (``docs/speed.md``).
+    """
+    if engine_path(inp) == "kernel":
+        from ftc.sim.kernel import run_kernel
+
+        return run_kernel(inp, record, record_every, progress)
+    return run_numpy(inp, record, record_every, progress)
+
+
+def run_numpy(
+    inp: BatchInputs,
+    record: bool = False,
+    record_every: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchOutput:
+    """The closed loop in numpy over the batch axis: every configuration, and the
+    reference path of the compiled kernel (which replaces it for the configurations
+    :func:`ftc.sim.kernel.supported` lists; the two are kept equal by
+    ``tests/test_kernel.py``).
 
     With ``record`` the trajectory is kept, every ``record_every``-th step (metrics are
     always accumulated at every step). ``progress(k, alive)`` is called at the start of
@@ -487,6 +552,10 @@ def run_batch(
     )
 
 
+#: The cause of a run stopped on a non-finite input or software state.
+NONFINITE_CAUSE = "a non-finite actuator input or controller / observer state"
+
+
 def divergence_cause(
     b: int, plant: BatchPlant, state: np.ndarray, u_f: np.ndarray, finite: np.ndarray
 ) -> str:
@@ -494,17 +563,22 @@ def divergence_cause(
 
     In order: a MuJoCo warning (an unstable simulation that MuJoCo reset), a non-finite
     actuator input or software state, a non-finite plant state, a state beyond its bound,
-    the command ``u_f`` beyond :data:`COMMAND_BOUND`.
+    the command ``u_f`` beyond :data:`COMMAND_BOUND` (:func:`bound_cause`).
     """
     if plant.unstable is not None and plant.unstable[b]:
         return plant.causes.get(b, "MuJoCo reset the simulation")
     if not finite[b]:
-        return "a non-finite actuator input or controller / observer state"
-    x = state[b, _XI]
+        return NONFINITE_CAUSE
+    return bound_cause(state[b, _XI], float(u_f[b]))
+
+
+def bound_cause(x: np.ndarray, u_f: float) -> str:
+    """The text of a stop on the bounds: the first plant state of ``x`` (n,) non-finite or
+    beyond its bound, else the command ``u_f`` beyond :data:`COMMAND_BOUND`."""
     bounds = (ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND)
     for name, v, lim in zip(STATE, x, bounds, strict=True):
         if not np.isfinite(v):
             return f"non-finite plant state {name}"
         if abs(v) > lim:
             return f"plant state {name} = {v:.4g} beyond +-{lim:g}"
-    return f"command u_f = {u_f[b]:.4g} V beyond +-{COMMAND_BOUND:g} V"
+    return f"command u_f = {u_f:.4g} V beyond +-{COMMAND_BOUND:g} V"

@@ -1,82 +1,84 @@
-"""Prototype of a compiled per-step kernel for the closed loop (a spike, NOT yet the engine).
+"""The compiled closed loop: the engine's path for the configurations it supports.
 
-:func:`run_kernel` runs the default closed loop of :func:`ftc.sim.engine.run_batch` with
-ONE numba-compiled call per step for the whole batch (:func:`_step`, ``njit``,
-``cache=True``, no fastmath) around ONE MuJoCo call per step for the whole batch: a
-``mujoco.batch.Batch`` whose state rows the kernel reads and writes in place
-(``stepper="batch"``) or :meth:`ftc.model.plant.BatchPlant.step` (``stepper="plant"``).
+:func:`run_kernel` runs the loop of :func:`ftc.sim.engine.run_batch` with ONE
+numba-compiled call per step for the whole batch (:func:`_step`, compiled through
+:mod:`ftc.sim.compiled`: ``njit(cache=True)``, no fastmath, cached once per machine)
+around ONE MuJoCo call per step for the whole batch, on the plant's rows in place
+(:meth:`ftc.model.plant.BatchPlant.live`: the ``mujoco.batch`` state rows, no copies).
 The kernel does, per scenario, everything the engine does per step but the MuJoCo step:
 the measurement, the memberships, the blend of the packed vertex matrices, the observer
 output and the fault estimate (the exact sum of (7)), the law (8) with its algebraic loop
-solved exactly for ``p = 1``, the actuator model, the RK4 step of ``[x_r; z; q]``, the
-integral ``x_I``, the divergence checks (bounds, non-finite values, MuJoCo warnings) and
-the online metric sums of :class:`ftc.sim.metrics.MetricAccumulator` (whose
+solved exactly for ``p = 1``, the actuator model (gain, offset, stuck windows,
+saturation), the RK4 step of ``[x_r; z; q]``, the integral ``x_I``, the divergence checks
+(bounds, non-finite values, MuJoCo warnings) and the online metric sums of
+:class:`ftc.sim.metrics.MetricAccumulator` (whose
 :meth:`~ftc.sim.metrics.MetricAccumulator.results` then gives the metrics).
 
-Measured (``bench/bench_kernel.py``, ``docs/speed.md``): trajectories equal
-:func:`ftc.sim.engine.run_batch`'s to about 1e-13 relative, not bit for bit: the kernel's
-mat-vecs sum in a fixed order without FMA, numpy's batched matmul goes through BLAS
-kernels with their own order (``tests/test_kernel_prototype.py``).
+What it supports is :func:`supported` (the rule :func:`ftc.sim.engine.engine_path`
+applies): the paper's loop at every physics step (no control period, no delays), the
+``model`` derivative, one input channel, the premise ``sin(x3)/x3`` on two vertices,
+actuator faults of every kind including stuck windows and a voltage limit without the
+limit-aware law, no sensor faults, triggers or detection. The rest runs on the numpy
+loop.
 
-Not wired into the engine. Missing before it can replace the engine's step:
-
-* the features of the engine under rewrite: a control period with zero-order hold,
-  input and measurement delays, sensor faults, triggers and detection;
-* the limit-aware law of :mod:`ftc.control.antiwindup` (saturated command,
-  back-calculation, the stuck detector and its events): runs with a finite voltage
-  limit are refused here;
-* the ``ideal`` and ``filtered`` derivative variants (refused), stuck actuator windows
-  (refused), ``p > 1`` (the algebraic loop needs a small LU solve);
-* MuJoCo warning texts: a warned run is stopped with a generic cause;
-* a numba dependency in ``pyproject.toml`` (the kernel imports numba on first use).
+Results: equal to the numpy loop's within round-off, not bit for bit: the kernel's
+mat-vecs and blends sum in a fixed order without FMA, numpy's batched matmul goes through
+BLAS kernels with their own order; the closed loop contracts, so the difference stays at
+1e-16 of the states (``tests/test_kernel.py``, ``docs/speed.md``).
 """
 
 from __future__ import annotations
 
-import ctypes
-import importlib
+import importlib.util
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from ftc import FTCError
 from ftc.model.disturbance import disturbance_qfrc
-from ftc.model.plant import CONTROL_SPEC, STATE_SPEC, fullphysics_from_x
-from ftc.sim.engine import ANGLE_BOUND, CHUNK, COMMAND_BOUND, RATE_BOUND, BatchInputs, BatchOutput
-from ftc.sim.metrics import MetricAccumulator
-from ftc.sim.trajectory import COLUMNS
-
-#: Why a run stopped, by the code the kernel records (:func:`run_kernel` gives the text).
-CAUSES = (
-    "",
-    "MuJoCo warned (unstable simulation)",
-    "a non-finite actuator input or controller / observer state",
-    "a plant state beyond its bound or non-finite",
-    "command u_f beyond its bound",
+from ftc.model.plant import LiveStep, fullphysics_from_x
+from ftc.sim.compiled import Kernel
+from ftc.sim.engine import (
+    ANGLE_BOUND,
+    CHUNK,
+    COMMAND_BOUND,
+    NONFINITE_CAUSE,
+    RATE_BOUND,
+    BatchInputs,
+    BatchOutput,
+    SignalChunk,
+    bound_cause,
 )
+from ftc.sim.metrics import MetricAccumulator
+from ftc.sim.sensor import output_states
+from ftc.sim.trajectory import COLUMNS, MEASURED
+
+#: Why a run stopped, by the code the kernel records (texts made by :func:`run_kernel`).
+CODE_WARNED, CODE_NONFINITE, CODE_STATE, CODE_COMMAND = 1, 2, 3, 4
 
 
 def _step(
     first, t_fin, t, dt, live_t, j, fin_j, rec_row,  # step control
-    phys, xcols, tcol, warn, ctrl_out, qfrc_out,  # MuJoCo side
-    u_w, d0_w, qfrc_w, inc_w, noise_w, gain_w, add_w, limit,  # signals of the window
-    C, ICT2, T2, H, sigma, packed, on, lo, hi, fmD, fmb, bound,  # matrices
-    w, xI, gphi, alive, dead_at, cause, u_f_prev, u_act_prev,  # loop state
+    phys, tcol, xcols, ucols, warn,  # MuJoCo side
+    u_w, d0_w, qfrc_w, inc_w, noise_w, gain_w, add_w, stuck_w, sv_w, limit,  # signals
+    C, ICT2, T2, H, sigma, packed, on, lo, hi, fmD, fmb, bound, y_of,  # matrices
+    w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held, was_stuck,
     ws, first_end, last_start, count, win_sq, win_max, run_sq, run_max, total,  # metrics
     out_steps, first_sq, last_sq, u_f_max, fhat_max, internal_max, rows,
 ):  # fmt: skip
     """One step for every scenario; see the module docstring (compiled by numba).
 
-    First the end of the previous step (unless ``first``): the disturbance's position
-    increment ``inc_w[:, fin_j]`` added to the plant state, the divergence checks at
-    ``t`` (a stopped run is frozen at rest). Then, unless ``j < 0`` (the final call),
-    step ``j`` of the window at time ``t``: the law, the software states over the step,
-    the metrics, and the plant's input written into ``ctrl_out`` / ``qfrc_out``.
+    ``phys`` holds the plant's rows in place (:class:`ftc.model.plant.LiveStep`): the time
+    in column ``tcol``, x in ``xcols``, the voltage and the two generalised forces in
+    ``ucols``; ``warn[b]`` is nonzero when MuJoCo warned on run b's last step (cleared
+    here once read). First the end of the previous step (unless ``first``): the
+    disturbance's position increment ``inc_w[:, fin_j]`` added to the plant state, the
+    divergence checks at ``t_fin`` (a stopped run is frozen at rest, its state and
+    command kept in ``dead_x`` for the cause's text). Then, unless ``j < 0`` (the final
+    call), step ``j`` of the window at time ``t``: the law, the actuator (stuck windows
+    included), the metrics, the software states over the step and the plant's input.
     """
     B = w.shape[0]
     m, n = C.shape
@@ -115,10 +117,8 @@ def _step(
                 phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
             if alive[b]:
                 code = 0
-                for i in range(warn.shape[1]):
-                    if warn[b, i] != 0:
-                        code = 1
-                        warn[b, i] = 0
+                if warn[b] != 0:
+                    code = 1
                 s = u_act_prev[b] + xI[b].sum() + w[b].sum()
                 if not math.isfinite(s) and code == 0:
                     code = 2
@@ -130,6 +130,8 @@ def _step(
                 if code == 0 and not (abs(u_f_prev[b]) <= COMMAND_BOUND):
                     code = 4
                 if code != 0:
+                    for i in range(n):
+                        dead_x[b, i] = phys[b, xcols[i]]
                     alive[b] = False
                     dead_at[b] = t_fin
                     cause[b] = code
@@ -138,6 +140,7 @@ def _step(
                         phys[b, xcols[i]] = 0.0
                     w[b, :] = 0.0
                     xI[b, :] = 0.0
+            warn[b] = 0
         if j < 0:
             continue
         live = 1.0 if alive[b] else 0.0
@@ -215,11 +218,17 @@ def _step(
         v = acc / den
         u_f = u + on[b] * v
         u_c = u_f
+        st = stuck_w[b, j]
+        if st and not was_stuck[b]:  # onset: the given value, or the command held
+            held[b] = u_c if math.isnan(sv_w[b, j]) else sv_w[b, j]
+        was_stuck[b] = st
         ua = gain_w[b, j] * (u_c if alive[b] else 0.0) + add_w[b, j]
+        if st:
+            ua = held[b]
         u_act = min(max(ua, -limit[b]), limit[b])
         if rec_row >= 0:
             _record(rows[b, rec_row], t, x, w[b], xhat, u, u_f, u_act, u_c, fhat, d0_w[b, j],
-                    xi, mu0, mu1, theta_l)  # fmt: skip
+                    xi, mu0, mu1, theta_l, y, y_of)  # fmt: skip
         # metrics (MetricAccumulator.add / add_limits)
         win = live * (1.0 if t >= ws[b] else 0.0)
         f = u_act - u_c
@@ -275,15 +284,15 @@ def _step(
         for i in range(internal.shape[0]):
             internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
         # the plant's input
-        ctrl_out[b] = u_act if alive[b] else 0.0
-        qfrc_out[b, 0] = qfrc_w[b, j, 0]
-        qfrc_out[b, 1] = qfrc_w[b, j, 1]
+        phys[b, ucols[0]] = u_act if alive[b] else 0.0
+        phys[b, ucols[1]] = qfrc_w[b, j, 0]
+        phys[b, ucols[2]] = qfrc_w[b, j, 1]
         # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
         sg = sigma[b]
         for r in range(m):
             acc = 0.0
             for i in range(m):
-                acc += ICT2[r, i] * y[i]
+                acc += ICT2[b, r, i] * y[i]
             tmp[r] = acc
         eyy = 0.0
         for i in range(m):
@@ -361,8 +370,10 @@ def _rk4(M, c, x, dt, k1, k2, k3, k4, tmp):
         x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
 
 
-def _record(row, t, x, wb, xhat, u, u_f, u_act, u_c, fhat, d0, xi, mu0, mu1, theta_l):
-    """One trajectory row in the order of :data:`ftc.sim.trajectory.COLUMNS`."""
+def _record(row, t, x, wb, xhat, u, u_f, u_act, u_c, fhat, d0, xi, mu0, mu1, theta_l, y, y_of):
+    """One trajectory row in the order of :data:`ftc.sim.trajectory.COLUMNS` and then
+    :data:`ftc.sim.trajectory.MEASURED` (the measurement of the states in ``y_of``, the
+    others left NaN)."""
     n = x.shape[0]
     row[0] = t
     for i in range(n):
@@ -381,215 +392,95 @@ def _record(row, t, x, wb, xhat, u, u_f, u_act, u_c, fhat, d0, xi, mu0, mu1, the
     row[o + 8] = mu1
     row[o + 9] = 1.0 if abs(theta_l) <= np.pi / 2 else 0.0
     row[o + 10] = u_c
+    for r in range(y.shape[0]):
+        row[o + 11 + y_of[r]] = y[r]
 
 
-#: numba intrinsics calling a C function by address, made by :func:`compiled`.
-_call_step: Any = None
-_call_state: Any = None
-
-
-def _window(fns, maddr, daddr, timestep, specs, row, crow, k0, K, every, record, t_done,
-            t_grid, dt, inc_prev, mj, win, consts, state, metric):  # fmt: skip
-    """Steps ``k0 .. k0 + K - 1`` (one signal window) in one compiled call: per step
-    :func:`_step` for the batch, then MuJoCo's ``mj_setState`` / ``mj_step`` /
-    ``mj_getState`` of ``libmujoco`` called by address for each scenario (its own model
-    and data), as ``rollout`` does; a reset is seen from the time stamp
-    (:class:`ftc.model.plant.BatchPlant`). Returns the time at the end of the window."""
-    phys, ctrl, qfrc, warn = mj[0], mj[4], mj[5], mj[3]
-    B = phys.shape[0]
-    for j in range(K):
-        k = k0 + j
-        t = t_grid[j]
-        rec_row = k // every if record and k % every == 0 else -1
-        if j > 0:
-            _step(k == 0, t_done, t, dt, k > 0, j, j - 1, rec_row, *mj, *win[:3], win[7],  # type: ignore[call-arg]
-                  *win[3:7], *consts, *state, *metric)  # fmt: skip
-        else:
-            _step(k == 0, t_done, t, dt, k > 0, j, inc_prev.shape[1] - 1, rec_row, *mj,  # type: ignore[call-arg]
-                  *win[:3], inc_prev, *win[3:7], *consts, *state, *metric)  # fmt: skip
-        for b in range(B):
-            for i in range(5):
-                row[i] = phys[b, i]
-            _call_state(fns[1], maddr[b], daddr[b], row, specs[0])
-            crow[0] = ctrl[b]
-            crow[1] = qfrc[b, 0]
-            crow[2] = qfrc[b, 1]
-            _call_state(fns[1], maddr[b], daddr[b], crow, specs[1])
-            _call_step(fns[0], maddr[b], daddr[b])
-            _call_state(fns[2], maddr[b], daddr[b], row, specs[0])
-            warn[b, 0] = 1 if row[0] != phys[b, 0] + timestep[b] else 0
-            for i in range(5):
-                phys[b, i] = row[i]
-        t_done = t + dt
-    return t_done
-
-
-def _intrinsics(numba: Any) -> tuple[Any, Any]:
-    """numba intrinsics calling a C function by address: ``f(m, d)`` and
-    ``f(m, d, double* state, int spec)`` (mj_step, mj_setState / mj_getState)."""
-    ir = importlib.import_module("llvmlite.ir")
-    types = numba.types
-    vp = ir.IntType(8).as_pointer()
-
-    @numba.extending.intrinsic
-    def call_step(typingctx, f, m, d):
-        def codegen(context, builder, signature, args):
-            fty = ir.FunctionType(ir.VoidType(), [vp, vp])
-            fp = builder.inttoptr(args[0], fty.as_pointer())
-            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
-            return context.get_dummy_value()
-
-        return types.void(types.int64, types.int64, types.int64), codegen
-
-    @numba.extending.intrinsic
-    def call_state(typingctx, f, m, d, arr, spec):
-        def codegen(context, builder, signature, args):
-            dp = ir.DoubleType().as_pointer()
-            fty = ir.FunctionType(ir.VoidType(), [vp, vp, dp, ir.IntType(32)])
-            fp = builder.inttoptr(args[0], fty.as_pointer())
-            ary = context.make_array(signature.args[3])(context, builder, args[3])
-            data = builder.bitcast(ary.data, dp)
-            spec32 = builder.trunc(args[4], ir.IntType(32))
-            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
-                              data, spec32])  # fmt: skip
-            return context.get_dummy_value()
-
-        sig = types.void(types.int64, types.int64, types.int64, arr, types.int64)
-        return sig, codegen
-
-    return call_step, call_state
 
 
 _COMPILED: dict[str, Any] = {}
 
 
 def available() -> bool:
-    """True when numba can be imported (the kernel needs it)."""
-    try:
-        importlib.import_module("numba")
-    except ImportError:
-        return False
-    return True
+    """True when numba can be found (the kernel needs it)."""
+    return importlib.util.find_spec("numba") is not None
 
 
 def compiled() -> Callable[..., None]:
-    """The numba-compiled :func:`_step` (``njit(cache=True)``, no fastmath): compiled
-    or loaded from numba's cache on the first call of a process."""
+    """The numba-compiled :func:`_step`, compiled (or loaded from the cache of
+    :mod:`ftc.sim.compiled`) on the first call of a process; its helpers are compiled
+    the same way first, so that :func:`_step` calls them as compiled functions."""
     if "step" not in _COMPILED:
-        try:
-            numba = importlib.import_module("numba")
-        except ImportError:
-            raise FTCError("the compiled kernel needs numba (pip install numba)") from None
-        importlib.import_module("numba.extending")
         g = globals()
-        g["_call_step"], g["_call_state"] = _intrinsics(numba)
-        for name in ("_mv", "_rk4", "_record", "_step", "_window"):
-            g[name] = numba.njit(cache=True)(g[name])
+        for name in ("_mv", "_rk4", "_record", "_step"):
+            g[name] = Kernel(g[name]).dispatcher()
         _COMPILED["step"] = g["_step"]
-        _COMPILED["window"] = g["_window"]
     return _COMPILED["step"]
 
 
-@dataclass
-class _Stepper:
-    """Where the kernel reads the plant state and writes the plant's input, and how
-    MuJoCo is stepped (one call for the batch)."""
-
-    phys: np.ndarray  # (B, >= 5) rows with [time, qpos0, qpos1, qvel0, qvel1] at 0..4
-    ctrl: np.ndarray  # (B,) voltage
-    qfrc: np.ndarray  # (B, 2) generalised forces
-    warn: np.ndarray  # (B, nw) int warning counters, nonzero: MuJoCo warned
-    step: Callable[[], None]
-
-
-def _batch_stepper(inp: BatchInputs, x0: np.ndarray, raw: bool) -> _Stepper:
-    """The kernel on the state rows of the plant's ``mujoco.batch.Batch`` in place."""
-    batch = inp.plant._batch
-    if batch is None:
-        raise FTCError("stepper='batch' needs a BatchPlant running on mujoco.batch")
-    st = fullphysics_from_x(x0)
-    batch.bind("time")[:] = st[:, 0]
-    batch.bind("qpos")[:] = st[:, 1:3]
-    batch.bind("qvel")[:] = st[:, 3:5]
-    warn = batch.warning[:, :, 1]
-    step: Callable[[], None] = batch.step
-    if raw:  # the C++ call itself, without the wrapper's argument handling
-        b_ = batch._b
-
-        def step() -> None:
-            nfail = b_.step(None, 1, 0)
-            if nfail:
-                batch._check(None, nfail)
-
-    return _Stepper(batch.state, batch.bind("ctrl")[:, 0], batch.bind("qfrc_applied"), warn, step)
-
-
-def _plant_stepper(inp: BatchInputs, x0: np.ndarray) -> _Stepper:
-    """The kernel around :meth:`ftc.model.plant.BatchPlant.step` (copies in and out)."""
-    B = x0.shape[0]
-    s = _Stepper(fullphysics_from_x(x0), np.zeros(B), np.zeros((B, 2)),
-                 np.zeros((B, 1), dtype=np.int32), lambda: None)  # fmt: skip
-    plant = inp.plant
-
-    def step() -> None:
-        s.phys[:] = plant.step(s.phys, s.ctrl, s.qfrc)
-        s.warn[:, 0] = 0 if plant.unstable is None else plant.unstable
-
-    s.step = step
-    return s
+def supported(inp: BatchInputs) -> str:
+    """Why the kernel cannot run batch ``inp`` (:class:`ftc.sim.engine.BatchInputs`), or
+    ``""`` when it can (see the module docstring)."""
+    mats = inp.mats
+    p = mats.B_all.shape[-1]
+    tm = inp.timing
+    if p != 1:
+        return f"one input channel, not p = {p}"
+    if np.any(inp.derivative != "model"):
+        return "the 'model' derivative only"
+    if inp.anti_windup is not None and bool(np.any(inp.anti_windup & inp.controller_on)):
+        return "no limit-aware law (anti-windup) yet"
+    if inp.sensing is not None:
+        return "no sensor faults, triggered faults or detection"
+    if (tm.period_steps, tm.measurement_steps, tm.input_steps) != (1, 0, 0):
+        return "no control period and no delays"
+    if mats.model.premise.index != 2 or mats.model.premise.name != "sin(x3)/x3":
+        return "the premise sin(x3)/x3 only"
+    if mats.packed.shape[1] != 2:
+        return "two vertices only"
+    return ""
 
 
 def run_kernel(
-    inp: BatchInputs, record: bool = False, record_every: int = 1, stepper: str = "batch"
+    inp: BatchInputs,
+    record: bool = False,
+    record_every: int = 1,
+    progress: Callable[[int, int], None] | None = None,
 ) -> BatchOutput:
-    """:func:`ftc.sim.engine.run_batch` for the default loop, one compiled call per step.
+    """:func:`ftc.sim.engine.run_batch` on the compiled kernel, one call per step.
 
-    ``stepper``: ``"batch"`` (the kernel works on the state rows of the plant's
-    ``mujoco.batch.Batch``, stepped by ``Batch.step``), ``"batch-raw"`` (the same, calling
-    the C++ binding's step directly), ``"plant"`` (around
-    :meth:`ftc.model.plant.BatchPlant.step`) or ``"compiled"`` (a whole signal window in
-    one compiled call, MuJoCo stepped from inside it: :func:`_window`). Refuses
-    (FTCError) what the kernel does not implement yet (the module docstring's list).
-    ``events`` stay empty; a stopped run's cause is one of :data:`CAUSES`.
+    Same arguments and result (:class:`ftc.sim.engine.BatchOutput`). Raises FTCError for
+    a batch outside :func:`supported`. ``events`` stay empty (no limit-aware law); a
+    stopped run's cause is the text of :func:`ftc.sim.engine.divergence_cause` (MuJoCo's
+    own warning text for a warned run).
     """
+    why = supported(inp)
+    if why:
+        raise FTCError(f"the compiled engine cannot run this batch: it supports {why}")
     kern = compiled()
     mats, dt = inp.mats, inp.dt
     src = inp.source()
     B, T = inp.Jm.shape[0], src.steps
     C = np.ascontiguousarray(mats.C, dtype=float)
     m, n = C.shape
-    p = mats.B_all.shape[-1]
-    if p != 1:
-        raise FTCError(f"the kernel handles one input channel, not p = {p}")
-    if np.any(inp.derivative != "model"):
-        raise FTCError("the kernel implements the 'model' derivative only")
-    if inp.anti_windup is not None and bool(np.any(inp.anti_windup & inp.controller_on)):
-        raise FTCError("the kernel does not implement the limit-aware law yet")
-    if mats.model.premise.index != 2 or mats.model.premise.name != "sin(x3)/x3":
-        raise FTCError("the kernel implements the premise sin(x3)/x3 only")
-    ICT2 = np.eye(m) - C @ mats.T2[0]
-    if not all(np.array_equal(np.eye(m) - C @ t2, ICT2) for t2 in mats.T2):
-        raise FTCError("the kernel needs one T2 for the batch (I - C T2 shared)")
+    p = 1
+    ICT2 = np.ascontiguousarray(np.eye(m) - C @ mats.T2, dtype=float)  # (B, m, m)
     mats.check_assumption4()
     x0 = np.ascontiguousarray(np.broadcast_to(inp.x0, (B, n)), dtype=float)
-    if stepper in ("batch", "batch-raw"):
-        s = _batch_stepper(inp, x0, raw=stepper == "batch-raw")
-    elif stepper in ("plant", "compiled"):
-        s = _plant_stepper(inp, x0)
-    else:
-        raise FTCError(
-            f"stepper={stepper!r}: expected 'batch', 'batch-raw', 'plant' or 'compiled'"
-        )
-    T2 = np.ascontiguousarray(mats.T2)
+    live: LiveStep = inp.plant.live(fullphysics_from_x(x0))
+    cols = live.cols
+    T2 = np.ascontiguousarray(mats.T2, dtype=float)
     w = np.concatenate([x0, x0 - (T2 @ (x0 @ C.T)[..., None])[..., 0], np.zeros((B, p))],
                        axis=1)  # fmt: skip
     nI = mats.H.shape[1]
     xI = np.zeros((B, nI))
     gphi = np.zeros((B, m))
-    alive = np.ones(B, dtype=bool)
+    alive = np.ones(B, dtype=np.bool_)
     dead_at = np.full(B, np.nan)
     cause = np.zeros(B, dtype=np.int64)
-    u_f_prev, u_act_prev = np.zeros(B), np.zeros(B)
+    dead_x = np.zeros((B, n))
+    u_f_prev, u_act_prev, held = np.zeros(B), np.zeros(B), np.zeros(B)
+    was_stuck = np.zeros(B, dtype=np.bool_)
     on = inp.controller_on.astype(float)
     R = inp.R
     R_pos = dt * R[[0, 2]]
@@ -601,127 +492,79 @@ def run_kernel(
     fmD, fmb = np.ascontiguousarray(fmD, dtype=float), np.ascontiguousarray(fmb, dtype=float)
     internal_max = np.zeros((B, 3 * n + 2 * p + nI + m))
     every = max(1, int(record_every))
-    rows = np.full((B, -(-T // every) if record else 0, len(COLUMNS)), np.nan)
-    packed = np.ascontiguousarray(mats.packed)
-    H = np.ascontiguousarray(mats.H)
-    sigma = np.ascontiguousarray(mats.sigma, dtype=float)
-    consts = (C, ICT2, T2, H, sigma, packed, on, lo, hi, fmD, fmb, bound)
-    state = (w, xI, gphi, alive, dead_at, cause, u_f_prev, u_act_prev)
+    width = len(COLUMNS) + len(MEASURED)
+    rows = np.full((B, -(-T // every) if record else 0, width), np.nan)
+    c = np.ascontiguousarray
+    consts = (C, ICT2, T2, c(mats.H, dtype=float), c(mats.sigma, dtype=float),
+              c(mats.packed, dtype=float), on, lo, hi, fmD, fmb, bound,
+              output_states(C).astype(np.int64))  # fmt: skip
+    state = (w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held, was_stuck)
     metric = (acc.ws, acc.first_end, acc.last_start, acc.count, acc.win_sq, acc.win_max,
               acc.run_sq, acc.run_max, acc.total, acc.out_steps, acc.first_sq, acc.last_sq,
               acc.u_f_max, acc.fhat_max, internal_max, rows)  # fmt: skip
-    mj = (s.phys, np.array([1, 3, 2, 4]), 0, s.warn, s.ctrl, s.qfrc)
-    lp = _Loop(src, T, dt, every, record, mj, consts, state, metric, inp.R, J, R_pos, m)
+    mj = (live.rows, int(cols[0]), c(cols[[1, 3, 2, 4]]), c(cols[5:8]), live.warn)
+    k0 = k1 = 0
+    win: tuple[np.ndarray, ...] = ()
+    inc_prev = np.zeros((B, 1, 2))
+    t_grid = np.zeros(1)
+    t_done = 0.0
     err_state = np.seterr(over="ignore", invalid="ignore")
-    if stepper == "compiled":
-        t_done, k0, win = _run_compiled(inp, lp)
-    else:
-        t_done, k0, win = _run_per_step(kern, s, lp)
-    if T:
-        kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[7],
-             *win[3:7], *consts, *state, *metric)  # fmt: skip
-    np.seterr(**err_state)
+    try:
+        for k in range(T):
+            if k == k1:
+                k0, k1 = k, min(k + CHUNK, T)
+                if progress is not None:
+                    progress(k, int(alive.sum()))
+                if win:
+                    inc_prev = win[3]
+                win = _window(src.chunk(k0, k1), R, J, R_pos, m)
+                t_grid = np.arange(k0, k1) * dt
+            j = k - k0
+            inc, fin_j = (win[3], j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
+            rec_row = k // every if record and k % every == 0 else -1
+            t = float(t_grid[j])
+            kern(k == 0, t_done, t, dt, k > 0, j, fin_j, rec_row, *mj, *win[:3], inc,
+                 *win[4:], *consts, *state, *metric)  # fmt: skip
+            live.step()
+            t_done = t + dt
+        if T:
+            kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
+                 *win[4:], *consts, *state, *metric)  # fmt: skip
+    finally:
+        np.seterr(**err_state)
     traj = None
     if record:
         for b in np.flatnonzero(~np.isnan(dead_at)):
             rows[b, -(-int(round(dead_at[b] / dt)) // every) :, 1:] = np.nan
-        traj = {name: rows[:, :, i] for i, name in enumerate(COLUMNS)}
-    causes = [CAUSES[int(c)] for c in cause]
+        traj = {name: rows[:, :, i] for i, name in enumerate((*COLUMNS, *MEASURED))}
+    causes = []
+    for b in range(B):
+        code = int(cause[b])
+        if code == CODE_WARNED:
+            causes.append(inp.plant.causes.get(b, "MuJoCo reset the simulation"))
+        elif code == CODE_NONFINITE:
+            causes.append(NONFINITE_CAUSE)
+        elif code in (CODE_STATE, CODE_COMMAND):
+            causes.append(bound_cause(dead_x[b], float(u_f_prev[b])))
+        else:
+            causes.append("")
     return BatchOutput(acc.results(dead_at), dead_at, traj, causes,
                        [[] for _ in range(B)], internal_max)  # fmt: skip
 
 
-
-@dataclass
-class _Loop:
-    """What every step of :func:`run_kernel` passes to the compiled kernel."""
-
-    src: Any
-    T: int
-    dt: float
-    every: int
-    record: bool
-    mj: tuple[Any, ...]
-    consts: tuple[Any, ...]
-    state: tuple[Any, ...]
-    metric: tuple[Any, ...]
-    R: np.ndarray
-    J: np.ndarray
-    R_pos: np.ndarray
-    m: int
-
-    def window(self, k0: int, k1: int) -> tuple[np.ndarray, ...]:
-        """The kernel's signal arrays of steps ``k0 .. k1 - 1``: (u, d_1, qfrc, noise,
-        gain, add, limit, position increments), as :func:`ftc.sim.engine.run_batch`
-        computes them."""
-        ch = self.src.chunk(k0, k1)
-        a = ch.actuator
-        if a.stuck.any():
-            raise FTCError("the kernel does not implement stuck actuators yet")
-        B = ch.u.shape[0]
-        noise = np.zeros((B, k1 - k0, self.m)) if ch.noise is None else ch.noise
-        c = np.ascontiguousarray
-        J = self.J
-        return (c(ch.u, dtype=float), c(ch.d[:, :, 0], dtype=float),
-                c(disturbance_qfrc(self.R, ch.d, J[..., 0], J[..., 1])), c(noise, dtype=float),
-                c(a.gain, dtype=float), c(a.add, dtype=float), c(a.limit, dtype=float),
-                c(ch.d @ self.R_pos.T))  # fmt: skip
-
-
-def _run_per_step(
-    kern: Callable[..., None], s: _Stepper, lp: _Loop
-) -> tuple[float, int, tuple[np.ndarray, ...]]:
-    """The Python loop: one compiled call and one MuJoCo call per step. Returns the time
-    at the end of the run, the first step of the last window and its arrays."""
-    k0 = k1 = 0
-    win: tuple[np.ndarray, ...] = ()
-    inc_prev = np.zeros((lp.state[0].shape[0], 1, 2))
-    t_grid: np.ndarray = np.zeros(1)
-    t_done = 0.0
-    for k in range(lp.T):
-        if k == k1:
-            k0, k1 = k, min(k + CHUNK, lp.T)
-            if win:
-                inc_prev = win[7]
-            win = lp.window(k0, k1)
-            t_grid = np.arange(k0, k1) * lp.dt
-        j = k - k0
-        inc_fin, fin_j = (win[7], j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
-        rec_row = k // lp.every if lp.record and k % lp.every == 0 else -1
-        t = float(t_grid[j])
-        kern(k == 0, t_done, t, lp.dt, k > 0, j, fin_j, rec_row, *lp.mj,
-             *win[:3], inc_fin, *win[3:7], *lp.consts, *lp.state, *lp.metric)  # fmt: skip
-        s.step()
-        t_done = t + lp.dt
-    return t_done, k0, win
-
-
-def _run_compiled(inp: BatchInputs, lp: _Loop) -> tuple[float, int, tuple[np.ndarray, ...]]:
-    """One compiled call per signal window (:func:`_window`), MuJoCo stepped inside it on
-    one MjData per scenario's own model."""
-    window = _COMPILED["window"]
-    lib = ctypes.CDLL(str(next(Path(mujoco.__file__).parent.glob("libmujoco.so*"))))
-    fns = np.array([ctypes.cast(f, ctypes.c_void_p).value
-                    for f in (lib.mj_step, lib.mj_setState, lib.mj_getState)])  # fmt: skip
-    models = inp.plant.models
-    datas = [mujoco.MjData(mo) for mo in models]
-    maddr = np.array([mo._address for mo in models])
-    daddr = np.array([d._address for d in datas])
-    timestep = np.array([mo.opt.timestep for mo in models])
-    specs = np.array([int(STATE_SPEC), int(CONTROL_SPEC)])
-    row, crow = np.zeros(5), np.zeros(3)
-    win: tuple[np.ndarray, ...] = ()
-    inc_prev = np.zeros((maddr.shape[0], 1, 2))
-    t_done = 0.0
-    k0 = 0
-    for k0 in range(0, lp.T, CHUNK):
-        k1 = min(k0 + CHUNK, lp.T)
-        if win:
-            inc_prev = win[7]
-        win = lp.window(k0, k1)
-        t_grid = np.arange(k0, k1) * lp.dt
-        t_done = window(fns, maddr, daddr, timestep, specs, row, crow, k0, k1 - k0, lp.every,
-                        lp.record, t_done, t_grid, lp.dt, inc_prev, lp.mj, win, lp.consts,
-                        lp.state, lp.metric)  # fmt: skip
-    del datas  # kept alive until here: the compiled calls use their addresses
-    return t_done, k0, win
+def _window(
+    ch: SignalChunk, R: np.ndarray, J: np.ndarray, R_pos: np.ndarray, m: int
+) -> tuple[np.ndarray, ...]:
+    """The kernel's signal arrays of one window (:class:`ftc.sim.engine.SignalChunk`),
+    float64 (bool for the stuck mask) and C-contiguous so that one compiled signature
+    serves every call: (u, d_1, qfrc, position increments, noise, gain, add, stuck, stuck
+    value, limit), computed as :func:`ftc.sim.engine.run_batch` computes them."""
+    a = ch.actuator
+    B, K = ch.u.shape
+    noise = np.zeros((B, K, m)) if ch.noise is None else ch.noise
+    c = np.ascontiguousarray
+    return (c(ch.u, dtype=float), c(ch.d[:, :, 0], dtype=float),
+            c(disturbance_qfrc(R, ch.d, J[..., 0], J[..., 1]), dtype=float),
+            c(ch.d @ R_pos.T, dtype=float), c(noise, dtype=float), c(a.gain, dtype=float),
+            c(a.add, dtype=float), c(a.stuck, dtype=np.bool_), c(a.stuck_value, dtype=float),
+            c(np.broadcast_to(a.limit, (B,)), dtype=float))  # fmt: skip
