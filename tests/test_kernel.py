@@ -1,0 +1,157 @@
+"""The compiled engine path (ftc/sim/kernel.py) against the numpy loop it replaces.
+
+Reference: :func:`ftc.sim.engine.run_numpy` (itself checked against scipy's integration of
+(123) in tests/test_engine.py, and the reference path for every configuration) on 3 s of
+the default suite's five runs (the paper's scenarios a to e: controller off and on, the
+designed and the printed gains, the corrected and the printed observer) in one batch,
+plus a run of scenario c with a sinusoidal fault, a loss of effectiveness and a stuck
+actuator window held at its onset command. The two are not bit-identical: the kernel's
+mat-vecs and blends sum in a fixed order without FMA, numpy's batched matmul uses BLAS
+kernels with their own order; the per-operation round-off (1e-16 relative) stays near
+that size in a contracting closed loop. Tolerance: 1e-12 of each column's largest
+magnitude, 1e-12 relative on the metrics (measured: at most 3e-15 and 2e-13), but
+absolute 1e-12 /s on the growth rates ``ln(growth) / span``: their error is the growth's
+relative error over the span, and relative to a small rate it grows (2e-12 at 0.066 /s). A run
+driven past a state bound stops at the numpy loop's step with the same NaN tail and the
+same cause text.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ftc import FTCError
+from ftc.sim.actuator import FaultSpec
+from ftc.sim.engine import ENGINE_ENV, engine_path, run_batch, run_numpy
+from ftc.sim.kernel import available, run_kernel
+from ftc.suite.batch import prepare
+from ftc.suite.gains import resolve_gains
+from ftc.suite.validate import collect_scenarios
+
+pytestmark = pytest.mark.skipif(
+    not available(), reason="numba is not installed: the compiled kernel cannot run"
+)
+
+TOL = 1e-12
+
+
+def paper(duration: float = 3.0):
+    return [replace(s, duration=duration, window_start=1.0) for s in collect_scenarios([])]
+
+
+def faulty(sc):
+    extra = (
+        FaultSpec("sinusoid", 1.0, math.inf, {"amplitude": 0.02, "frequency": 3.0}),
+        FaultSpec("loss", 2.0, math.inf, {"rho": 0.2}),
+        FaultSpec("stuck", 1.2, 1.7, {}),
+    )
+    return replace(sc, seed=2, faults=(*sc.faults, *extra))
+
+
+def both(scen, record=True):
+    gains = resolve_gains(scen)
+    ref = run_numpy(prepare(scen, gains)[0], record=record)
+    got = run_kernel(prepare(scen, gains)[0], record=record)
+    return ref, got
+
+
+def assert_same(ref, got):
+    """Trajectories within TOL of each column's scale, NaN where the reference has NaN;
+    metrics and internal maxima within TOL relative; the same stops and causes."""
+    np.testing.assert_array_equal(got.diverged_at, ref.diverged_at)
+    assert got.diverged_cause == ref.diverged_cause
+    assert ref.trajectory is not None and got.trajectory is not None
+    assert got.trajectory.keys() == ref.trajectory.keys()
+    for name, want in ref.trajectory.items():
+        have = got.trajectory[name]
+        np.testing.assert_array_equal(np.isnan(have), np.isnan(want), err_msg=name)
+        scale = np.nanmax(np.abs(np.nan_to_num(want, nan=0.0)), axis=1, keepdims=True)
+        err = np.nan_to_num(np.abs(have - want), nan=0.0)
+        assert (err <= TOL * scale).all(), (name, float((err / np.maximum(scale, 1e-300)).max()))
+    for want, have in zip(ref.metrics, got.metrics, strict=True):
+        assert want.keys() == have.keys()
+        for k, v in want.items():
+            if math.isnan(v):
+                assert math.isnan(have[k]), k
+            else:  # a rate ln(growth) / span: absolute, its growth's relative error / span
+                atol = TOL if k.startswith("track_growth_rate.") else 1e-300
+                assert have[k] == pytest.approx(v, rel=TOL, abs=atol), k
+    np.testing.assert_allclose(got.internal_max, ref.internal_max, rtol=TOL, atol=0)
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    scen = paper()
+    c = next(s for s in scen if s.name == "c_fault_ftc_design")
+    return both([*scen, faulty(c)])
+
+
+def test_paper_scenarios_match_numpy_loop(paper_runs):
+    ref, got = paper_runs
+    assert np.isnan(ref.diverged_at).all()
+    assert np.abs(ref.trajectory["f"][-1]).max() > 0.01  # the extra run has a fault
+    assert_same(ref, got)
+
+
+def test_stuck_actuator_holds_the_onset_command(paper_runs):
+    """Independent of the numpy loop: during the stuck window [1.2, 1.7) s the actuator
+    input is the command at its onset (0.2 s loss of effectiveness not yet active), and
+    the command moves meanwhile."""
+    _, got = paper_runs
+    tr = got.trajectory
+    t = tr["t"][-1]
+    inside = (t >= 1.2 - 1e-9) & (t < 1.7 - 1e-9)
+    k0 = int(np.flatnonzero(inside)[0])
+    u_act, u_c = tr["u_act"][-1], tr["u_c"][-1]
+    np.testing.assert_array_equal(u_act[inside], u_c[k0])
+    assert np.ptp(u_c[inside]) > 0
+    assert u_act[k0 + int(inside.sum())] != u_c[k0]
+
+
+def test_diverging_run_matches_numpy_loop():
+    """A 10 kV step fault from 0.3 s drives omega_m past its bound: the run stops at the
+    numpy loop's step, with the same NaN tail, metrics and cause text."""
+    sc = next(s for s in paper(1.0) if s.name == "c_fault_ftc_design")
+    sc = replace(sc, window_start=0.1)
+    big = replace(sc, seed=3, faults=(FaultSpec("step", 0.3, math.inf, {"value": 1e4}),))
+    ref, got = both([sc, big])
+    assert math.isnan(ref.diverged_at[0]) and 0.3 < ref.diverged_at[1] < 1.0
+    assert "beyond" in ref.diverged_cause[1]
+    assert_same(ref, got)
+
+
+def test_mujoco_warning_stops_with_the_plants_text():
+    """A 1e150 V step overflows MuJoCo's acceleration: MuJoCo warns and resets, and both
+    paths stop the run with the plant's own warning text at the same step."""
+    sc = next(s for s in paper(0.5) if s.name == "b_fault_no_ftc")
+    sc = replace(sc, window_start=0.1)
+    big = replace(sc, seed=3, faults=(FaultSpec("step", 0.2, math.inf, {"value": 1e150}),))
+    ref, got = both([sc, big])
+    assert ref.diverged_cause[1].startswith("MuJoCo"), ref.diverged_cause[1]
+    assert_same(ref, got)
+
+
+def test_dispatch_rule(monkeypatch):
+    """The default suite's batch runs on the kernel, a limit-aware run on numpy;
+    FTC_ENGINE forces a path, and forcing the kernel on what it lacks is an FTCError."""
+    sc = paper(0.01)
+    gains = resolve_gains(sc)
+    monkeypatch.delenv(ENGINE_ENV, raising=False)
+    assert engine_path(prepare(sc, gains)[0]) == "kernel"
+    lim = [replace(s, voltage_limit=5.0) for s in sc]
+    inp = prepare(lim, gains)[0]
+    assert engine_path(inp) == "numpy"
+    monkeypatch.setenv(ENGINE_ENV, "numpy")
+    assert engine_path(prepare(sc, gains)[0]) == "numpy"
+    monkeypatch.setenv(ENGINE_ENV, "kernel")
+    with pytest.raises(FTCError, match="limit-aware law"):
+        run_batch(inp)
+    with pytest.raises(FTCError, match="limit-aware law"):
+        run_kernel(inp)
+    monkeypatch.setenv(ENGINE_ENV, "fast")
+    with pytest.raises(FTCError, match="expected 'numpy' or 'kernel'"):
+        engine_path(inp)
