@@ -1,19 +1,18 @@
-"""Benchmark: what each part of the closed loop costs per scenario-step, and the compiled
-kernel prototype (:mod:`ftc.sim.kernel`), measured in one run on this machine.
+"""Benchmark: what each part of the closed loop costs per scenario-step, the numpy loop and
+the compiled kernel (:mod:`ftc.sim.kernel`), measured in one run on this machine.
 
 Rows (microseconds per scenario-step, wall and CPU time; ratios to (a) and (c)):
 
 (a)  a bare ``mujoco.mj_step`` Python loop on the ftc plant (``ftc.model.plant.load_model``);
-(a') the same loop compiled: numba calling ``mj_step`` of ``libmujoco`` by address;
 (b)  :meth:`ftc.model.plant.BatchPlant.step` with a fixed input (the engine's MuJoCo cost),
-     and the ways of stepping MuJoCo for a batch from Python: ``Batch.step``, the binding's
-     own ``Batch._b.step``, ``rollout`` with ``nstep=1``, a loop of ``mj_step`` over B MjData;
+     and the ways of stepping MuJoCo for a batch from Python: the in-place rows of
+     :meth:`ftc.model.plant.BatchPlant.live` (the kernel's stepper), ``rollout`` with
+     ``nstep=1``, a loop of ``mj_step`` over B MjData;
 (c)  ``mujoco.rollout`` of the same plants with precomputed controls, nstep = the whole run,
      one thread (the campaign reference);
-(d)  :func:`ftc.sim.engine.run_batch` on 5 s of ``c_fault_ftc_design`` (B seeds);
-(e)  :func:`ftc.sim.kernel.run_kernel` on the same batch, each stepper (``compiled``: a
-     whole signal window per compiled call, MuJoCo stepped from inside it);
-(e0) the compiled per-step call alone, replayed (CPU time only);
+(d)  :func:`ftc.sim.engine.run_numpy` (the numpy loop) on 5 s of ``c_fault_ftc_design``
+     (B seeds);
+(e)  :func:`ftc.sim.kernel.run_kernel` on the same batch;
 plus the kernel's compile time with an empty numba cache (cold) and from the cache (warm),
 each in a fresh process.
 
@@ -23,7 +22,6 @@ each in a fresh process.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import os
 import subprocess
 import sys
@@ -39,7 +37,7 @@ from mujoco import rollout as mj_rollout
 
 from ftc.model.plant import CONTROL_SPEC, BatchPlant, fullphysics_from_x, load_model
 from ftc.sim import kernel
-from ftc.sim.engine import run_batch
+from ftc.sim.engine import run_numpy
 from ftc.suite.batch import prepare
 from ftc.suite.gains import resolve_gains
 from ftc.suite.validate import collect_scenarios
@@ -83,46 +81,6 @@ def mj_loop(n: int) -> Callable[[], None]:
     return run
 
 
-def mj_compiled_loop(n: int) -> Callable[[], None]:
-    """numba calling libmujoco's mj_step by address (an intrinsic: no ctypes globals)."""
-    import numba
-    from llvmlite import ir
-    from numba import types
-    from numba.extending import intrinsic
-
-    lib = ctypes.CDLL(str(next(Path(mujoco.__file__).parent.glob("libmujoco.so*"))))
-    fn = ctypes.cast(lib.mj_step, ctypes.c_void_p).value
-
-    @intrinsic
-    def call2(typingctx, f, a, b):
-        def codegen(context, builder, signature, args):
-            vp = ir.IntType(8).as_pointer()
-            fty = ir.FunctionType(ir.VoidType(), [vp, vp])
-            fp = builder.inttoptr(args[0], fty.as_pointer())
-            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
-            return context.get_dummy_value()
-
-        return types.void(types.int64, types.int64, types.int64), codegen
-
-    @numba.njit
-    def loop(f, m, d, ctrl, n):
-        for k in range(n):
-            ctrl[0] = 0.1 * np.sin(1.5 * k * 1e-3)
-            call2(f, m, d)
-
-    m = load_model()
-    d = mujoco.MjData(m)
-    loop(fn, m._address, d._address, d.ctrl, 1)  # compile
-    d2 = mujoco.MjData(m)
-    for k in range(1000):  # the compiled call steps exactly as the bindings do
-        d2.ctrl[0] = 0.1 * np.sin(1.5 * k * 1e-3)
-        mujoco.mj_step(m, d2)
-    d3 = mujoco.MjData(m)
-    loop(fn, m._address, d3._address, d3.ctrl, 1000)
-    assert np.array_equal(d2.qpos, d3.qpos) and np.array_equal(d2.qvel, d3.qvel)
-    return lambda: loop(fn, m._address, d._address, d.ctrl, n)
-
-
 def batch_steppers(B: int, n: int) -> dict[str, Callable[[], None]]:
     """The ways of stepping B plants one step at a time from Python, n steps each."""
     models = [load_model() for _ in range(B)]
@@ -130,7 +88,7 @@ def batch_steppers(B: int, n: int) -> dict[str, Callable[[], None]]:
     state = fullphysics_from_x(np.zeros((B, 4)))
     u = np.full(B, 0.1)
     qfrc = np.zeros((B, 2))
-    batch = plant._batch
+    live = plant.live(state)
     datas = [mujoco.MjData(m) for m in models]
     one = [mujoco.MjData(models[0])]
     ctrl = np.zeros((B, 1, 3))
@@ -142,14 +100,9 @@ def batch_steppers(B: int, n: int) -> dict[str, Callable[[], None]]:
         for _ in range(n):
             s = plant.step(s, u, qfrc)
 
-    def batch_step() -> None:
+    def live_step() -> None:
         for _ in range(n):
-            batch.step()
-
-    def batch_raw() -> None:
-        b_ = batch._b
-        for _ in range(n):
-            b_.step(None, 1, 0)
+            live.step()
 
     def rollout1() -> None:
         s = state
@@ -166,8 +119,7 @@ def batch_steppers(B: int, n: int) -> dict[str, Callable[[], None]]:
 
     return {
         "BatchPlant.step (fixed input)": plant_step,
-        "Batch.step": batch_step,
-        "Batch._b.step (binding)": batch_raw,
+        "BatchPlant.live rows, step()": live_step,
         "rollout nstep=1": rollout1,
         "mj_step loop over B MjData": mj_over_b,
     }
@@ -182,35 +134,6 @@ def rollout_reference(B: int, T: int) -> Callable[[], None]:
     data = [mujoco.MjData(models[0])]
     return lambda: mj_rollout.rollout(models, data, x0, ctrl, control_spec=CONTROL_SPEC,
                                       nstep=T, state=out)  # fmt: skip
-
-
-def kernel_alone(B: int, duration: float, n: int = 2000) -> float:
-    """CPU seconds per scenario-step of the compiled per-step call alone (no MuJoCo, no
-    Python loop): the arguments of one mid-run call captured and replayed, best of 5."""
-    captured: list[tuple] = []
-    loop = kernel._run_per_step
-
-    def spy(kern, s, lp):
-        def keep(*args):
-            if not captured and args[5] == 5:  # step j = 5 of the first window
-                captured.append(args)
-            kern(*args)
-
-        return loop(keep, s, lp)
-
-    kernel._run_per_step = spy
-    try:
-        kernel.run_kernel(batch_inputs(B, duration), stepper="batch-raw")
-    finally:
-        kernel._run_per_step = loop
-    kern, args = kernel._COMPILED["step"], captured[0]
-    best = float("inf")
-    for _ in range(5):
-        c0 = time.process_time()
-        for _ in range(n):
-            kern(*args)
-        best = min(best, (time.process_time() - c0) / (n * B))
-    return best
 
 
 def cold_warm() -> tuple[tuple[float, float], tuple[float, float]]:
@@ -243,8 +166,6 @@ def main() -> None:
     w, c = timed(mj_loop(n))
     a_w, a_c = w / n, c / n
     rows.append(("(a)  bare mj_step Python loop", 1, a_w, a_c))
-    w, c = timed(mj_compiled_loop(n))
-    rows.append(("(a') mj_step loop compiled (numba -> libmujoco)", 1, w / n, c / n))
     kernel.compiled()
     ref_c: dict[int, tuple[float, float]] = {}
     for B in args.batches:
@@ -257,17 +178,12 @@ def main() -> None:
         ref_c[B] = (w / (B * T), c / (B * T))
         rows.append(("(c)  rollout, precomputed controls, 1 thread", B, *ref_c[B]))
         inp = batch_inputs(B, args.duration)
-        w, c = timed(lambda inp=inp: run_batch(inp))
-        rows.append((f"(d)  run_batch, {args.duration:g} s c_fault_ftc_design", B,
+        w, c = timed(lambda inp=inp: run_numpy(inp))
+        rows.append((f"(d)  run_numpy, {args.duration:g} s c_fault_ftc_design", B,
                      w / (B * T), c / (B * T)))  # fmt: skip
-        for stepper in ("plant", "batch", "batch-raw", "compiled"):
-            inp = batch_inputs(B, args.duration)
-            kernel.run_kernel(inp, stepper=stepper)  # compile this signature
-            inp = batch_inputs(B, args.duration)
-            w, c = timed(lambda inp=inp, s=stepper: kernel.run_kernel(inp, stepper=s))
-            rows.append((f"(e)  run_kernel stepper={stepper}", B, w / (B * T), c / (B * T)))
-        c = kernel_alone(B, args.duration)
-        rows.append(("(e0) the compiled per-step call alone (CPU)", B, c, c))
+        inp = batch_inputs(B, args.duration)
+        w, c = timed(lambda inp=inp: kernel.run_kernel(inp))
+        rows.append(("(e)  run_kernel", B, w / (B * T), c / (B * T)))
     print(f"\n{'':52s} {'B':>3s} {'wall us':>8s} {'cpu us':>7s} {'/(a)':>6s} {'/(c)':>6s}")
     for name, B, w, c in rows:
         rc = ref_c.get(B, (float("nan"),) * 2)[1]

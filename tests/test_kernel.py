@@ -5,12 +5,14 @@ Reference: :func:`ftc.sim.engine.run_numpy` (itself checked against scipy's inte
 the default suite's five runs (the paper's scenarios a to e: controller off and on, the
 designed and the printed gains, the corrected and the printed observer) in one batch,
 plus a run of scenario c with a sinusoidal fault, a loss of effectiveness and a stuck
-actuator window held at its onset command. The two are not bit-identical: the kernel's
+actuator window held at its onset command, and runs of the limit-aware law (a stuck
+actuator detected, a fault beyond the limit). The two are not bit-identical: the kernel's
 mat-vecs and blends sum in a fixed order without FMA, numpy's batched matmul uses BLAS
 kernels with their own order; the per-operation round-off (1e-16 relative) stays near
 that size in a contracting closed loop. Tolerance: 1e-12 of each column's largest
-magnitude, 1e-12 relative on the metrics (measured: at most 3e-15 and 2e-13), but
-absolute 1e-12 /s on the growth rates ``ln(growth) / span``: their error is the growth's
+magnitude, 1e-12 relative or 1e-15 absolute on the metrics (measured: at most 2e-14
+and 5e-13 relative; an estimation error rms of 1.7e-5 differs by 1.8e-18, 1e-12 of it),
+and absolute 1e-12 /s on the growth rates ``ln(growth) / span``: their error is the growth's
 relative error over the span, and relative to a small rate it grows (2e-12 at 0.066 /s). A run
 driven past a state bound stops at the numpy loop's step with the same NaN tail and the
 same cause text.
@@ -37,6 +39,9 @@ pytestmark = pytest.mark.skipif(
 )
 
 TOL = 1e-12
+#: The absolute floor on metrics: errors (x - xhat, ...) are differences of states of
+#: order 1 whose round-off is 1e-16, so a small error's relative difference is larger.
+ATOL = 1e-15
 
 
 def paper(duration: float = 3.0):
@@ -78,7 +83,7 @@ def assert_same(ref, got):
             if math.isnan(v):
                 assert math.isnan(have[k]), k
             else:  # a rate ln(growth) / span: absolute, its growth's relative error / span
-                atol = TOL if k.startswith("track_growth_rate.") else 1e-300
+                atol = TOL if k.startswith("track_growth_rate.") else ATOL
                 assert have[k] == pytest.approx(v, rel=TOL, abs=atol), k
     np.testing.assert_allclose(got.internal_max, ref.internal_max, rtol=TOL, atol=0)
 
@@ -112,6 +117,28 @@ def test_stuck_actuator_holds_the_onset_command(paper_runs):
     assert u_act[k0 + int(inside.sum())] != u_c[k0]
 
 
+def test_limit_aware_law_with_stuck_actuator_matches_numpy_loop():
+    """The limit-aware law (saturated command, back-calculation, stuck detector): a run
+    stuck at 0.05 V under a 0.5 V limit (detected, then integral and adaptation frozen)
+    and one whose step fault exceeds a 0.12 V limit give the numpy loop's trajectories,
+    metrics and event texts; the stuck run is detected within the documented delay."""
+    from ftc.control.antiwindup import DETECTION_DELAY
+
+    sc = next(s for s in paper(6.0) if s.name == "c_fault_ftc_design")
+    stuck = replace(sc, seed=2, voltage_limit=0.5,
+                    faults=(FaultSpec("stuck", 1.0, math.inf, {"value": 0.05}),))  # fmt: skip
+    step = FaultSpec("step", 0.5, math.inf, {"value": 0.3})
+    weak = replace(sc, seed=4, voltage_limit=0.12, faults=(*sc.faults, step))
+    ref, got = both([sc, stuck, weak])
+    assert_same(ref, got)
+    assert got.events == ref.events
+    kinds = [[level for _, level, _ in ev] for ev in got.events]
+    assert kinds[0] == [] and "ERROR" in kinds[1] and kinds[2][0] == "WARN"
+    t_stuck = next(t for t, level, _ in got.events[1] if level == "ERROR")
+    assert 1.0 < t_stuck < 1.0 + DETECTION_DELAY
+    assert "actuator stuck at 0.05" in got.events[1][-1][2]
+
+
 def test_diverging_run_matches_numpy_loop():
     """A 10 kV step fault from 0.3 s drives omega_m past its bound: the run stops at the
     numpy loop's step, with the same NaN tail, metrics and cause text."""
@@ -136,21 +163,21 @@ def test_mujoco_warning_stops_with_the_plants_text():
 
 
 def test_dispatch_rule(monkeypatch):
-    """The default suite's batch runs on the kernel, a limit-aware run on numpy;
+    """The default suite's batch runs on the kernel, a filtered derivative on numpy;
     FTC_ENGINE forces a path, and forcing the kernel on what it lacks is an FTCError."""
     sc = paper(0.01)
     gains = resolve_gains(sc)
     monkeypatch.delenv(ENGINE_ENV, raising=False)
     assert engine_path(prepare(sc, gains)[0]) == "kernel"
-    lim = [replace(s, voltage_limit=5.0) for s in sc]
-    inp = prepare(lim, gains)[0]
+    filt = [replace(s, controller=replace(s.controller, derivative="filtered")) for s in sc]
+    inp = prepare(filt, gains)[0]
     assert engine_path(inp) == "numpy"
     monkeypatch.setenv(ENGINE_ENV, "numpy")
     assert engine_path(prepare(sc, gains)[0]) == "numpy"
     monkeypatch.setenv(ENGINE_ENV, "kernel")
-    with pytest.raises(FTCError, match="limit-aware law"):
+    with pytest.raises(FTCError, match="'model' derivative"):
         run_batch(inp)
-    with pytest.raises(FTCError, match="limit-aware law"):
+    with pytest.raises(FTCError, match="'model' derivative"):
         run_kernel(inp)
     monkeypatch.setenv(ENGINE_ENV, "fast")
     with pytest.raises(FTCError, match="expected 'numpy' or 'kernel'"):

@@ -447,18 +447,15 @@ def run_numpy(
                 for b in np.flatnonzero(exceeded & (t - last_exceed > AUTHORITY_GAP)):
                     n_exceed[b] += 1
                     if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
-                        events[b].append((float(t), "WARN", "fault exceeds actuator authority: "
-                                          f"|u + compensation| = {abs(need[b]):.5g} V, beyond "
-                                          f"the {limit[b]:g} V limit"))
+                        events[b].append((float(t), "WARN",
+                                          authority_text(abs(need[b]), limit[b])))
                 last_exceed = np.where(exceeded, t, last_exceed)
                 if detector is None:
                     detector = StuckDetector(B, Ts, aw, limit)
                 new = detector.update(t, u, u_c + fhat[:, 0], alive)
                 for b in np.flatnonzero(new):
                     v_s = detector.stuck_value[b]
-                    text = (f"actuator stuck at {v_s:.3g} V from {t:.3f} s (detected; integral "
-                            "and adaptation frozen, command held)")  # fmt: skip
-                    events[b].append((float(t), "ERROR", text))
+                    events[b].append((float(t), "ERROR", stuck_text(v_s, float(t))))
                 if new.any():  # from the next control instant on
                     frozen |= new
                     any_frozen = True
@@ -544,12 +541,30 @@ def run_numpy(
         traj = {name: rows[:, :, j] for j, name in enumerate((*COLUMNS, *MEASURED))}
     if detector is not None:
         acc.stuck_at, acc.stuck_value = detector.at, detector.stuck_value
-    for b in np.flatnonzero(n_exceed > MAX_AUTHORITY_EVENTS):
-        events[b].append((events[b][-1][0], "INFO", f"{n_exceed[b] - MAX_AUTHORITY_EVENTS} "
-                          "further excesses of actuator authority not listed"))
+    note_unlisted(events, n_exceed)
     return BatchOutput(
         acc.results(diverged_at), diverged_at, traj, causes, events, internal_max
     )
+
+
+def authority_text(need: float, limit: float) -> str:
+    """The event text of a fault exceeding the actuator's authority."""
+    return (f"fault exceeds actuator authority: |u + compensation| = {need:.5g} V, beyond "
+            f"the {limit:g} V limit")  # fmt: skip
+
+
+def stuck_text(value: float, t: float) -> str:
+    """The event text of a stuck actuator detected at ``t`` with the value estimated."""
+    return (f"actuator stuck at {value:.3g} V from {t:.3f} s (detected; integral and "
+            "adaptation frozen, command held)")  # fmt: skip
+
+
+def note_unlisted(events: list[list[tuple[float, str, str]]], n_exceed: np.ndarray) -> None:
+    """Append, per run, one note on the excesses of authority beyond
+    :data:`MAX_AUTHORITY_EVENTS` not listed."""
+    for b in np.flatnonzero(n_exceed > MAX_AUTHORITY_EVENTS):
+        events[b].append((events[b][-1][0], "INFO", f"{n_exceed[b] - MAX_AUTHORITY_EVENTS} "
+                          "further excesses of actuator authority not listed"))
 
 
 #: The cause of a run stopped on a non-finite input or software state.

@@ -37,19 +37,33 @@ from typing import Any
 import numpy as np
 
 from ftc import FTCError
+from ftc.control.antiwindup import (
+    HOLD,
+    LIMIT_FRACTION,
+    MIN_EXCITATION,
+    RATIO,
+    TAU_ENERGY,
+    TAU_HP,
+    TAU_VALUE,
+)
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import LiveStep, fullphysics_from_x
 from ftc.sim.compiled import Kernel
 from ftc.sim.engine import (
     ANGLE_BOUND,
+    AUTHORITY_GAP,
     CHUNK,
     COMMAND_BOUND,
+    MAX_AUTHORITY_EVENTS,
     NONFINITE_CAUSE,
     RATE_BOUND,
     BatchInputs,
     BatchOutput,
     SignalChunk,
+    authority_text,
     bound_cause,
+    note_unlisted,
+    stuck_text,
 )
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.sensor import output_states
@@ -57,6 +71,10 @@ from ftc.sim.trajectory import COLUMNS, MEASURED
 
 #: Why a run stopped, by the code the kernel records (texts made by :func:`run_kernel`).
 CODE_WARNED, CODE_NONFINITE, CODE_STATE, CODE_COMMAND = 1, 2, 3, 4
+#: The limit-aware law's events, by the code the kernel records.
+EVENT_AUTHORITY, EVENT_STUCK = 1, 2
+#: The stuck detector's thresholds on squares, computed as ftc.control.antiwindup does.
+RATIO2, MIN_EXCITATION2 = RATIO**2, MIN_EXCITATION**2
 
 
 def _step(
@@ -67,6 +85,8 @@ def _step(
     w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held, was_stuck,
     ws, first_end, last_start, count, win_sq, win_max, run_sq, run_max, total,  # metrics
     out_steps, first_sq, last_sq, u_f_max, fhat_max, internal_max, rows,
+    any_aw, aw, E_aw, frozen, s_hold, last_exceed, n_exceed, det, detected, det_at, det_sv,
+    det_started, ev_n, ev_t, ev_code, ev_val, sat_time, exceed_time, exceed_at,  # limits
 ):  # fmt: skip
     """One step for every scenario; see the module docstring (compiled by numba).
 
@@ -179,6 +199,8 @@ def _step(
             fhat = fhat + acc
         else:
             fhat = fhat + 0.0
+        if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
+            fhat = 0.0
         for r in range(m):
             acc = 0.0
             for i in range(n):
@@ -218,6 +240,46 @@ def _step(
         v = acc / den
         u_f = u + on[b] * v
         u_c = u_f
+        exceeded = False
+        saturated = False
+        if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
+            lim = limit[b]
+            if aw[b]:
+                u_c = min(max(u_f, -lim), lim)
+            if frozen[b]:
+                u_c = s_hold[b]
+            need = u + fl[oK + m + nI] * fhat
+            exceeded = aw[b] and alive[b] and abs(need) > lim
+            saturated = aw[b] and alive[b] and abs(u_f) > lim
+            if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
+                n_exceed[b] += 1
+                if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
+                    _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
+            if exceeded:
+                last_exceed[b] = t
+            # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
+            a = u_c + fhat
+            if not det_started[0]:
+                det[b, 0] = u
+                det[b, 1] = a
+                det[b, 4] = a
+            det[b, 0] += (dt / TAU_HP) * (u - det[b, 0])
+            det[b, 1] += (dt / TAU_HP) * (a - det[b, 1])
+            det[b, 4] += (dt / TAU_VALUE) * (a - det[b, 4])
+            hu = u - det[b, 0]
+            ha = a - det[b, 1]
+            det[b, 2] += (dt / TAU_ENERGY) * (hu * hu - det[b, 2])
+            det[b, 3] += (dt / TAU_ENERGY) * (ha * ha - det[b, 3])
+            cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
+                abs(det[b, 4]) < LIMIT_FRACTION * lim)
+            det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
+            if det[b, 5] * dt >= HOLD and aw[b] and alive[b] and not detected[b]:
+                detected[b] = True
+                det_at[b] = t
+                det_sv[b] = det[b, 4]
+                _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
+                frozen[b] = True  # from here on (the software step below included)
+                s_hold[b] = det[b, 4]
         st = stuck_w[b, j]
         if st and not was_stuck[b]:  # onset: the given value, or the command held
             held[b] = u_c if math.isnan(sv_w[b, j]) else sv_w[b, j]
@@ -271,6 +333,10 @@ def _step(
             first_sq[b, r] += fe * sq
             last_sq[b, r] += la * sq
         u_f_max[b] = max(u_f_max[b], live * abs(u_f))
+        sat_time[b] += dt * (1.0 if saturated else 0.0)
+        exceed_time[b] += dt * (1.0 if exceeded else 0.0)
+        if exceeded and math.isnan(exceed_at[b]):
+            exceed_at[b] = t
         fhat_max[b] = max(fhat_max[b], live * abs(fhat))
         for i in range(nw):
             internal[i] = abs(w[b, i])
@@ -288,7 +354,8 @@ def _step(
         phys[b, ucols[1]] = qfrc_w[b, j, 0]
         phys[b, ucols[2]] = qfrc_w[b, j, 1]
         # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
-        sg = sigma[b]
+        keep = 0.0 if frozen[b] else 1.0
+        sg = sigma[b] * keep
         for r in range(m):
             acc = 0.0
             for i in range(m):
@@ -297,6 +364,7 @@ def _step(
         eyy = 0.0
         for i in range(m):
             eyy += fl[oG + i] * tmp[i]
+        eyy = eyy * keep
         for i in range(n):
             acc = 0.0
             for r in range(m):
@@ -306,7 +374,7 @@ def _step(
             for i in range(2 * n):
                 Mf[r, i] = fl[oM + r * 2 * n + i]
         for r in range(n):
-            Fr = fl[oC + (n + r) * nc + nc - 1]
+            Fr = fl[oC + (n + r) * nc + nc - 1] * keep
             for i in range(n):
                 Mf[n + r, n + i] -= Fr * GPhiC[i]
             Mf[n + r, 2 * n] = Fr
@@ -328,15 +396,31 @@ def _step(
             acc += fl[oG + i] * ey[i]
         w[b, 2 * n] = fhat - acc
         _rk4(Mf, c, w[b], dt, k1, k2, k3, k4, tmp)
-        for i in range(nI):
-            acc = 0.0
-            for r in range(m):
-                acc += H[b, i, r] * eyr[r]
-            xI[b, i] = xI[b, i] + dt * acc
+        if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
+            for i in range(nI):
+                acc = 0.0
+                for r in range(m):
+                    acc += H[b, i, r] * eyr[r]
+                xi_new = xI[b, i] + dt * acc
+                if any_aw:
+                    xi_new = xi_new + (dt if aw[b] else 0.0) * (E_aw[b, i] * (u_c - u_f))
+                xI[b, i] = xi_new
         for i in range(m):
             gphi[b, i] = fl[oG + i]
         u_f_prev[b] = u_f
         u_act_prev[b] = u_act
+    if any_aw and j >= 0:
+        det_started[0] = True
+
+
+def _event(b, t, code, value, ev_n, ev_t, ev_code, ev_val):
+    """Append event ``code`` with ``value`` at ``t`` to run b's bounded buffer."""
+    k = ev_n[b]
+    if k < ev_t.shape[1]:
+        ev_t[b, k] = t
+        ev_code[b, k] = code
+        ev_val[b, k] = value
+        ev_n[b] = k + 1
 
 
 def _mv(M, x, out):
@@ -412,7 +496,7 @@ def compiled() -> Callable[..., None]:
     the same way first, so that :func:`_step` calls them as compiled functions."""
     if "step" not in _COMPILED:
         g = globals()
-        for name in ("_mv", "_rk4", "_record", "_step"):
+        for name in ("_mv", "_rk4", "_record", "_event", "_step"):
             g[name] = Kernel(g[name]).dispatcher()
         _COMPILED["step"] = g["_step"]
     return _COMPILED["step"]
@@ -428,8 +512,6 @@ def supported(inp: BatchInputs) -> str:
         return f"one input channel, not p = {p}"
     if np.any(inp.derivative != "model"):
         return "the 'model' derivative only"
-    if inp.anti_windup is not None and bool(np.any(inp.anti_windup & inp.controller_on)):
-        return "no limit-aware law (anti-windup) yet"
     if inp.sensing is not None:
         return "no sensor faults, triggered faults or detection"
     if (tm.period_steps, tm.measurement_steps, tm.input_steps) != (1, 0, 0):
@@ -503,10 +585,21 @@ def run_kernel(
               acc.run_sq, acc.run_max, acc.total, acc.out_steps, acc.first_sq, acc.last_sq,
               acc.u_f_max, acc.fhat_max, internal_max, rows)  # fmt: skip
     mj = (live.rows, int(cols[0]), c(cols[[1, 3, 2, 4]]), c(cols[5:8]), live.warn)
+    aw = np.zeros(B, dtype=np.bool_) if inp.anti_windup is None else inp.anti_windup.astype(bool)
+    aw &= inp.controller_on.astype(bool)
+    E_aw = np.zeros((B, nI)) if mats.E_aw is None else c(mats.E_aw[:, :, 0], dtype=float)
+    cap = MAX_AUTHORITY_EVENTS + 1  # at most that many authority events and one stuck
+    det_at, det_sv = np.full(B, np.nan), np.full(B, np.nan)
+    n_exceed, ev_n = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+    ev_t, ev_val, ev_code = np.zeros((B, cap)), np.zeros((B, cap)), np.zeros((B, cap), np.int64)
+    limits = (bool(aw.any()), aw, E_aw, np.zeros(B, dtype=np.bool_), np.zeros(B),
+              np.full(B, -np.inf), n_exceed, np.zeros((B, 6)), np.zeros(B, dtype=np.bool_),
+              det_at, det_sv, np.zeros(1, dtype=np.bool_), ev_n, ev_t, ev_code, ev_val,
+              acc.sat_time, acc.exceed_time, acc.exceed_at)  # fmt: skip
     k0 = k1 = 0
     win: tuple[np.ndarray, ...] = ()
     inc_prev = np.zeros((B, 1, 2))
-    t_grid = np.zeros(1)
+    t_grid: np.ndarray = np.zeros(1)
     t_done = 0.0
     err_state = np.seterr(over="ignore", invalid="ignore")
     try:
@@ -524,18 +617,18 @@ def run_kernel(
             rec_row = k // every if record and k % every == 0 else -1
             t = float(t_grid[j])
             kern(k == 0, t_done, t, dt, k > 0, j, fin_j, rec_row, *mj, *win[:3], inc,
-                 *win[4:], *consts, *state, *metric)  # fmt: skip
+                 *win[4:], *consts, *state, *metric, *limits)  # fmt: skip
             live.step()
             t_done = t + dt
         if T:
             kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
-                 *win[4:], *consts, *state, *metric)  # fmt: skip
+                 *win[4:], *consts, *state, *metric, *limits)  # fmt: skip
     finally:
         np.seterr(**err_state)
     traj = None
     if record:
-        for b in np.flatnonzero(~np.isnan(dead_at)):
-            rows[b, -(-int(round(dead_at[b] / dt)) // every) :, 1:] = np.nan
+        for stop in np.flatnonzero(~np.isnan(dead_at)):
+            rows[stop, -(-int(round(dead_at[stop] / dt)) // every) :, 1:] = np.nan
         traj = {name: rows[:, :, i] for i, name in enumerate((*COLUMNS, *MEASURED))}
     causes = []
     for b in range(B):
@@ -548,8 +641,19 @@ def run_kernel(
             causes.append(bound_cause(dead_x[b], float(u_f_prev[b])))
         else:
             causes.append("")
-    return BatchOutput(acc.results(dead_at), dead_at, traj, causes,
-                       [[] for _ in range(B)], internal_max)  # fmt: skip
+    events: list[list[tuple[float, str, str]]] = [[] for _ in range(B)]
+    if limits[0]:
+        limit = win[-1] if win else np.full(B, np.inf)
+        for b in range(B):
+            for i in range(int(ev_n[b])):
+                t_ev, v_ev = float(ev_t[b, i]), float(ev_val[b, i])
+                if ev_code[b, i] == EVENT_AUTHORITY:
+                    events[b].append((t_ev, "WARN", authority_text(v_ev, float(limit[b]))))
+                else:
+                    events[b].append((t_ev, "ERROR", stuck_text(v_ev, t_ev)))
+        note_unlisted(events, n_exceed)
+        acc.stuck_at, acc.stuck_value = det_at, det_sv
+    return BatchOutput(acc.results(dead_at), dead_at, traj, causes, events, internal_max)
 
 
 def _window(
