@@ -30,6 +30,7 @@ from ftc import FTCError
 from ftc.sim.actuator import FaultSpec
 from ftc.sim.engine import ENGINE_ENV, engine_path, run_batch, run_numpy
 from ftc.sim.kernel import available, run_kernel
+from ftc.sim.sensor import SensorFaultSpec
 from ftc.suite.batch import prepare
 from ftc.suite.gains import resolve_gains
 from ftc.suite.validate import collect_scenarios
@@ -139,6 +140,19 @@ def test_limit_aware_law_with_stuck_actuator_matches_numpy_loop():
     assert "actuator stuck at 0.05" in got.events[1][-1][2]
 
 
+def test_derivative_variants_match_numpy_loop():
+    """The ``ideal`` (true state, fault and disturbance; under a loss of effectiveness)
+    and ``filtered`` derivatives beside the default ``model`` one, in one batch."""
+    sc = next(s for s in paper() if s.name == "c_fault_ftc_design")
+    ctl = sc.controller
+    loss = FaultSpec("loss", 1.0, math.inf, {"rho": 0.2})
+    ideal = replace(sc, seed=2, controller=replace(ctl, derivative="ideal"),
+                    faults=(*sc.faults, loss))  # fmt: skip
+    filt = replace(sc, seed=3, controller=replace(ctl, derivative="filtered", derivative_tau=0.02))
+    ref, got = both([sc, ideal, filt])
+    assert_same(ref, got)
+
+
 def test_diverging_run_matches_numpy_loop():
     """A 10 kV step fault from 0.3 s drives omega_m past its bound: the run stops at the
     numpy loop's step, with the same NaN tail, metrics and cause text."""
@@ -163,21 +177,21 @@ def test_mujoco_warning_stops_with_the_plants_text():
 
 
 def test_dispatch_rule(monkeypatch):
-    """The default suite's batch runs on the kernel, a filtered derivative on numpy;
+    """The default suite's batch runs on the kernel, a sensor fault on numpy;
     FTC_ENGINE forces a path, and forcing the kernel on what it lacks is an FTCError."""
     sc = paper(0.01)
     gains = resolve_gains(sc)
     monkeypatch.delenv(ENGINE_ENV, raising=False)
     assert engine_path(prepare(sc, gains)[0]) == "kernel"
-    filt = [replace(s, controller=replace(s.controller, derivative="filtered")) for s in sc]
-    inp = prepare(filt, gains)[0]
+    bias = (SensorFaultSpec("bias", "theta_l", 0.0, math.inf, {"value": 0.01}),)
+    inp = prepare([replace(s, sensor_faults=bias) for s in sc], gains)[0]
     assert engine_path(inp) == "numpy"
     monkeypatch.setenv(ENGINE_ENV, "numpy")
     assert engine_path(prepare(sc, gains)[0]) == "numpy"
     monkeypatch.setenv(ENGINE_ENV, "kernel")
-    with pytest.raises(FTCError, match="'model' derivative"):
+    with pytest.raises(FTCError, match="no sensor faults"):
         run_batch(inp)
-    with pytest.raises(FTCError, match="'model' derivative"):
+    with pytest.raises(FTCError, match="no sensor faults"):
         run_kernel(inp)
     monkeypatch.setenv(ENGINE_ENV, "fast")
     with pytest.raises(FTCError, match="expected 'numpy' or 'kernel'"):

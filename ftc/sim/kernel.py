@@ -71,6 +71,8 @@ from ftc.sim.trajectory import COLUMNS, MEASURED
 
 #: Why a run stopped, by the code the kernel records (texts made by :func:`run_kernel`).
 CODE_WARNED, CODE_NONFINITE, CODE_STATE, CODE_COMMAND = 1, 2, 3, 4
+#: The derivative variants of the D term, by the code the kernel gets (index).
+DERIVATIVES = ("model", "ideal", "filtered")
 #: The limit-aware law's events, by the code the kernel records.
 EVENT_AUTHORITY, EVENT_STUCK = 1, 2
 #: The stuck detector's thresholds on squares, computed as ftc.control.antiwindup does.
@@ -87,6 +89,7 @@ def _step(
     out_steps, first_sq, last_sq, u_f_max, fhat_max, internal_max, rows,
     any_aw, aw, E_aw, frozen, s_hold, last_exceed, n_exceed, det, detected, det_at, det_sv,
     det_started, ev_n, ev_t, ev_code, ev_val, sat_time, exceed_time, exceed_at,  # limits
+    any_special, deriv, tau, w_filt, eyr_prev, d_w, Rm,  # derivative variants
 ):  # fmt: skip
     """One step for every scenario; see the module docstring (compiled by numba).
 
@@ -139,7 +142,7 @@ def _step(
                 code = 0
                 if warn[b] != 0:
                     code = 1
-                s = u_act_prev[b] + xI[b].sum() + w[b].sum()
+                s = u_act_prev[b] + w[b].sum() + xI[b].sum() + w_filt[b].sum()
                 if not math.isfinite(s) and code == 0:
                     code = 2
                 if code == 0:
@@ -160,6 +163,7 @@ def _step(
                         phys[b, xcols[i]] = 0.0
                     w[b, :] = 0.0
                     xI[b, :] = 0.0
+                    w_filt[b, :] = 0.0
             warn[b] = 0
         if j < 0:
             continue
@@ -207,7 +211,11 @@ def _step(
                 acc += w[b, i] * C[r, i]
             eyr[r] = acc - y[r]
         u = u_w[b, j]
-        # law (8): rhs = C (x_r' - A xhat - B (fhat + u)), gain = C B
+        # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
+        # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
+        # filtered, rhs = the filtered difference of e_yr, gain = 0
+        dv = deriv[b]
+        ga = gain_w[b, j]
         for r in range(n):
             ax = 0.0
             axh = 0.0
@@ -215,13 +223,32 @@ def _step(
                 ax += fl[oM + r * 2 * n + i] * w[b, i]
                 axh += fl[oM + r * 2 * n + i] * xhat[i]
             bm = fl[oB + r]
-            tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
-        den = 1.0
+            if dv == 1:
+                axx = 0.0
+                for i in range(n):
+                    axx += fl[oM + r * 2 * n + i] * x[i]
+                dd = 0.0
+                for q in range(Rm.shape[1]):
+                    dd += d_w[b, j, q] * Rm[r, q]
+                tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
+            else:
+                tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
+        if any_special:
+            if live_t:
+                for i in range(m):
+                    w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
+                        tau[b] + dt)
+            for i in range(m):
+                eyr_prev[b, i] = eyr[i]
         kd = 0.0
         for i in range(m):
             cb = 0.0
             for r in range(n):
                 cb += C[i, r] * fl[oB + r]
+            if dv == 1:
+                cb = cb * ga
+            elif dv == 2:
+                cb = 0.0
             kd += fl[oK + m + nI + p + i] * cb
         den = 1.0 + kd
         for i in range(m):
@@ -233,7 +260,7 @@ def _step(
             acc = 0.0
             for r in range(n):
                 acc += tmp[r] * C[i, r]
-            kin[m + nI + p + i] = acc
+            kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
         acc = 0.0
         for i in range(nK):
             acc += fl[oK + i] * kin[i]
@@ -343,7 +370,7 @@ def _step(
         for i in range(nI):
             internal[nw + i] = abs(xI[b, i])
         for i in range(m):
-            internal[nw + nI + i] = 0.0
+            internal[nw + nI + i] = abs(w_filt[b, i])
         internal[nw + nI + m] = abs(fhat)
         for i in range(n):
             internal[nw + nI + m + 1 + i] = abs(xhat[i])
@@ -510,8 +537,8 @@ def supported(inp: BatchInputs) -> str:
     tm = inp.timing
     if p != 1:
         return f"one input channel, not p = {p}"
-    if np.any(inp.derivative != "model"):
-        return "the 'model' derivative only"
+    if not np.isin(inp.derivative, DERIVATIVES).all():
+        return f"the derivatives {', '.join(DERIVATIVES)} only"
     if inp.sensing is not None:
         return "no sensor faults, triggered faults or detection"
     if (tm.period_steps, tm.measurement_steps, tm.input_steps) != (1, 0, 0):
@@ -596,6 +623,11 @@ def run_kernel(
               np.full(B, -np.inf), n_exceed, np.zeros((B, 6)), np.zeros(B, dtype=np.bool_),
               det_at, det_sv, np.zeros(1, dtype=np.bool_), ev_n, ev_t, ev_code, ev_val,
               acc.sat_time, acc.exceed_time, acc.exceed_at)  # fmt: skip
+    deriv = np.array([DERIVATIVES.index(str(v)) for v in inp.derivative], dtype=np.int64)
+    w_filt = np.zeros((B, m))
+    special = (bool((deriv > 0).any()), deriv, c(np.broadcast_to(inp.tau, (B,)), dtype=float),
+               w_filt, np.zeros((B, m)))  # fmt: skip
+    Rm = c(R, dtype=float)
     k0 = k1 = 0
     win: tuple[np.ndarray, ...] = ()
     inc_prev = np.zeros((B, 1, 2))
@@ -617,12 +649,12 @@ def run_kernel(
             rec_row = k // every if record and k % every == 0 else -1
             t = float(t_grid[j])
             kern(k == 0, t_done, t, dt, k > 0, j, fin_j, rec_row, *mj, *win[:3], inc,
-                 *win[4:], *consts, *state, *metric, *limits)  # fmt: skip
+                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm)  # fmt: skip
             live.step()
             t_done = t + dt
         if T:
             kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
-                 *win[4:], *consts, *state, *metric, *limits)  # fmt: skip
+                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm)  # fmt: skip
     finally:
         np.seterr(**err_state)
     traj = None
@@ -643,7 +675,7 @@ def run_kernel(
             causes.append("")
     events: list[list[tuple[float, str, str]]] = [[] for _ in range(B)]
     if limits[0]:
-        limit = win[-1] if win else np.full(B, np.inf)
+        limit = win[-2] if win else np.full(B, np.inf)
         for b in range(B):
             for i in range(int(ev_n[b])):
                 t_ev, v_ev = float(ev_t[b, i]), float(ev_val[b, i])
@@ -662,7 +694,8 @@ def _window(
     """The kernel's signal arrays of one window (:class:`ftc.sim.engine.SignalChunk`),
     float64 (bool for the stuck mask) and C-contiguous so that one compiled signature
     serves every call: (u, d_1, qfrc, position increments, noise, gain, add, stuck, stuck
-    value, limit), computed as :func:`ftc.sim.engine.run_batch` computes them."""
+    value, limit, the whole disturbance), computed as :func:`ftc.sim.engine.run_numpy`
+    computes them."""
     a = ch.actuator
     B, K = ch.u.shape
     noise = np.zeros((B, K, m)) if ch.noise is None else ch.noise
@@ -671,4 +704,4 @@ def _window(
             c(disturbance_qfrc(R, ch.d, J[..., 0], J[..., 1]), dtype=float),
             c(ch.d @ R_pos.T, dtype=float), c(noise, dtype=float), c(a.gain, dtype=float),
             c(a.add, dtype=float), c(a.stuck, dtype=np.bool_), c(a.stuck_value, dtype=float),
-            c(np.broadcast_to(a.limit, (B,)), dtype=float))  # fmt: skip
+            c(np.broadcast_to(a.limit, (B,)), dtype=float), c(ch.d, dtype=float))  # fmt: skip
