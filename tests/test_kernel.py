@@ -6,7 +6,8 @@ the default suite's five runs (the paper's scenarios a to e: controller off and 
 designed and the printed gains, the corrected and the printed observer) in one batch,
 plus a run of scenario c with a sinusoidal fault, a loss of effectiveness and a stuck
 actuator window held at its onset command, and runs of the limit-aware law (a stuck
-actuator detected, a fault beyond the limit). The two are not bit-identical: the kernel's
+actuator detected, a fault beyond the limit), the ideal and filtered derivatives, and a
+control period with measurement and input delays. The two are not bit-identical: the kernel's
 mat-vecs and blends sum in a fixed order without FMA, numpy's batched matmul uses BLAS
 kernels with their own order; the per-operation round-off (1e-16 relative) stays near
 that size in a contracting closed loop. Tolerance: 1e-12 of each column's largest
@@ -151,6 +152,22 @@ def test_derivative_variants_match_numpy_loop():
     filt = replace(sc, seed=3, controller=replace(ctl, derivative="filtered", derivative_tau=0.02))
     ref, got = both([sc, ideal, filt])
     assert_same(ref, got)
+
+
+@pytest.mark.parametrize(("period", "my", "mu"), [(0.004, 1.0, 0.5), (0.002, 0.0, 2.0)])
+def test_period_and_delays_match_numpy_loop(period, my, mu):
+    """A control period of N dt with the law's outputs held, a measurement and an input
+    delay, beside the limit-aware law with a stuck actuator and the filtered derivative
+    (tests/test_timing.py checks both paths against an independent sampled loop)."""
+    sc = next(s for s in paper(2.5) if s.name == "c_fault_ftc_design")
+    ctl = replace(sc.controller, period=period, measurement_delay=my, input_delay=mu)
+    sc = replace(sc, controller=ctl)
+    stuck = replace(sc, seed=2, voltage_limit=0.5,
+                    faults=(FaultSpec("stuck", 1.0, math.inf, {"value": 0.05}),))  # fmt: skip
+    filt = replace(sc, seed=3, controller=replace(ctl, derivative="filtered", derivative_tau=0.02))
+    ref, got = both([sc, stuck, filt])
+    assert_same(ref, got)
+    assert got.events == ref.events
 
 
 def test_diverging_run_matches_numpy_loop():

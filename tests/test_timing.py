@@ -5,7 +5,8 @@ and ``mujoco.mj_step`` on one ``MjData`` (memberships from sin(x)/x, the observe
 its ``[x_r; z; q]`` form advanced by a hand-written RK4 of its vector field, law (8) with
 the D term's loop solved by hand or its filtered difference, from the certified design's
 matrices); the run without delay for the exact shift of an open-loop input; the recorded
-command for the closed-loop shift; scipy (``expm``, DOP853) for the exact step; the CLI
+command for the closed-loop shift (each of these on both engine paths, the numpy loop
+and the compiled kernel: the ``engine`` fixture); scipy (``expm``, DOP853) for the exact step; the CLI
 for the refusals.
 """
 
@@ -45,6 +46,19 @@ def scenario(controller: dict, duration: float = 1.2, fault: bool = True, **kw):
     if fault:
         data["fault"] = [{"type": "bias", "value": BIAS, "start": 0.3}]
     return parse_scenario(data)
+
+
+@pytest.fixture(params=["numpy", "kernel"])
+def engine(request, monkeypatch):
+    """Run the test on each engine path (``FTC_ENGINE``): the numpy loop and the compiled
+    kernel (ftc/sim/kernel.py), each against the same independent references."""
+    if request.param == "kernel":
+        from ftc.sim.kernel import available
+
+        if not available():
+            pytest.skip("numba is not installed")
+    monkeypatch.setenv("FTC_ENGINE", request.param)
+    return request.param
 
 
 @functools.cache
@@ -149,6 +163,7 @@ def reference_loop(
 @pytest.mark.parametrize(
     ("period", "my", "mu"), [(0.004, 0.0, 0.0), (0.005, 1.0, 0.4), (0.002, 0.5, 2.0)]
 )
+@pytest.mark.usefixtures("engine")
 def test_sampled_loop_equals_independent_reimplementation(period, my, mu):
     """ZOH at N dt with delays: plant states, held command and fault estimate agree with
     the loop written out here, to rounding."""
@@ -169,6 +184,7 @@ def test_sampled_loop_equals_independent_reimplementation(period, my, mu):
     assert np.count_nonzero(np.diff(traj["u_c"][::N])) > 0.9 * (s.steps // N - 1)
 
 
+@pytest.mark.usefixtures("engine")
 def test_input_delay_shifts_open_loop_input_exactly():
     """Controller off: the input does not depend on the state, so a delay of k periods is
     the input of the undelayed run k periods later, bit for bit (0 V before)."""
@@ -186,6 +202,7 @@ def test_input_delay_shifts_open_loop_input_exactly():
     assert np.array_equal(plain, every[k - k % 2])
 
 
+@pytest.mark.usefixtures("engine")
 def test_closed_loop_command_reaches_actuator_after_the_delay():
     """Controller on: the command computed at t_k is applied from t_k + d on."""
     traj = run(scenario({"period": 0.004, "input_delay": 2}, fault=False))
@@ -195,6 +212,7 @@ def test_closed_loop_command_reaches_actuator_after_the_delay():
     assert np.max(np.abs(traj["u_c"])) > 0.01
 
 
+@pytest.mark.usefixtures("engine")
 def test_period_equal_to_dt_is_the_default_loop():
     """``period = dt`` is the loop without a period, bit for bit."""
     a = run(scenario({}, duration=0.6))
@@ -271,6 +289,7 @@ def test_exact_step_matches_scipy():
         assert np.allclose(expm_batched(M * 0.01)[b], expm(M[b] * 0.01), rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.usefixtures("engine")
 def test_filtered_derivative_at_a_period_is_the_backward_euler_filter():
     """``derivative = "filtered"`` at 5 ms: the filtered difference at the period, as the
     loop written out here computes it."""

@@ -90,6 +90,7 @@ def _step(
     any_aw, aw, E_aw, frozen, s_hold, last_exceed, n_exceed, det, detected, det_at, det_sv,
     det_started, ev_n, ev_t, ev_code, ev_val, sat_time, exceed_time, exceed_at,  # limits
     any_special, deriv, tau, w_filt, eyr_prev, d_w, Rm,  # derivative variants
+    control, Ts, hold, hxr, hxhat, d_y, d_u, ybuf, ubuf, heads,  # period and delays
 ):  # fmt: skip
     """One step for every scenario; see the module docstring (compiled by numba).
 
@@ -110,6 +111,7 @@ def _step(
     nw = 2 * n + p
     x = np.empty(n)
     y = np.empty(m)
+    y_now = np.empty(m)
     xhat = np.empty(n)
     ey = np.empty(m)
     eyr = np.empty(m)
@@ -174,161 +176,208 @@ def _step(
             acc = 0.0
             for i in range(n):
                 acc += x[i] * C[r, i]
-            y[r] = acc + noise_w[b, j, r]
-        theta_l = y[2]
-        a = theta_l / np.pi
-        yy = np.pi * (a if a != 0.0 else 1.0e-20)
-        xi = math.sin(yy) / yy
-        xc = min(max(xi, lo), hi)
-        mu0 = (xc - lo) / (hi - lo)
-        mu1 = 1.0 - mu0
-        for q in range(fl.shape[0]):
-            fl[q] = 0.0 + mu0 * packed[b, 0, q] + mu1 * packed[b, 1, q]
-        # observer output, e_y, fault estimate
-        for r in range(n):
-            acc = 0.0
-            for i in range(m):
-                acc += T2[b, r, i] * y[i]
-            xhat[r] = w[b, n + r] + acc
-        for r in range(m):
-            acc = 0.0
-            for i in range(n):
-                acc += xhat[i] * C[r, i]
-            ey[r] = y[r] - acc
-        fhat = w[b, 2 * n]
-        if live_t:  # a previous step: the exact sum of (7)
-            acc = 0.0
-            for i in range(m):
-                acc += gphi[b, i] * ey[i]
-            fhat = fhat + acc
+            y_now[r] = acc + noise_w[b, j, r]
+        if d_y > 0:  # the controller reads the measurement taken d_y steps earlier
+            if first:  # before the first one arrives: the measurement at t = 0
+                for q in range(ybuf.shape[1]):
+                    for r in range(m):
+                        ybuf[b, q, r] = y_now[r]
+            for r in range(m):
+                y[r] = ybuf[b, heads[0], r]
+                ybuf[b, heads[0], r] = y_now[r]
         else:
-            fhat = fhat + 0.0
-        if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
-            fhat = 0.0
-        for r in range(m):
-            acc = 0.0
-            for i in range(n):
-                acc += w[b, i] * C[r, i]
-            eyr[r] = acc - y[r]
-        u = u_w[b, j]
-        # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
-        # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
-        # filtered, rhs = the filtered difference of e_yr, gain = 0
-        dv = deriv[b]
-        ga = gain_w[b, j]
-        for r in range(n):
-            ax = 0.0
-            axh = 0.0
-            for i in range(n):
-                ax += fl[oM + r * 2 * n + i] * w[b, i]
-                axh += fl[oM + r * 2 * n + i] * xhat[i]
-            bm = fl[oB + r]
-            if dv == 1:
-                axx = 0.0
-                for i in range(n):
-                    axx += fl[oM + r * 2 * n + i] * x[i]
-                dd = 0.0
-                for q in range(Rm.shape[1]):
-                    dd += d_w[b, j, q] * Rm[r, q]
-                tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
-            else:
-                tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
-        if any_special:
-            if live_t:
+            for r in range(m):
+                y[r] = y_now[r]
+        if control:  # a control instant t_k: the law runs
+            theta_l = y[2]
+            a = theta_l / np.pi
+            yy = np.pi * (a if a != 0.0 else 1.0e-20)
+            xi = math.sin(yy) / yy
+            xc = min(max(xi, lo), hi)
+            mu0 = (xc - lo) / (hi - lo)
+            mu1 = 1.0 - mu0
+            for q in range(fl.shape[0]):
+                fl[q] = 0.0 + mu0 * packed[b, 0, q] + mu1 * packed[b, 1, q]
+            # observer output, e_y, fault estimate
+            for r in range(n):
+                acc = 0.0
                 for i in range(m):
-                    w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
-                        tau[b] + dt)
+                    acc += T2[b, r, i] * y[i]
+                xhat[r] = w[b, n + r] + acc
+            for r in range(m):
+                acc = 0.0
+                for i in range(n):
+                    acc += xhat[i] * C[r, i]
+                ey[r] = y[r] - acc
+            fhat = w[b, 2 * n]
+            if live_t:  # a previous step: the exact sum of (7)
+                acc = 0.0
+                for i in range(m):
+                    acc += gphi[b, i] * ey[i]
+                fhat = fhat + acc
+            else:
+                fhat = fhat + 0.0
+            if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
+                fhat = 0.0
+            for r in range(m):
+                acc = 0.0
+                for i in range(n):
+                    acc += w[b, i] * C[r, i]
+                eyr[r] = acc - y[r]
+            u = u_w[b, j]
+            # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
+            # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
+            # filtered, rhs = the filtered difference of e_yr, gain = 0
+            dv = deriv[b]
+            ga = gain_w[b, j]
+            for r in range(n):
+                ax = 0.0
+                axh = 0.0
+                for i in range(n):
+                    ax += fl[oM + r * 2 * n + i] * w[b, i]
+                    axh += fl[oM + r * 2 * n + i] * xhat[i]
+                bm = fl[oB + r]
+                if dv == 1:
+                    axx = 0.0
+                    for i in range(n):
+                        axx += fl[oM + r * 2 * n + i] * x[i]
+                    dd = 0.0
+                    for q in range(Rm.shape[1]):
+                        dd += d_w[b, j, q] * Rm[r, q]
+                    tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
+                else:
+                    tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
+            if any_special:
+                if live_t:
+                    for i in range(m):
+                        w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
+                            tau[b] + Ts)
+                for i in range(m):
+                    eyr_prev[b, i] = eyr[i]
+            kd = 0.0
             for i in range(m):
-                eyr_prev[b, i] = eyr[i]
-        kd = 0.0
-        for i in range(m):
-            cb = 0.0
-            for r in range(n):
-                cb += C[i, r] * fl[oB + r]
-            if dv == 1:
-                cb = cb * ga
-            elif dv == 2:
                 cb = 0.0
-            kd += fl[oK + m + nI + p + i] * cb
-        den = 1.0 + kd
-        for i in range(m):
-            kin[i] = eyr[i]
-        for i in range(nI):
-            kin[m + i] = xI[b, i]
-        kin[m + nI] = fhat
-        for i in range(m):
+                for r in range(n):
+                    cb += C[i, r] * fl[oB + r]
+                if dv == 1:
+                    cb = cb * ga
+                elif dv == 2:
+                    cb = 0.0
+                kd += fl[oK + m + nI + p + i] * cb
+            den = 1.0 + kd
+            for i in range(m):
+                kin[i] = eyr[i]
+            for i in range(nI):
+                kin[m + i] = xI[b, i]
+            kin[m + nI] = fhat
+            for i in range(m):
+                acc = 0.0
+                for r in range(n):
+                    acc += tmp[r] * C[i, r]
+                kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
             acc = 0.0
-            for r in range(n):
-                acc += tmp[r] * C[i, r]
-            kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
-        acc = 0.0
-        for i in range(nK):
-            acc += fl[oK + i] * kin[i]
-        v = acc / den
-        u_f = u + on[b] * v
-        u_c = u_f
-        exceeded = False
-        saturated = False
-        if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
-            lim = limit[b]
-            if aw[b]:
-                u_c = min(max(u_f, -lim), lim)
-            if frozen[b]:
-                u_c = s_hold[b]
-            need = u + fl[oK + m + nI] * fhat
-            exceeded = aw[b] and alive[b] and abs(need) > lim
-            saturated = aw[b] and alive[b] and abs(u_f) > lim
-            if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
-                n_exceed[b] += 1
-                if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
-                    _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
-            if exceeded:
-                last_exceed[b] = t
-            # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
-            a = u_c + fhat
-            if not det_started[0]:
-                det[b, 0] = u
-                det[b, 1] = a
-                det[b, 4] = a
-            det[b, 0] += (dt / TAU_HP) * (u - det[b, 0])
-            det[b, 1] += (dt / TAU_HP) * (a - det[b, 1])
-            det[b, 4] += (dt / TAU_VALUE) * (a - det[b, 4])
-            hu = u - det[b, 0]
-            ha = a - det[b, 1]
-            det[b, 2] += (dt / TAU_ENERGY) * (hu * hu - det[b, 2])
-            det[b, 3] += (dt / TAU_ENERGY) * (ha * ha - det[b, 3])
-            cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
-                abs(det[b, 4]) < LIMIT_FRACTION * lim)
-            det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
-            if det[b, 5] * dt >= HOLD and aw[b] and alive[b] and not detected[b]:
-                detected[b] = True
-                det_at[b] = t
-                det_sv[b] = det[b, 4]
-                _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
-                frozen[b] = True  # from here on (the software step below included)
-                s_hold[b] = det[b, 4]
+            for i in range(nK):
+                acc += fl[oK + i] * kin[i]
+            v = acc / den
+            u_f = u + on[b] * v
+            u_c = u_f
+            exceeded = False
+            saturated = False
+            if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
+                lim = limit[b]
+                if aw[b]:
+                    u_c = min(max(u_f, -lim), lim)
+                if frozen[b]:
+                    u_c = s_hold[b]
+                need = u + fl[oK + m + nI] * fhat
+                exceeded = aw[b] and alive[b] and abs(need) > lim
+                saturated = aw[b] and alive[b] and abs(u_f) > lim
+                if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
+                    n_exceed[b] += 1
+                    if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
+                        _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
+                if exceeded:
+                    last_exceed[b] = t
+                # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
+                a = u_c + fhat
+                if not det_started[0]:
+                    det[b, 0] = u
+                    det[b, 1] = a
+                    det[b, 4] = a
+                det[b, 0] += (Ts / TAU_HP) * (u - det[b, 0])
+                det[b, 1] += (Ts / TAU_HP) * (a - det[b, 1])
+                det[b, 4] += (Ts / TAU_VALUE) * (a - det[b, 4])
+                hu = u - det[b, 0]
+                ha = a - det[b, 1]
+                det[b, 2] += (Ts / TAU_ENERGY) * (hu * hu - det[b, 2])
+                det[b, 3] += (Ts / TAU_ENERGY) * (ha * ha - det[b, 3])
+                cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
+                    abs(det[b, 4]) < LIMIT_FRACTION * lim)
+                det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
+                if det[b, 5] * Ts >= HOLD and aw[b] and alive[b] and not detected[b]:
+                    detected[b] = True
+                    det_at[b] = t
+                    det_sv[b] = det[b, 4]
+                    _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
+                    frozen[b] = True  # from here on (the software step below included)
+                    s_hold[b] = det[b, 4]
+            for i in range(n):
+                hxr[b, i] = w[b, i]
+                hxhat[b, i] = xhat[i]
+            hold[b, 0] = u
+            hold[b, 1] = u_f
+            hold[b, 2] = u_c
+            hold[b, 3] = fhat
+            hold[b, 4] = theta_l
+            hold[b, 5] = xi
+            hold[b, 6] = mu0
+            hold[b, 7] = mu1
+            hold[b, 8] = 1.0 if exceeded else 0.0
+            hold[b, 9] = 1.0 if saturated else 0.0
+        # between control instants the law's outputs are held (zero-order hold)
+        u = hold[b, 0]
+        u_f = hold[b, 1]
+        u_c = hold[b, 2]
+        fhat = hold[b, 3]
+        theta_l = hold[b, 4]
+        xi = hold[b, 5]
+        mu0 = hold[b, 6]
+        mu1 = hold[b, 7]
+        exceeded = hold[b, 8] != 0.0
+        saturated = hold[b, 9] != 0.0
+        for i in range(n):
+            xhat[i] = hxhat[b, i]
+        # the command the actuator receives, d_u steps late (0 V before the first)
+        if d_u > 0:
+            u_cmd = ubuf[b, heads[1], 0]
+            u_in = ubuf[b, heads[1], 1]
+            ubuf[b, heads[1], 0] = u_c
+            ubuf[b, heads[1], 1] = u
+        else:
+            u_cmd = u_c
+            u_in = u
         st = stuck_w[b, j]
         if st and not was_stuck[b]:  # onset: the given value, or the command held
-            held[b] = u_c if math.isnan(sv_w[b, j]) else sv_w[b, j]
+            held[b] = u_cmd if math.isnan(sv_w[b, j]) else sv_w[b, j]
         was_stuck[b] = st
-        ua = gain_w[b, j] * (u_c if alive[b] else 0.0) + add_w[b, j]
+        ua = gain_w[b, j] * (u_cmd if alive[b] else 0.0) + add_w[b, j]
         if st:
             ua = held[b]
         u_act = min(max(ua, -limit[b]), limit[b])
         if rec_row >= 0:
-            _record(rows[b, rec_row], t, x, w[b], xhat, u, u_f, u_act, u_c, fhat, d0_w[b, j],
-                    xi, mu0, mu1, theta_l, y, y_of)  # fmt: skip
+            _record(rows[b, rec_row], t, x, hxr[b], xhat, u, u_f, u_act, u_cmd, u_c, fhat,
+                    d0_w[b, j], xi, mu0, mu1, theta_l, y_now, y_of)  # fmt: skip
         # metrics (MetricAccumulator.add / add_limits)
         win = live * (1.0 if t >= ws[b] else 0.0)
-        f = u_act - u_c
+        f = u_act - u_cmd
         feq = 0.0
         for i in range(n):
             feq += fmD[b, i] * x[i]
-        feq = feq + fmb[b] * u_act - u_c
+        feq = feq + fmb[b] * u_act - u_cmd
         for r in range(m):
             acc = 0.0
             for i in range(n):
-                acc += (w[b, i] - x[i]) * C[r, i]
+                acc += (hxr[b, i] - x[i]) * C[r, i]
             e[r] = acc
         e[m] = f - fhat
         for i in range(n):
@@ -341,7 +390,7 @@ def _step(
             win_max[b, i] = max(win_max[b, i], abs(e[i]))
         total[b] += live
         rr0 = u_act * live
-        rr1 = (u_c - u) * live
+        rr1 = (u_cmd - u_in) * live
         rr2 = f * live
         rr3 = feq * live
         run_sq[b, 0] += rr0 * rr0
@@ -365,79 +414,85 @@ def _step(
         if exceeded and math.isnan(exceed_at[b]):
             exceed_at[b] = t
         fhat_max[b] = max(fhat_max[b], live * abs(fhat))
-        for i in range(nw):
-            internal[i] = abs(w[b, i])
-        for i in range(nI):
-            internal[nw + i] = abs(xI[b, i])
-        for i in range(m):
-            internal[nw + nI + i] = abs(w_filt[b, i])
-        internal[nw + nI + m] = abs(fhat)
-        for i in range(n):
-            internal[nw + nI + m + 1 + i] = abs(xhat[i])
-        for i in range(internal.shape[0]):
-            internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
         # the plant's input
         phys[b, ucols[0]] = u_act if alive[b] else 0.0
         phys[b, ucols[1]] = qfrc_w[b, j, 0]
         phys[b, ucols[2]] = qfrc_w[b, j, 1]
-        # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
-        keep = 0.0 if frozen[b] else 1.0
-        sg = sigma[b] * keep
-        for r in range(m):
-            acc = 0.0
-            for i in range(m):
-                acc += ICT2[b, r, i] * y[i]
-            tmp[r] = acc
-        eyy = 0.0
-        for i in range(m):
-            eyy += fl[oG + i] * tmp[i]
-        eyy = eyy * keep
-        for i in range(n):
-            acc = 0.0
-            for r in range(m):
-                acc += fl[oG + r] * C[r, i]
-            GPhiC[i] = acc
-        for r in range(2 * n):
-            for i in range(2 * n):
-                Mf[r, i] = fl[oM + r * 2 * n + i]
-        for r in range(n):
-            Fr = fl[oC + (n + r) * nc + nc - 1] * keep
-            for i in range(n):
-                Mf[n + r, n + i] -= Fr * GPhiC[i]
-            Mf[n + r, 2 * n] = Fr
-        for i in range(n):
-            Mf[2 * n, n + i] = -sg * GPhiC[i]
-        cin[0] = u
-        cin[1] = u_c
-        for i in range(m):
-            cin[2 + i] = y[i]
-        cin[2 + m] = eyy
-        for r in range(2 * n):
-            acc = 0.0
-            for i in range(nc):
-                acc += fl[oC + r * nc + i] * cin[i]
-            c[r] = acc
-        c[2 * n] = sg * eyy
-        acc = 0.0
-        for i in range(m):
-            acc += fl[oG + i] * ey[i]
-        w[b, 2 * n] = fhat - acc
-        _rk4(Mf, c, w[b], dt, k1, k2, k3, k4, tmp)
-        if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
+        if control:  # the software states only change at the control instants
+            for i in range(nw):
+                internal[i] = abs(w[b, i])
             for i in range(nI):
+                internal[nw + i] = abs(xI[b, i])
+            for i in range(m):
+                internal[nw + nI + i] = abs(w_filt[b, i])
+            internal[nw + nI + m] = abs(fhat)
+            for i in range(n):
+                internal[nw + nI + m + 1 + i] = abs(xhat[i])
+            for i in range(internal.shape[0]):
+                internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
+            # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
+            keep = 0.0 if frozen[b] else 1.0
+            sg = sigma[b] * keep
+            for r in range(m):
+                acc = 0.0
+                for i in range(m):
+                    acc += ICT2[b, r, i] * y[i]
+                tmp[r] = acc
+            eyy = 0.0
+            for i in range(m):
+                eyy += fl[oG + i] * tmp[i]
+            eyy = eyy * keep
+            for i in range(n):
                 acc = 0.0
                 for r in range(m):
-                    acc += H[b, i, r] * eyr[r]
-                xi_new = xI[b, i] + dt * acc
-                if any_aw:
-                    xi_new = xi_new + (dt if aw[b] else 0.0) * (E_aw[b, i] * (u_c - u_f))
-                xI[b, i] = xi_new
-        for i in range(m):
-            gphi[b, i] = fl[oG + i]
+                    acc += fl[oG + r] * C[r, i]
+                GPhiC[i] = acc
+            for r in range(2 * n):
+                for i in range(2 * n):
+                    Mf[r, i] = fl[oM + r * 2 * n + i]
+            for r in range(n):
+                Fr = fl[oC + (n + r) * nc + nc - 1] * keep
+                for i in range(n):
+                    Mf[n + r, n + i] -= Fr * GPhiC[i]
+                Mf[n + r, 2 * n] = Fr
+            for i in range(n):
+                Mf[2 * n, n + i] = -sg * GPhiC[i]
+            cin[0] = u
+            cin[1] = u_c
+            for i in range(m):
+                cin[2 + i] = y[i]
+            cin[2 + m] = eyy
+            for r in range(2 * n):
+                acc = 0.0
+                for i in range(nc):
+                    acc += fl[oC + r * nc + i] * cin[i]
+                c[r] = acc
+            c[2 * n] = sg * eyy
+            acc = 0.0
+            for i in range(m):
+                acc += fl[oG + i] * ey[i]
+            w[b, 2 * n] = fhat - acc
+            _rk4(Mf, c, w[b], Ts, k1, k2, k3, k4, tmp)
+            if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
+                for i in range(nI):
+                    acc = 0.0
+                    for r in range(m):
+                        acc += H[b, i, r] * eyr[r]
+                    xi_new = xI[b, i] + Ts * acc
+                    if any_aw:
+                        xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[b, i] * (u_c - u_f))
+                    xI[b, i] = xi_new
+            for i in range(m):
+                gphi[b, i] = fl[oG + i]
         u_f_prev[b] = u_f
         u_act_prev[b] = u_act
-    if any_aw and j >= 0:
+    if any_aw and j >= 0 and control:
         det_started[0] = True
+    if j >= 0:
+        if d_y > 0:
+            heads[0] = (heads[0] + 1) % ybuf.shape[1]
+        if d_u > 0:
+            heads[1] = (heads[1] + 1) % ubuf.shape[1]
 
 
 def _event(b, t, code, value, ev_n, ev_t, ev_code, ev_val):
@@ -481,7 +536,8 @@ def _rk4(M, c, x, dt, k1, k2, k3, k4, tmp):
         x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
 
 
-def _record(row, t, x, wb, xhat, u, u_f, u_act, u_c, fhat, d0, xi, mu0, mu1, theta_l, y, y_of):
+def _record(row, t, x, wb, xhat, u, u_f, u_act, u_cmd, u_c, fhat, d0, xi, mu0, mu1, theta_l, y,
+            y_of):  # fmt: skip
     """One trajectory row in the order of :data:`ftc.sim.trajectory.COLUMNS` and then
     :data:`ftc.sim.trajectory.MEASURED` (the measurement of the states in ``y_of``, the
     others left NaN)."""
@@ -495,7 +551,7 @@ def _record(row, t, x, wb, xhat, u, u_f, u_act, u_c, fhat, d0, xi, mu0, mu1, the
     row[o] = u
     row[o + 1] = u_f
     row[o + 2] = u_act
-    row[o + 3] = u_act - u_c
+    row[o + 3] = u_act - u_cmd
     row[o + 4] = fhat
     row[o + 5] = d0
     row[o + 6] = xi
@@ -541,8 +597,8 @@ def supported(inp: BatchInputs) -> str:
         return f"the derivatives {', '.join(DERIVATIVES)} only"
     if inp.sensing is not None:
         return "no sensor faults, triggered faults or detection"
-    if (tm.period_steps, tm.measurement_steps, tm.input_steps) != (1, 0, 0):
-        return "no control period and no delays"
+    if tm.discretisation != "rk4":
+        return "the rk4 discretisation of the software states only"
     if mats.model.premise.index != 2 or mats.model.premise.name != "sin(x3)/x3":
         return "the premise sin(x3)/x3 only"
     if mats.packed.shape[1] != 2:
@@ -628,6 +684,11 @@ def run_kernel(
     special = (bool((deriv > 0).any()), deriv, c(np.broadcast_to(inp.tau, (B,)), dtype=float),
                w_filt, np.zeros((B, m)))  # fmt: skip
     Rm = c(R, dtype=float)
+    tm = inp.timing
+    N, d_y, d_u = int(tm.period_steps), int(tm.measurement_steps), int(tm.input_steps)
+    timing = (N * dt, np.zeros((B, 10)), np.zeros((B, n)), np.zeros((B, n)), d_y, d_u,
+              np.zeros((B, max(d_y, 1), m)), np.zeros((B, max(d_u, 1), 2)),
+              np.zeros(2, dtype=np.int64))  # fmt: skip
     k0 = k1 = 0
     win: tuple[np.ndarray, ...] = ()
     inc_prev = np.zeros((B, 1, 2))
@@ -649,12 +710,14 @@ def run_kernel(
             rec_row = k // every if record and k % every == 0 else -1
             t = float(t_grid[j])
             kern(k == 0, t_done, t, dt, k > 0, j, fin_j, rec_row, *mj, *win[:3], inc,
-                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm)  # fmt: skip
+                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
+                 k % N == 0, *timing)  # fmt: skip
             live.step()
             t_done = t + dt
         if T:
             kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
-                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm)  # fmt: skip
+                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
+                 False, *timing)  # fmt: skip
     finally:
         np.seterr(**err_state)
     traj = None
