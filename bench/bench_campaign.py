@@ -9,7 +9,7 @@
     and result writing included) is compared with MuJoCo's own ``rollout`` of the same
     compiled plants with precomputed controls (the nominal input plus the fault as ctrl,
     the disturbance torques as qfrc_applied), ``nstep`` = the whole run, the same RK4
-    integrator and the same cores (``Rollout(nthread=workers)``). Target: ratio >= 0.5.
+    integrator and the same cores (``Rollout(nthread=workers)``). Target: ratio >= 0.85.
     Both are measured ``--repeat-a`` times, alternating, and the best of each compared
     (other processes on a shared machine only ever slow a measurement down).
 (b) The shipped campaign ``validation/campaigns/robustness.toml`` (384 runs of 60 s at
@@ -112,8 +112,8 @@ def part_a(args: argparse.Namespace, tmp: Path) -> None:
         )
     ratio = max(cls) / max(bases)
     print(
-        f"    best closed loop / best rollout = {ratio:.2f} (target >= 0.5: "
-        f"{'met' if ratio >= 0.5 else 'NOT met'}); per round: "
+        f"    best closed loop / best rollout = {ratio:.2f} (target >= 0.85: "
+        f"{'met' if ratio >= 0.85 else 'NOT met'}); per round: "
         + ", ".join(f"{c / b:.2f}" for c, b in zip(cls, bases, strict=True))
     )
 

@@ -3,8 +3,10 @@
 Target: under 30 s on this machine. Prints the wall and CPU time of each phase measured in
 one run, the share of the model-mismatch statistics in the simulation (the engine run
 plus the statistics, target at most 10 %), and the engine's cost per scenario-step beside
-MuJoCo's own ``mj_step`` loop, as a ratio (the machines are shared and noisy: compare
-ratios, and CPU time rather than wall time, not seconds).
+MuJoCo's own ``mj_step`` loop, as a ratio (target at most 2), and the whole suite's CPU
+time (the first mismatch pass, not the second) against the bare stepping of its five
+runs (target at most 3). The machines are shared and noisy: compare ratios, and CPU
+time rather than wall time, not seconds.
 
 The statistics (:func:`ftc.suite.validate.run_mismatch`) are timed on their own after the
 engine run (:func:`ftc.suite.batch.run_scenarios`), twice: the first pass includes loading
@@ -94,9 +96,17 @@ def main() -> None:
         mm = t[f"mismatch, {which} pass"][1]
         print(f"mismatch share of engine + mismatch ({which} pass): {mm / (sim + mm):6.1%} CPU")
     per = sim / steps
+    bare_step = mj_cpu / n
     print(
         f"engine per scenario-step {per * 1e6:6.1f} us CPU; bare mj_step loop "
-        f"{mj_cpu / n * 1e6:.1f} us CPU; ratio {per / (mj_cpu / n):.1f}"
+        f"{bare_step * 1e6:.1f} us CPU; ratio {per / bare_step:.2f} (target <= 2: "
+        f"{'met' if per / bare_step <= 2 else 'NOT met'})"
+    )
+    suite = total[1] / (steps * bare_step)
+    print(
+        f"whole suite {total[1]:.2f} s CPU / bare stepping of its {len(scenarios)} runs "
+        f"({steps} steps, {steps * bare_step:.2f} s CPU) = {suite:.2f} (target <= 3: "
+        f"{'met' if suite <= 3 else 'NOT met'})"
     )
 
 

@@ -315,26 +315,29 @@ class BatchPlant:
         """The plant as rows a compiled loop reads and writes in place (:class:`LiveStep`),
         starting from full-physics states ``state`` (B, 5).
 
-        On ``mujoco.batch`` the rows are the Batch's own state rows (no copies per step);
-        on the ``rollout`` method they are a (B, 8) array copied through :meth:`step`.
-        After each :meth:`LiveStep.step` :attr:`unstable`, :attr:`causes` and
-        :attr:`reset` are as after :meth:`step`.
+        On ``mujoco.batch`` the rows are the Batch's own state rows and the warning
+        counters its own (no copies per step); on the ``rollout`` method they are a (B, 8)
+        array copied through :meth:`step` and a (B, 1) flag. :attr:`causes` holds the
+        warning texts after :meth:`LiveStep.clear`.
         """
         state = np.ascontiguousarray(state, dtype=float)
         if state.shape != (self.nbatch, 5):
             raise InternalError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
-        warn = np.zeros(self.nbatch, dtype=np.int64)
         if self._batch is None:
             rows = np.zeros((self.nbatch, 8))
             rows[:, :5] = state
             cols = np.arange(8)
+            flags = np.zeros((self.nbatch, 1), dtype=np.int32)
 
             def step_rollout() -> None:
                 rows[:, :5] = self.step(rows[:, :5], rows[:, 5], rows[:, 6:8])
-                if self.unstable is not None:
-                    warn[self.unstable] = 1
+                if self.unstable is not None:  # the texts are in causes already
+                    flags[self.unstable, 0] = 1
 
-            return LiveStep(rows, cols, warn, step_rollout)
+            def clear_rollout() -> None:
+                flags[:] = 0
+
+            return LiveStep(rows, cols, flags, step_rollout, clear_rollout)
         self._time[:] = state[:, 0]
         self._qpos[:] = state[:, 1:3]
         self._qvel[:] = state[:, 3:5]
@@ -345,17 +348,10 @@ class BatchPlant:
         base = rows.__array_interface__["data"][0]
         cols = np.array([(v.__array_interface__["data"][0] - base) // rows.itemsize
                          for v in views], dtype=np.int64)  # fmt: skip
-        batch, warned = self._batch, self._warned
+        def clear_batch() -> None:
+            self.unstable = self._read_warnings()
 
-        def step_batch() -> None:
-            batch.step()
-            if warned.any():
-                self.unstable = self._read_warnings()
-                warn[self.unstable] = 1
-            else:
-                self.unstable = None
-
-        return LiveStep(rows, cols, warn, step_batch)
+        return LiveStep(rows, cols, self._warned, self._batch.step, clear_batch)
 
     def _step_rollout(
         self, state: np.ndarray, ctrl: np.ndarray, qfrc: np.ndarray | None
@@ -397,15 +393,17 @@ class LiveStep:
     ``rows`` (B, k) float64, C-contiguous; ``cols`` (8,) the columns of, in order: the
     time, ``qpos[0]``, ``qpos[1]``, ``qvel[0]``, ``qvel[1]`` (the full-physics state), the
     voltage ``ctrl[0]`` and the generalised forces ``qfrc_applied[0:2]``. ``step()``
-    advances every simulation by one time step from the rows' state and inputs and sets
-    ``warn[b]`` to 1 where MuJoCo warned (the reader clears it); the warning's text is then
-    in :attr:`BatchPlant.causes`.
+    advances every simulation by one time step from the rows' state and inputs. ``warn``
+    (B, k) integers, live: nonzero in row b once MuJoCo warned on simulation b; ``clear()``
+    records the warnings' texts in :attr:`BatchPlant.causes` (the text
+    :meth:`BatchPlant.step` gives) and zeroes the counters.
     """
 
     rows: np.ndarray
     cols: np.ndarray
     warn: np.ndarray
     step: Callable[[], None]
+    clear: Callable[[], None]
 
 
 #: MuJoCo warnings on which it resets the simulation (mj_checkPos / Vel / Acc).

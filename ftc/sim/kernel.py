@@ -96,17 +96,22 @@ def _step(
 
     ``phys`` holds the plant's rows in place (:class:`ftc.model.plant.LiveStep`): the time
     in column ``tcol``, x in ``xcols``, the voltage and the two generalised forces in
-    ``ucols``; ``warn[b]`` is nonzero when MuJoCo warned on run b's last step (cleared
-    here once read). First the end of the previous step (unless ``first``): the
-    disturbance's position increment ``inc_w[:, fin_j]`` added to the plant state, the
-    divergence checks at ``t_fin`` (a stopped run is frozen at rest, its state and
-    command kept in ``dead_x`` for the cause's text). Then, unless ``j < 0`` (the final
-    call), step ``j`` of the window at time ``t``: the law, the actuator (stuck windows
-    included), the metrics, the software states over the step and the plant's input.
+    ``ucols``; ``warn[b]`` is nonzero where MuJoCo warned on run b since the counters were
+    last cleared (:meth:`ftc.model.plant.LiveStep.clear`). Returns the number of runs
+    stopped on a MuJoCo warning by this call (then the caller clears).
+
+    First the end of the previous step (unless ``first``): the disturbance's position
+    increment ``inc_w[:, fin_j]`` added to the plant state, the divergence checks at
+    ``t_fin`` (a stopped run is frozen at rest, its state and command kept in ``dead_x``
+    for the cause's text). Then, unless ``j < 0`` (the final call), step ``j`` of the
+    window at time ``t``: the law at a control instant (``control``, else its outputs
+    held), the actuator (stuck windows included), the metrics, the software states over
+    the period ``Ts`` and the plant's input.
     """
     B = w.shape[0]
     m, n = C.shape
     p = 1
+    nwarn = 0
     nI = xI.shape[1]
     nw = 2 * n + p
     x = np.empty(n)
@@ -142,8 +147,11 @@ def _step(
                 phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
             if alive[b]:
                 code = 0
-                if warn[b] != 0:
-                    code = 1
+                for i in range(warn.shape[1]):
+                    if warn[b, i] != 0:
+                        code = 1
+                if code == 1:
+                    nwarn += 1
                 s = u_act_prev[b] + w[b].sum() + xI[b].sum() + w_filt[b].sum()
                 if not math.isfinite(s) and code == 0:
                     code = 2
@@ -166,7 +174,6 @@ def _step(
                     w[b, :] = 0.0
                     xI[b, :] = 0.0
                     w_filt[b, :] = 0.0
-            warn[b] = 0
         if j < 0:
             continue
         live = 1.0 if alive[b] else 0.0
@@ -493,6 +500,7 @@ def _step(
             heads[0] = (heads[0] + 1) % ybuf.shape[1]
         if d_u > 0:
             heads[1] = (heads[1] + 1) % ubuf.shape[1]
+    return nwarn
 
 
 def _event(b, t, code, value, ev_n, ev_t, ev_code, ev_val):
@@ -690,6 +698,8 @@ def run_kernel(
               np.zeros((B, max(d_y, 1), m)), np.zeros((B, max(d_u, 1), 2)),
               np.zeros(2, dtype=np.int64))  # fmt: skip
     k0 = k1 = 0
+    args: list[Any] = []
+    at_ctl = 0
     win: tuple[np.ndarray, ...] = ()
     inc_prev = np.zeros((B, 1, 2))
     t_grid: np.ndarray = np.zeros(1)
@@ -705,19 +715,28 @@ def run_kernel(
                     inc_prev = win[3]
                 win = _window(src.chunk(k0, k1), R, J, R_pos, m)
                 t_grid = np.arange(k0, k1) * dt
+                args = [k == 0, 0.0, 0.0, dt, False, 0, 0, -1, *mj, *win[:3], inc_prev,
+                        *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
+                        True, *timing]  # fmt: skip
+                at_ctl = 8 + len(mj) + len(win) + len(consts) + len(state) + len(metric) + len(
+                    limits) + len(special) + 1  # fmt: skip
             j = k - k0
-            inc, fin_j = (win[3], j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
-            rec_row = k // every if record and k % every == 0 else -1
+            if j == 1:  # the position increments of this window from its second step on
+                args[8 + len(mj) + 3] = win[3]
             t = float(t_grid[j])
-            kern(k == 0, t_done, t, dt, k > 0, j, fin_j, rec_row, *mj, *win[:3], inc,
-                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
-                 k % N == 0, *timing)  # fmt: skip
+            args[0:8] = (k == 0, t_done, t, dt, k > 0, j,
+                         j - 1 if j > 0 else inc_prev.shape[1] - 1,
+                         k // every if record and k % every == 0 else -1)  # fmt: skip
+            args[at_ctl] = k % N == 0
+            if kern(*args):
+                live.clear()
             live.step()
             t_done = t + dt
         if T:
-            kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
-                 *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
-                 False, *timing)  # fmt: skip
+            if kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
+                    *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
+                    False, *timing):  # fmt: skip
+                live.clear()
     finally:
         np.seterr(**err_state)
     traj = None
