@@ -6,8 +6,8 @@ its ``[x_r; z; q]`` form advanced by a hand-written RK4 of its vector field, law
 the D term's loop solved by hand or its filtered difference, from the certified design's
 matrices); the run without delay for the exact shift of an open-loop input; the recorded
 command for the closed-loop shift (each of these on both engine paths, the numpy loop
-and the compiled kernel: the ``engine`` fixture); scipy (``expm``, DOP853) for the exact step; the CLI
-for the refusals.
+and the compiled kernel: the ``engine`` fixture); scipy (``expm``, DOP853) for the exact
+step; the CLI for the refusals.
 """
 
 from __future__ import annotations

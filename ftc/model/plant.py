@@ -318,7 +318,7 @@ class BatchPlant:
         On ``mujoco.batch`` the rows are the Batch's own state rows and the warning
         counters its own (no copies per step); on the ``rollout`` method they are a (B, 8)
         array copied through :meth:`step` and a (B, 1) flag. :attr:`causes` holds the
-        warning texts after :meth:`LiveStep.clear`.
+        warning texts after ``clear()``.
         """
         state = np.ascontiguousarray(state, dtype=float)
         if state.shape != (self.nbatch, 5):

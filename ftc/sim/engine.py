@@ -35,6 +35,11 @@ default): the command sent is ``u_c = sat_V(u_f)``, the observer and the fault e
 authority and a detected stuck actuator are recorded as events (:attr:`BatchOutput.events`);
 without one ``u_c = u_f`` and the loop is the paper's law.
 
+Two implementations of this loop, one result (within round-off, ``docs/speed.md``): the
+compiled kernel (:mod:`ftc.sim.kernel`, one numba call per step for the batch) runs every
+batch in its supported set, the numpy loop (:func:`run_numpy`) every other and is the
+reference path the kernel is tested against; :func:`engine_path` is the rule.
+
 Metrics accumulate online (:mod:`ftc.sim.metrics`) and the exogenous signals (input,
 disturbance, noise, actuator model) arrive in windows of :data:`CHUNK` steps
 (:class:`SignalSource`), so memory does not grow with the run unless the full trajectory

@@ -97,7 +97,7 @@ def _step(
     ``phys`` holds the plant's rows in place (:class:`ftc.model.plant.LiveStep`): the time
     in column ``tcol``, x in ``xcols``, the voltage and the two generalised forces in
     ``ucols``; ``warn[b]`` is nonzero where MuJoCo warned on run b since the counters were
-    last cleared (:meth:`ftc.model.plant.LiveStep.clear`). Returns the number of runs
+    last cleared (``clear()`` of :class:`ftc.model.plant.LiveStep`). Returns the number of runs
     stopped on a MuJoCo warning by this call (then the caller clears).
 
     First the end of the previous step (unless ``first``): the disturbance's position
