@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from ftc import FTCError
+from ftc.model.plant import BatchPlant
 from ftc.sim.actuator import FaultSpec
 from ftc.sim.engine import ENGINE_ENV, engine_path, run_batch, run_numpy
 from ftc.sim.kernel import available, run_kernel
@@ -182,14 +183,23 @@ def test_diverging_run_matches_numpy_loop():
     assert_same(ref, got)
 
 
-def test_mujoco_warning_stops_with_the_plants_text():
+@pytest.mark.parametrize("method", ["batch", "rollout"])
+def test_mujoco_warning_stops_with_the_plants_text(method):
     """A 1e150 V step overflows MuJoCo's acceleration: MuJoCo warns and resets, and both
-    paths stop the run with the plant's own warning text at the same step."""
+    paths stop the run with the plant's own warning text at the same step; on the
+    ``rollout`` method of :class:`ftc.model.plant.BatchPlant` the kernel's live rows give
+    what the numpy loop gives."""
     sc = next(s for s in paper(0.5) if s.name == "b_fault_no_ftc")
     sc = replace(sc, window_start=0.1)
     big = replace(sc, seed=3, faults=(FaultSpec("step", 0.2, math.inf, {"value": 1e150}),))
-    ref, got = both([sc, big])
-    assert ref.diverged_cause[1].startswith("MuJoCo"), ref.diverged_cause[1]
+    scen = [sc, big]
+    gains = resolve_gains(scen)
+    inputs = [prepare(scen, gains)[0] for _ in range(2)]
+    for inp in inputs:
+        inp.plant = BatchPlant(inp.plant.models, method=method)
+    ref, got = run_numpy(inputs[0], record=True), run_kernel(inputs[1], record=True)
+    if method == "batch":  # rollout's own handling of the overflow is its own
+        assert ref.diverged_cause[1].startswith("MuJoCo"), ref.diverged_cause[1]
     assert_same(ref, got)
 
 

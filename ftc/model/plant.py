@@ -327,7 +327,8 @@ class BatchPlant:
             rows = np.zeros((self.nbatch, 8))
             rows[:, :5] = state
             cols = np.arange(8)
-            flags = np.zeros((self.nbatch, 1), dtype=np.int32)
+            # laid out as the Batch's counters (int32, strided): one compiled signature
+            flags = np.zeros((self.nbatch, 1, 2), dtype=np.int32)[:, :, 1]
 
             def step_rollout() -> None:
                 rows[:, :5] = self.step(rows[:, :5], rows[:, 5], rows[:, 6:8])
