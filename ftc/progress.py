@@ -92,6 +92,7 @@ class RunProgress:
         self.tty, self.every, self.enabled = tty, float(every), enabled
         self._t0 = time.perf_counter()
         self._last = self._t0  # the first plain line after one interval: none for short work
+        self._written: tuple[int, float] | None = None  # the counts of the last plain line
         self._fmt = ".0f" if self.sim_total >= 100 else ".1f"
         self._bar: Any = None
         if enabled and tty:
@@ -153,10 +154,14 @@ class RunProgress:
             if now - self._last < self.every:
                 return
             self._last = now
-            self.stream.write(self.line(now - self._t0) + "\n")
-            self.stream.flush()
+            self._write_line(now)
         except (BrokenPipeError, OSError, ValueError):
             self.enabled = False  # the user's stderr is gone: the work goes on
+
+    def _write_line(self, now: float) -> None:
+        self.stream.write(self.line(now - self._t0) + "\n")
+        self.stream.flush()
+        self._written = (self.done, self._held)
 
     def line(self, elapsed: float) -> str:
         """The plain progress line after ``elapsed`` wall seconds."""
@@ -174,7 +179,15 @@ class RunProgress:
         )
 
     def close(self) -> None:
-        """End the display (the bar stays on the terminal, finished)."""
+        """End the display (the bar stays on the terminal, finished). A log that got plain
+        lines gets a last one with the final counts when they moved since (work faster
+        than the interval would otherwise end on a stale line)."""
+        if self._bar is None and self.enabled and self._written is not None:
+            try:
+                if self._written != (self.done, self.shown_sim()):
+                    self._write_line(time.perf_counter())
+            except (BrokenPipeError, OSError, ValueError):
+                self.enabled = False
         if self._bar is not None:
             try:
                 self.show()

@@ -230,7 +230,10 @@ def test_campaign_shows_simulated_seconds_within_a_batch(tmp_path: Path, workers
     run = subprocess.run([str(FTC), "campaign", str(path), "--out", str(tmp_path / "o"),
                           "--workers", str(workers), "--no-recordings", "--no-plots",
                           "--progress-every", "0.01"],
-                         capture_output=True, text=True, timeout=300, env=ENV)  # fmt: skip
+                         capture_output=True, text=True, timeout=300,
+                         env={**ENV, "FTC_ENGINE": "numpy"})  # fmt: skip
+    # the numpy loop: slow enough for a 6 s batch to be seen in flight (the compiled
+    # kernel runs it in about 0.1 s, before the client polls twice)
     assert run.returncode in (0, 1), run.stderr  # 1: a criterion failed, not an error
     got = counts(run.stderr)
     assert got[-1] == (4, 24.0, 24.0)
