@@ -223,3 +223,25 @@ def test_dispatch_rule(monkeypatch):
     monkeypatch.setenv(ENGINE_ENV, "fast")
     with pytest.raises(FTCError, match="expected 'numpy' or 'kernel'"):
         engine_path(inp)
+
+
+def test_without_numba_the_numpy_loop_runs_with_one_warning(monkeypatch):
+    """numba not importable (a declared dependency, but a broken install happens): the
+    numpy loop runs, one RuntimeWarning per process; forcing the kernel is an FTCError."""
+    from ftc.sim import engine, kernel
+
+    monkeypatch.setattr(kernel, "available", lambda: False)
+    monkeypatch.setattr(engine, "_warned_no_numba", [])
+    monkeypatch.delenv(ENGINE_ENV, raising=False)
+    sc = paper(0.01)
+    inp = prepare(sc, resolve_gains(sc))[0]
+    with pytest.warns(RuntimeWarning, match="numba cannot be imported"):
+        assert engine_path(inp) == "numpy"
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert engine_path(inp) == "numpy"  # no second warning
+    monkeypatch.setenv(ENGINE_ENV, "kernel")
+    with pytest.raises(FTCError, match="numba cannot be imported"):
+        engine_path(inp)

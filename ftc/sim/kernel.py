@@ -29,7 +29,6 @@ BLAS kernels with their own order; the closed loop contracts, so the difference 
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from collections.abc import Callable
 from typing import Any
@@ -48,7 +47,7 @@ from ftc.control.antiwindup import (
 )
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import LiveStep, fullphysics_from_x
-from ftc.sim.compiled import Kernel
+from ftc.sim.compiled import Kernel, import_numba
 from ftc.sim.engine import (
     ANGLE_BOUND,
     AUTHORITY_GAP,
@@ -577,8 +576,16 @@ _COMPILED: dict[str, Any] = {}
 
 
 def available() -> bool:
-    """True when numba can be found (the kernel needs it)."""
-    return importlib.util.find_spec("numba") is not None
+    """True when numba can be imported (the kernel needs it; imported once per process,
+    through :func:`ftc.sim.compiled.import_numba`, which sets its cache directory)."""
+    if "numba" in _COMPILED:
+        return bool(_COMPILED["numba"])
+    try:
+        import_numba()
+        _COMPILED["numba"] = True
+    except (ImportError, OSError):  # not installed, or llvmlite's library not loadable
+        _COMPILED["numba"] = False
+    return bool(_COMPILED["numba"])
 
 
 def compiled() -> Callable[..., None]:
