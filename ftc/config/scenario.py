@@ -261,8 +261,12 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
     for i, sf in enumerate(sensor):
         check_fault(sf, kw["duration"], kw["dt"], f"sensor_fault[{i}]", notes)
     kw["sensor_faults"] = tuple(sensor)
+    windows = [(f"fault[{i}]", a, b) for i, f in enumerate(specs) for a, b in f.windows]
+    windows += [(f"sensor_fault[{i}]", f.start, f.end) for i, f in enumerate(sensor)]
+    n_period = 1 if ctrl.period is None else round(ctrl.period / kw["dt"])
+    own_loop = n_period > 1 or bool(ctrl.measurement_delay or ctrl.input_delay)
     kw["detection"] = parse_detection(data.get("detection"), len(channels), kw["duration"],
-                                      kw["dt"])  # fmt: skip
+                                      kw["dt"], windows, own_loop, bool(sensor))  # fmt: skip
 
     dist = table("disturbance", data.get("disturbance", {}), {"type", "std", "period"})
     choice("disturbance.type", dist.get("type", "gaussian"), DISTURBANCE_KINDS)

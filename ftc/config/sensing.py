@@ -8,11 +8,12 @@ table (:class:`ftc.sim.detection.DetectionSpec`). Every error is one line naming
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 from ftc import FTCError
 from ftc.config.checks import choice, number, table
-from ftc.sim.detection import DETECTION_METRICS, DetectionSpec
+from ftc.sim.detection import CALIBRATE_MIN, DETECTION_METRICS, DetectionSpec
 from ftc.sim.sensor import DROPOUT_MODES, SENSOR_KEYS, SENSOR_KINDS, SensorFaultSpec
 from ftc.sim.trigger import TRIGGER_KEYS, parse_trigger
 
@@ -78,10 +79,21 @@ def parse_sensor_fault(raw: dict[str, Any], where: str, channels: list[str]) -> 
                            parse_trigger(raw, where))  # fmt: skip
 
 
-def parse_detection(raw: Any, m: int, duration: float, dt: float) -> DetectionSpec | None:
-    """The ``[detection]`` table (None when absent); ``m`` outputs."""
+def parse_detection(
+    raw: Any, m: int, duration: float, dt: float,
+    faults: list[tuple[str, float, float]] | None = None, own_loop: bool = False,
+    scored: bool = False,
+) -> DetectionSpec | None:  # fmt: skip
+    """The ``[detection]`` table (None when absent and not ``scored``); ``m`` outputs.
+
+    ``faults`` are the windows ``(key, start, end)`` of every fault (a triggered fault's
+    window: the earliest it can act); ``own_loop``: the controller runs at a period or
+    with a delay, where the default scales are calibrated on the run (docs/sensing.md).
+    """
     if raw is None:
-        return None
+        if not (scored and own_loop):
+            return None
+        raw = {}
     d = table("detection", raw, set(DetectionSpec.__dataclass_fields__))
     kw: dict[str, Any] = {}
     for key in ("threshold", "persist", "fhat_scale"):
@@ -100,7 +112,55 @@ def parse_detection(raw: Any, m: int, duration: float, dt: float) -> DetectionSp
             raise FTCError(f"detection.scale must be a list of {m} numbers (one per output)")
         kw["scale"] = tuple(float(number(f"detection.scale[{i}]", v, positive=True))
                             for i, v in enumerate(s))  # fmt: skip
-    return DetectionSpec(**kw)
+    spec = DetectionSpec(**kw)
+    return replace(spec, calibrate=calibration(d.get("calibrate"), spec, faults or [],
+                                               own_loop, duration))  # fmt: skip
+
+
+def calibration(
+    raw: Any, d: DetectionSpec, faults: list[tuple[str, float, float]], own_loop: bool,
+    duration: float,
+) -> tuple[float, float] | None:  # fmt: skip
+    """``detection.calibrate``: the window ``[t0, t1)`` on which the scales are the
+    residuals' RMS, or None (the fixed scales). ``false``: None; absent: at a period or
+    with a delay (``own_loop``), unless both ``scale`` and ``fhat_scale`` are given, the
+    first half of the fault-free stretch ``[start, first fault)`` (the run without a fault:
+    ``[start, duration)``). Refused: a window shorter than
+    :data:`ftc.sim.detection.CALIBRATE_MIN`, outside the run, or overlapping a fault."""
+    if raw is False:
+        return None
+    if raw is None or raw is True:
+        if not (own_loop or raw is True) or (d.scale is not None and d.fhat_scale is not None):
+            return None
+        end = min((a for _, a, _ in faults), default=duration)
+        t0, t1 = d.start, d.start + (end - d.start) / 2
+        if t1 - t0 < CALIBRATE_MIN:
+            raise FTCError(
+                f"detection: the residual scales of a loop at a period or with a delay are "
+                f"calibrated on the first half of the fault-free stretch [{d.start:g}, "
+                f"{end:g}) s, here {max(t1 - t0, 0.0):g} s, shorter than {CALIBRATE_MIN:g} s: "
+                "start the first fault later or give detection.calibrate = [t0, t1] or "
+                "detection.scale and fhat_scale"
+            )
+        return t0, t1
+    if not isinstance(raw, list) or len(raw) != 2:
+        raise FTCError(
+            f"detection.calibrate={raw!r} must be [t0, t1] (a fault-free window, s), true or false"
+        )
+    t0, t1 = (float(number(f"detection.calibrate[{i}]", v, nonnegative=True))
+              for i, v in enumerate(raw))  # fmt: skip
+    if not t0 < t1 <= duration or t1 - t0 < CALIBRATE_MIN:
+        raise FTCError(
+            f"detection.calibrate=[{t0:g}, {t1:g}] must satisfy 0 <= t0 < t1 <= duration "
+            f"({duration:g}) and t1 - t0 >= {CALIBRATE_MIN:g} s"
+        )
+    for key, a, b in faults:
+        if a < t1 and b > t0:
+            raise FTCError(
+                f"detection.calibrate=[{t0:g}, {t1:g}] overlaps {key} (acting from {a:g} s): "
+                "the scales must come from fault-free data"
+            )
+    return t0, t1
 
 
 def check_detection_metric(where: str, metric: str, scored: bool) -> None:

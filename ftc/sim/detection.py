@@ -66,12 +66,16 @@ SCALE_FLOOR = 1e-6
 THRESHOLD = 5.0
 PERSIST = 0.02
 ISOLATE_AFTER = 2.0
+#: Shortest calibration window [s] (``[detection] calibrate``; docs/sensing.md, "Scales").
+CALIBRATE_MIN = 1.0
 
 
 @dataclass(frozen=True)
 class DetectionSpec:
     """The ``[detection]`` table: residual scales (None: the defaults), threshold,
-    persistence [s], start of the scored stretch [s], isolation delay [s]."""
+    persistence [s], start of the scored stretch [s], isolation delay [s] and the
+    calibration window ``[t0, t1)`` [s] (None: the fixed scales of the paper's loop; the
+    parser sets the default window of a loop at a period or with a delay)."""
 
     threshold: float = THRESHOLD
     persist: float = PERSIST
@@ -79,6 +83,7 @@ class DetectionSpec:
     isolate_after: float = ISOLATE_AFTER
     scale: tuple[float, ...] | None = None
     fhat_scale: float | None = None
+    calibrate: tuple[float, float] | None = None
 
 
 def default_scales(
@@ -99,9 +104,14 @@ class Detector:
     enabled
         (B,) whether each run is scored (the others report NaN).
     scale
-        (B, 1 + m) residual scales ``[s_f, s_1 .. s_m]``.
+        (B, 1 + m) residual scales ``[s_f, s_1 .. s_m]``; NaN: calibrated on the run's
+        window ``calibrate``.
     threshold, persist, start, isolate_after
         (B,) the ``[detection]`` values (``persist`` in seconds).
+    calibrate
+        (B, 2) the calibration windows ``[t0, t1)`` [s] (NaN: none). A NaN scale becomes
+        the RMS of its residual over the window's steps (missing samples left out, at
+        least :data:`SCALE_FLOOR`), and nothing is scored before ``t1``.
     dt
         The step [s].
     t_last
@@ -111,11 +121,17 @@ class Detector:
 
     def __init__(self, enabled: np.ndarray, scale: np.ndarray, threshold: np.ndarray,
                  persist: np.ndarray, start: np.ndarray, isolate_after: np.ndarray,
-                 dt: float, t_last: float = math.inf) -> None:  # fmt: skip
+                 dt: float, t_last: float = math.inf,
+                 calibrate: np.ndarray | None = None) -> None:  # fmt: skip
         B, c = scale.shape
-        self.enabled, self.scale, self.thr = enabled.astype(bool), scale, threshold[:, None]
+        self.enabled, self.thr = enabled.astype(bool), threshold[:, None]
         self.P = np.maximum(1, np.round(persist / dt)).astype(int)[:, None]
-        self.start, self.iso_after, self.dt, self.t_last = start, isolate_after, dt, t_last
+        self.iso_after, self.dt, self.t_last = isolate_after, dt, t_last
+        self.cal = np.full((B, 2), np.nan) if calibrate is None else calibrate
+        self.to_cal = np.isnan(scale) & ~np.isnan(self.cal[:, :1])
+        self.scale = np.where(np.isnan(scale), np.inf, scale)  # inf: r = 0 until calibrated
+        self.start = np.fmax(start, self.cal[:, 1])  # scored from the window's end
+        self.cal_sq, self.cal_n = np.zeros((B, c)), np.zeros((B, c))
         self.run = np.zeros((B, c), dtype=int)
         self.alarm: np.ndarray = np.zeros(B, dtype=bool)
         self.onset = np.full(B, np.nan)
@@ -136,6 +152,8 @@ class Detector:
             missing: np.ndarray, act_on: np.ndarray, sens_on: np.ndarray) -> None:  # fmt: skip
         """One step: output error ``ey`` (B, m), fault estimate ``fhat`` (B,), missing
         samples (B, m), actuator faults acting (B,), sensor faults acting (B, m)."""
+        if self.to_cal.any():
+            self._calibrate(t, alive, np.concatenate([fhat[:, None], ey], axis=1))
         live = alive & self.enabled & (t >= self.start)
         faulty = act_on | sens_on.any(axis=1)
         new = faulty & np.isnan(self.onset) & live
@@ -179,6 +197,20 @@ class Detector:
         self.sf_sq += mis * fhat**2
         self.sf_n += mis
         np.maximum(self.sf_max, np.where(mis, np.abs(fhat), 0.0), out=self.sf_max)
+
+    def _calibrate(self, t: float, alive: np.ndarray, res: np.ndarray) -> None:
+        """Accumulate the residuals ``res`` (B, 1 + m) of the runs inside their window;
+        at its end set the scales to be calibrated to the RMS."""
+        inside = alive & self.enabled & (t >= self.cal[:, 0]) & (t < self.cal[:, 1])
+        if inside.any():
+            ok = np.isfinite(res) & inside[:, None]
+            self.cal_sq += np.where(ok, res, 0.0) ** 2
+            self.cal_n += ok
+        done = self.to_cal & (t >= self.cal[:, 1:])
+        if done.any():
+            rms = np.sqrt(self.cal_sq / np.maximum(self.cal_n, 1))
+            self.scale = np.where(done, np.maximum(rms, SCALE_FLOOR), self.scale)
+            self.to_cal &= ~done
 
     def results(self, b: int) -> dict[str, float]:
         """Run ``b``'s metrics (:data:`DETECTION_METRICS`)."""

@@ -193,6 +193,8 @@ def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | No
     for s, d in zip(scenarios, specs, strict=True):
         d_std = 0.0 if s.disturbance.type == "none" else s.disturbance.std
         s_y, s_f = default_scales(channels, d_std, s.noise_std)
+        if d.calibrate is not None:  # NaN: the RMS over the run's calibration window
+            s_y, s_f = np.full(len(channels), np.nan), np.nan
         scale.append([d.fhat_scale or s_f, *(d.scale or s_y)])
     def per_run(key: str) -> np.ndarray:
         return np.array([getattr(d, key) for d in specs])
@@ -201,6 +203,7 @@ def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | No
         np.array([s.scored for s in scenarios]), np.array(scale), per_run("threshold"),
         per_run("persist"), per_run("start"), per_run("isolate_after"), dt,
         (scenarios[0].steps - 1) * dt,
+        np.array([d.calibrate or (np.nan, np.nan) for d in specs]),
     )  # fmt: skip
     return Sensing([list(s.faults) for s in scenarios], sensors, detector)
 
