@@ -339,6 +339,22 @@ SCENARIO_CASES: list[tuple[str, Mutation, str]] = [
     ("detection-scale", lambda d: d.update(detection={"scale": [1.0]}), "detection.scale"),
     ("detection-persist", lambda d: d.update(detection={"persist": 1e-5}), "detection.persist"),
     ("detection-key", lambda d: d.update(detection={"thresh": 1.0}), "thresh"),
+    ("calibrate-shape", lambda d: d.update(detection={"calibrate": [1.0]}), "detection.calibrate"),
+    ("calibrate-text", lambda d: d.update(detection={"calibrate": "yes"}), "detection.calibrate"),
+    ("calibrate-nan", lambda d: d.update(detection={"calibrate": [0.0, math.nan]}),
+     "detection.calibrate[1]"),
+    ("calibrate-negative", lambda d: d.update(detection={"calibrate": [-1.0, 2.0]}),
+     "detection.calibrate[0]"),
+    ("calibrate-short", lambda d: d.update(detection={"calibrate": [0.0, 0.5]}), "t1 - t0"),
+    ("calibrate-order", lambda d: d.update(detection={"calibrate": [3.0, 2.0]}), "t0 < t1"),
+    ("calibrate-late", lambda d: d.update(detection={"calibrate": [1.0, 70.0]}), "duration"),
+    ("calibrate-fault", lambda d: d.update(detection={"calibrate": [5.0, 15.0]}), "fault[0]"),
+    (
+        "calibrate-default-short",
+        lambda d: d.update(controller={"gains": "design", "period": 0.005}, detection={},
+                           fault=[{"type": "bias", "value": 0.1, "start": 1.5}]),  # fmt: skip
+        "fault-free stretch",
+    ),
     ("criterion-detection", _criterion(metric="detection.delay", max=1.0), "[detection]"),
 ]
 SCENARIO_RAW: list[tuple[str, Callable[[str], bytes], str]] = [

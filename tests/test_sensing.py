@@ -310,3 +310,46 @@ def test_fhat_misattributes_a_sensor_bias_as_the_motor_equation_says() -> None:
         tr = runs[ch].recorded_trajectory()
         late = tr["fhat"][tr["t"] >= 4.0].mean()  # settled, averaged over the disturbance
         assert late == pytest.approx(torque / p.Ktau, abs=2e-4), ch
+
+
+def test_calibrated_scales_at_a_period_with_a_measurement_delay() -> None:
+    """At a 5 ms period reading the measurement one period late the default scales are the
+    residuals' RMS over the first half of the fault-free stretch (docs/sensing.md,
+    "Scales"), recomputed here from the recorded trajectory: the residual the controller
+    saw (the measurement of ``d_y`` earlier at the last control instant, minus the held
+    estimate). The fault-free run has no false alarm at the default threshold, where the
+    1 ms constants alarm; a 0.01 rad bias is raised within ``d_y + persist + Ts``."""
+    Ts, N, d_y, persist, onset = 0.005, 5, 5, 0.02, 4.0
+    ctrl = {"gains": "design", "period": Ts, "measurement_delay": 1}
+    free = scenario("free", duration=6.0, controller=ctrl, detection={})
+    bias = scenario("bias", duration=6.0, controller=ctrl,
+                    sensor_fault=[{"type": "bias", "channel": "theta_l", "value": 0.01,
+                                   "start": onset}])  # fmt: skip
+    assert free.detection.calibrate == (0.0, 3.0) and bias.detection.calibrate == (0.0, 2.0)
+    res = run(free, bias)
+    s_y, s_f = default_scales(list(STATE), 1.0, ())
+    fixed = np.array([s_f, *s_y])
+    P = int(round(persist / DT))
+    for name, (t0, t1) in (("free", (0.0, 3.0)), ("bias", (0.0, 2.0))):
+        tr, m = res[name].recorded_trajectory(), res[name].metrics
+        t = tr["t"]
+        k = np.arange(len(t))
+        seen = np.maximum(k - k % N - d_y, 0)  # the sample the last control instant read
+        ey = np.stack([tr.get(f"y_{s}", tr[s])[seen] - tr[f"est_{s}"] for s in STATE], axis=1)
+        res_abs = np.abs(np.concatenate([tr["fhat"][:, None], ey], axis=1))
+        win = (t >= t0) & (t < t1)
+        scale = np.sqrt((res_abs[win] ** 2).mean(axis=0))
+        r = res_abs / scale
+        k1 = int(np.argmax(t >= t1))
+        if name == "free":
+            assert m["detection.false_alarms"] == 0 and m["detection.false_alarm_rate"] == 0
+            assert first_alarm(r, 5.0, P, k1) == -1
+            # the paper loop's constants alarm on the same fault-free residuals
+            assert first_alarm(res_abs / fixed, 5.0, P, k1) >= 0
+            continue
+        k_on = int(round(onset / DT))
+        assert m["detection.false_alarms"] == 0 == (first_alarm(r[:k_on], 5.0, P, k1) >= 0)
+        k = first_alarm(r, 5.0, P, k_on)
+        assert m["detection.delay"] == pytest.approx((k - k_on) * DT, abs=1e-9)
+        assert m["detection.alarm_at"] - onset <= d_y * DT + persist + Ts + 1e-9
+        assert m["detection.isolated_kind"] == 1
