@@ -6,6 +6,10 @@ a threshold and what the alarms do around the fault's onset. Here (docs/sensing.
 * residuals, normalised per channel: ``r_0 = |fhat| / s_f`` (the observer's actuator
   fault estimate, (7)) and ``r_i = |e_y,i| / s_i`` for every output ``i`` (the observer's
   output error ``e_y = y_meas - C xhat``); a missing sample (NaN) gives ``r_i = inf``;
+* the scales ``s_f, s_i``: fixed (the paper's loop, :data:`EY_RMS`, :data:`FHAT_RMS`,
+  or ``[detection] scale``) or calibrated: the residual's RMS over a fault-free window
+  ``calibrate = [t0, t1)`` of the run (by default at a control period or with a delay),
+  nothing scored before ``t1``;
 * an alarm on channel ``i`` when ``r_i > threshold`` for ``persist`` seconds in a row
   (the run of crossings that persists; it starts at the first crossing of that run);
 * ``detection.onset``: the first step any fault acts (actuator or sensor, triggered or
@@ -56,8 +60,9 @@ DETECTION_METRICS = (
 
 #: Fault-free RMS of ``e_y`` per state and of ``fhat`` [rad, rad/s, V], measured on the
 #: paper's scenario (disturbance std 1 held 10 ms, no noise, t in [2, 10) s, design
-#: gains, controller on and off alike): the default residual scales, times the
-#: disturbance's std and combined with the measurement noise (:func:`default_scales`).
+#: gains, controller on and off alike): the default residual scales of the paper's loop
+#: (controller at every step, no delay), times the disturbance's std and combined with
+#: the measurement noise (:func:`default_scales`); other loops calibrate theirs.
 EY_RMS = {"theta_m": 4.65e-4, "omega_m": 3.5e-5, "theta_l": 4.66e-4, "omega_l": 1.9e-5}
 FHAT_RMS = 3.3e-4
 #: Smallest default scale: a run without disturbance or noise still has a finite one.
