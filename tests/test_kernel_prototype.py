@@ -26,6 +26,7 @@ from ftc import FTCError
 from ftc.sim.actuator import FaultSpec
 from ftc.sim.engine import run_batch
 from ftc.sim.kernel import available, run_kernel
+from ftc.sim.trajectory import MEASURED
 from ftc.suite.batch import prepare
 from ftc.suite.gains import resolve_gains
 from ftc.suite.validate import collect_scenarios
@@ -67,6 +68,8 @@ def test_trajectory_matches_engine(runs, stepper):
     assert np.isnan(got.diverged_at).all() and np.isnan(ref.diverged_at).all()
     assert np.abs(ref.trajectory["f"][1]).max() > 0.01  # the second run has a fault
     for name, want in ref.trajectory.items():
+        if name in MEASURED:  # the measured outputs came with the sensing work after the spike
+            continue
         have = got.trajectory[name]
         scale = np.abs(want).max(axis=1, keepdims=True)
         err = np.abs(have - want)
@@ -115,6 +118,8 @@ def test_divergence_matches_engine(stepper):
     np.testing.assert_array_equal(out.diverged_at, ref.diverged_at)
     assert "beyond" in ref.diverged_cause[1] and "beyond its bound" in out.diverged_cause[1]
     for name, want in ref.trajectory.items():
+        if name in MEASURED:
+            continue
         np.testing.assert_array_equal(np.isnan(out.trajectory[name]), np.isnan(want), name)
     for k, v in ref.metrics[1].items():
         assert (math.isnan(v) and math.isnan(out.metrics[1][k])) or out.metrics[1][
