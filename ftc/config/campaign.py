@@ -36,7 +36,14 @@ from ftc import FTCError
 from ftc.config.box import ParamBox
 from ftc.config.checks import number, table, text
 from ftc.config.criteria import Criterion, parse_criterion
-from ftc.config.scenario import Scenario, check_fault, check_metric, parse_fault, parse_scenario
+from ftc.config.scenario import (
+    NAMED_GAINS,
+    Scenario,
+    check_fault,
+    check_metric,
+    parse_fault,
+    parse_scenario,
+)
 from ftc.control.gains import check_gains_file
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
@@ -715,7 +722,7 @@ def _gains_set(i: int, raw: Any, here: Path) -> GainsSet:
         )
     gains = g.get("gains")
     label = g.get("label")
-    if gains is not None and gains not in ("design", "paper"):
+    if gains is not None and gains not in NAMED_GAINS:
         p = Path(gains) if Path(gains).is_absolute() else here / gains
         if path_kind(p) != "file":
             raise FTCError(f"{where}: gains file not found: {printable(gains)}")

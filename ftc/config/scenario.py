@@ -37,6 +37,9 @@ from ftc.sim.trajectory import STATE
 from ftc.sim.trigger import TRIGGER_KEYS, parse_trigger
 
 OBSERVERS = ("corrected", "printed")
+#: ``controller.gains`` names that are not files: the continuous LMI design, the design for
+#: the scenario's control period (docs/sampled.md) and the paper's printed gains.
+NAMED_GAINS = ("design", "design_period", "paper")
 DERIVATIVES = ("model", "ideal", "filtered")
 #: ``[controller] anti_windup``: the limit-aware law (docs/closed_loop.md, "Actuator
 #: limits") or the paper's unlimited law; the default is the first with a voltage limit.
@@ -47,7 +50,8 @@ DISCRETISATIONS = ("rk4", "exact")
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Which gains and variants run: ``gains`` is ``"design"``, ``"paper"`` or a file."""
+    """Which gains and variants run: ``gains`` is ``"design"``, ``"design_period"`` (the
+    design for the scenario's control period), ``"paper"`` or a file."""
 
     enabled: bool = True
     gains: str = "design"
@@ -209,7 +213,9 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
     if "enabled" in c and not isinstance(c["enabled"], bool):
         raise FTCError(f"controller.enabled={c['enabled']!r} must be true or false")
     if "gains" in c and not isinstance(c["gains"], str):
-        raise FTCError(f"controller.gains={c['gains']!r} must be 'design', 'paper' or a path")
+        raise FTCError(
+            f"controller.gains={c['gains']!r} must be 'design', 'design_period', 'paper' or a path"
+        )
     ctrl = ControllerSpec(
         enabled=c.get("enabled", True),
         gains=check_path("controller.gains", c.get("gains", "design")),
@@ -225,14 +231,14 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
         ),
     )
     ctrl = _timing(ctrl, c, kw["dt"], kw["duration"])
-    if ctrl.gains not in ("design", "paper"):
+    if ctrl.gains not in NAMED_GAINS:
         p = Path(ctrl.gains)
         if not p.is_absolute() and source not in ("scenario", ""):
             p = Path(source).parent / p
         if path_kind(p) != "file":
             raise FTCError(
-                f"controller.gains={ctrl.gains!r}: not 'design' or 'paper', "
-                "and no gains file of that name"
+                f"controller.gains={ctrl.gains!r}: not 'design', 'design_period' or "
+                "'paper', and no gains file of that name"
             )
         check_gains_file("controller.gains", p)
         ctrl = replace(ctrl, gains=str(p))

@@ -3,16 +3,20 @@
 ``controller.gains`` names one of: ``"paper"``, the printed gains of section 4.2, which run
 with the printed model they were designed on (:func:`ftc.model.ts.printed_ts_model`);
 ``"design"``, the certified LMI design (:func:`ftc.synthesis.design.design_gains`) for the
-scenario's design parameters and outputs; or a gains file (``docs/gains.md``). A
-:class:`GainsResolver` designs each distinct (design parameters, outputs) pair once; its
-cache lives as long as the resolver (one command), not the process.
+scenario's design parameters and outputs; ``"design_period"``, the design for the
+scenario's control period (:func:`ftc.synthesis.discrete_design.design_for_period`,
+docs/sampled.md: a discrete tracking LMI at the period, what ``ftc design --period TS``
+writes); or a gains file (``docs/gains.md``). A :class:`GainsResolver` designs each
+distinct request (design parameters, outputs, and for ``"design_period"`` the period and
+the physics step) once; its cache lives as long as the resolver (one command), not the
+process.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ftc import FTCError
+from ftc import DesignError, FTCError
 from ftc.config.scenario import Scenario
 from ftc.control.gains import Gains, load_gains, paper_gains
 from ftc.model.params import Params
@@ -20,6 +24,7 @@ from ftc.model.ts import build_ts_model, output_matrix
 from ftc.sim.runsize import notify
 from ftc.suite.batch import design_model, period_warning
 from ftc.synthesis.design import design_gains
+from ftc.synthesis.discrete_design import design_for_period
 
 __all__ = ["GainsResolver", "resolve_gains"]
 
@@ -28,7 +33,7 @@ class GainsResolver:
     """Resolves scenarios' gains, designing each (design parameters, outputs) pair once."""
 
     def __init__(self) -> None:
-        self._designs: dict[tuple[Params, str], Gains] = {}
+        self._designs: dict[tuple[Params, str, float, float], Gains] = {}
         self._warned: set[str] = set()  # each gains-period warning once
 
     def __call__(self, s: Scenario) -> Gains:
@@ -36,11 +41,22 @@ class GainsResolver:
         spec = s.controller.gains
         if spec == "paper":
             g = paper_gains()
-        elif spec == "design":
-            key = (s.design_params, s.outputs)
+        elif spec in ("design", "design_period"):
+            # the continuous design has no period (0.0 in the key)
+            period = 0.0 if spec == "design" else s.timing_steps[0] * s.dt
+            key = (s.design_params, s.outputs, period, s.dt if period else 0.0)
             if key not in self._designs:
                 model = build_ts_model(s.design_params, s.outputs)
-                self._designs[key] = design_gains(model, params=s.design_params)
+                if spec == "design":
+                    self._designs[key] = design_gains(model, params=s.design_params)
+                else:
+                    g, cert = design_for_period(model, period, s.dt, params=s.design_params)
+                    if not cert.certified:
+                        raise DesignError(
+                            f"{s.source}: controller.gains = 'design_period': no design "
+                            f"certified at the period {period:g} s ({cert.reason})"
+                        )
+                    self._designs[key] = g
             g = self._designs[key]
         else:
             try:

@@ -140,7 +140,9 @@ def state_order(n: int, n_int: int, p: int) -> tuple[str, ...]:
     )
 
 
-def _check(ts: TSModel, gains: Gains, observer: str, derivative: str) -> None:
+def check_inputs(ts: TSModel, gains: Gains, observer: str, derivative: str) -> None:
+    """Gains, model and variants fit together (vertices, C, the observer and derivative
+    variants known), else an :class:`ftc.FTCError` naming what does not."""
     if observer not in OBSERVERS:
         raise FTCError(f"observer={observer!r}: expected one of {', '.join(OBSERVERS)}")
     if derivative not in DERIVATIVES:
@@ -268,7 +270,7 @@ def build_error_system(
         ``"model"`` (causal model-based estimate of ``e_yr'``, what the engine runs) or
         ``"ideal"`` (the paper's (18)).
     """
-    _check(ts, gains, observer, derivative)
+    check_inputs(ts, gains, observer, derivative)
     h = ts.n_vertices
     idx, mats = [], []
     for i, j, k in itertools.product(range(h), repeat=3):
@@ -305,7 +307,7 @@ def blended_matrix(
     blended first (``A(mu) = sum mu_i A_i``, ``K_P(mu)``, ``Phi(mu)``, ...) and the loop is
     then closed once, the D term's algebraic loop solved with the blended matrices.
     """
-    _check(ts, gains, observer, derivative)
+    check_inputs(ts, gains, observer, derivative)
     mu = np.asarray(mu, dtype=float)
 
     def bl(m: np.ndarray) -> np.ndarray:

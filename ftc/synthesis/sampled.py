@@ -56,9 +56,10 @@ import numpy as np
 from scipy.linalg import expm
 
 from ftc import FTCError
+from ftc.control import laws
 from ftc.control.gains import Gains
 from ftc.model.ts import TSModel
-from ftc.synthesis.error_system import _check, membership_grid, state_order
+from ftc.synthesis.error_system import check_inputs, membership_grid, state_order
 
 #: Tolerance on "an integer number of physics steps" (periods and delays).
 GRID_TOL = 1e-9
@@ -158,17 +159,16 @@ def rk4_matrices(M: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
 def software_matrix(
     A: np.ndarray, N: np.ndarray, F: np.ndarray, GPhiC: np.ndarray, sigma: float
 ) -> np.ndarray:
-    """``M`` of the software states ``[x_r; z; q]`` with ``y``, ``u``, ``u_c`` held (the
-    engine's ``Mfull``): ``blockdiag(A, [[N - F Gamma Phi C, F], [-sigma Gamma Phi C, 0]])``,
-    from ``z' = N z + G u_c + L y + F fhat``, ``fhat = q + Gamma Phi e_y``,
+    """``M`` of the software states ``[x_r; z; q]`` with ``y``, ``u``, ``u_c`` held: the
+    engine's ``Mfull`` (:func:`ftc.control.laws.software_matrix`, here for one run),
+    ``blockdiag(A, [[N - F Gamma Phi C, F], [-sigma Gamma Phi C, 0]])``, from
+    ``z' = N z + G u_c + L y + F fhat``, ``fhat = q + Gamma Phi e_y``,
     ``e_y = (I - C T2) y - C z`` and ``q' = sigma Gamma Phi e_y`` ((7))."""
     n, p = A.shape[0], F.shape[1]
-    M = np.zeros((2 * n + p, 2 * n + p))
-    M[:n, :n] = A
-    M[n : 2 * n, n : 2 * n] = N - F @ GPhiC
-    M[n : 2 * n, 2 * n :] = F
-    M[2 * n :, n : 2 * n] = -sigma * GPhiC
-    return M
+    M = np.zeros((1, 2 * n, 2 * n))
+    M[0, :n, :n], M[0, n:, n:] = A, N
+    out = np.zeros((1, 2 * n + p, 2 * n + p))
+    return laws.software_matrix(M, F[None], GPhiC[None], np.array([sigma]), out)[0]
 
 
 def rk4_stable_step(eigs: np.ndarray, h_max: float = 1.0) -> float:
@@ -332,7 +332,7 @@ def period_map(
     FTCError
         When the gains do not fit the T-S model.
     """
-    _check(ts, gains, observer, "model")
+    check_inputs(ts, gains, observer, "model")
     mu = np.asarray(mu, dtype=float)
     lay = layout(ts, gains, timing)
     m, p = lay.m, lay.p
