@@ -332,6 +332,9 @@ def test_concurrent_runs_into_one_directory(tmp_path: Path) -> None:
                 break
             time.sleep(0.02)
         assert p.poll() is None
+        # holding its lock, the first run is paused (SIGSTOP) so that it is still in
+        # progress during the checks however fast the engine is; SIGKILL ends it below
+        os.kill(p.pid, signal.SIGSTOP)
         r, elapsed = ftc(*cmd[3:])
         assert r.returncode == 4 and r.stderr.count("\n") == 1, r.stderr  # the environment
         assert f"is in use by another ftc run (pid {p.pid}" in r.stderr
