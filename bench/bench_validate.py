@@ -13,11 +13,18 @@ engine run (:func:`ftc.suite.batch.run_scenarios`), twice: the first pass includ
 (or, with an empty cache, compiling) the compiled kernels of :mod:`ftc.sim.compiled`, the
 second is the steady cost.
 
-    .venv/bin/python bench/bench_validate.py
+The outputs are written as ``ftc validate`` writes them
+(:func:`ftc.suite.outputs.write_validation`): each run's table and viewing recording by
+:func:`ftc.suite.outputs.write_run_files`, then figures, ``report.html``, ``report.json``
+and ``junit.xml``. ``--full-rate-recordings`` records every row instead (as
+``ftc validate --full-rate-recordings`` does).
+
+    .venv/bin/python bench/bench_validate.py [--full-rate-recordings]
 """
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 import time
 from collections.abc import Callable
@@ -28,13 +35,13 @@ import mujoco
 import numpy as np
 
 from ftc.io.figures import paper_figures
-from ftc.io.recording import write_recording
-from ftc.io.report import write_trajectory
+from ftc.io.html import write_validation_html
+from ftc.io.report import write_junit, write_report
 from ftc.model.plant import load_model
 from ftc.suite.batch import run_scenarios
 from ftc.suite.gains import resolve_gains
-from ftc.suite.outputs import recording_meta
-from ftc.suite.validate import collect_scenarios, run_mismatch
+from ftc.suite.outputs import report_header, write_run_files
+from ftc.suite.validate import collect_scenarios, judge, run_mismatch
 
 T = TypeVar("T")
 
@@ -47,6 +54,10 @@ def timed(fn: Callable[[], T]) -> tuple[T, float, float]:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--full-rate-recordings", action="store_true",
+                    help="record every row (ftc validate --full-rate-recordings)")  # fmt: skip
+    full_rate = ap.parse_args().full_rate_recordings
     phases: list[tuple[str, float, float]] = []
 
     def phase(name: str, fn: Callable[[], T]) -> T:
@@ -62,16 +73,27 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
 
+        runs = judge(results)
+
         def write() -> None:
-            for r, (ser, summ) in zip(results, mism, strict=True):
-                write_trajectory(out / f"{r.scenario.name}.parquet", r.trajectory)
-                write_recording(
-                    out / f"{r.scenario.name}.rrd", r.trajectory, recording_meta(r, summ), ser
+            for r, entry, (ser, summ) in zip(results, runs, mism, strict=True):
+                entry["mismatch"] = summ
+                entry["files"] = write_run_files(
+                    r, ser, summ, out, r.scenario.name, full_rate=full_rate
                 )
 
         phase("tables + recordings", write)
-        trajs = {r.scenario.name: r.trajectory for r in results}
-        phase("figures", lambda: paper_figures(trajs, out))
+        trajs = {r.scenario.name: r.recorded_trajectory() for r in results}
+        figs = phase("figures", lambda: paper_figures(trajs, out))
+
+        def report() -> None:
+            rep = {**report_header(time.perf_counter()), "passed": True,
+                   "figures": [f.name for f in figs], "runs": runs}  # fmt: skip
+            write_validation_html(out, rep)
+            write_report(out / "report.json", rep)
+            write_junit(out / "junit.xml", runs)
+
+        phase("report.html, .json, junit", report)
 
     steps = sum(s.steps for s in scenarios)
     m = load_model()
