@@ -1,10 +1,11 @@
 """Legend placement of the paper's figures (:func:`ftc.io.figures.best_legend_loc`) against
 matplotlib's own ``loc="best"`` search: the same location, the same pixels.
 
-Reference: matplotlib itself. Each case draws time series of 60,000 points (seeded, shaped
-to leave a different corner free), once with ``loc="best"`` (matplotlib searches during
-the draw) and once with the code :func:`best_legend_loc` found; the legend boxes and the
-rendered RGBA buffers must be equal exactly.
+Reference: matplotlib itself. Each case draws time series of 60,000 points (seeded,
+shaped so that the search lands in several corners, and one all-noise case where no box
+is free), once with ``loc="best"`` (matplotlib searches during the draw) and once with the
+code :func:`best_legend_loc` found; the legend boxes and the rendered RGBA buffers must be
+equal exactly.
 """
 
 from __future__ import annotations

@@ -19,8 +19,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.legend import Legend
-from matplotlib.lines import Line2D
 from matplotlib.path import Path as MPath
 from matplotlib.transforms import Bbox
 
@@ -50,7 +50,7 @@ def _badness(box: Bbox, path: MPath) -> int:
     polyline whose x increases (a time series) both look only at the vertices in, and the
     segments reaching into, the box's x span (two vertices beyond it on each side, for a
     vertex exactly on its edge): the same numbers."""
-    v = path.vertices
+    v = np.asarray(path.vertices, dtype=float)
     x = v[:, 0]
     if path.codes is None and len(x) > 1 and np.all(x[1:] > x[:-1]):
         lo = int(np.searchsorted(x, box.x0, "right"))
@@ -73,10 +73,14 @@ def best_legend_loc(ax: plt.Axes, leg: Legend) -> int:
     (these figures); other artists raise ValueError. Departs from matplotlib only in being
     run once, before the draw, instead of twice per draw.
     """
-    if any(not isinstance(a, Line2D) for a in ax._children):
+    others = (ax.patches, ax.collections, ax.texts, ax.tables, ax.images)
+    if any(len(a) for a in others):
         raise ValueError("best_legend_loc: the axes hold artists other than lines")
+    canvas = ax.figure.canvas
+    if not isinstance(canvas, FigureCanvasAgg):
+        raise ValueError("best_legend_loc: needs an Agg canvas")
     ax.get_xlim(), ax.get_ylim()  # settle the autoscaled limits
-    renderer = ax.figure.canvas.get_renderer()
+    renderer = canvas.get_renderer()
     paths = [ln.get_transform().transform_path(ln.get_path()) for ln in ax.get_lines()]
     best: tuple[int, int] | None = None
     for code in range(1, len(Legend.codes)):
