@@ -18,9 +18,9 @@ import pytest
 
 from ftc import FTCError
 from ftc.config.scenario import parse_scenario
+from ftc.sim.condition import parse_condition
 from ftc.sim.detection import default_scales
 from ftc.sim.trajectory import MEASURED, STATE
-from ftc.sim.trigger import parse_condition
 from ftc.suite.batch import run_scenarios, sensing
 from ftc.suite.gains import resolve_gains
 

@@ -27,6 +27,7 @@ from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
 from ftc.model.ts import output_matrix
 from ftc.sim.actuator import KIND_KEYS, KINDS, PAPER_WINDOWS, FaultSpec
+from ftc.sim.condition import TRIGGER_KEYS, parse_trigger
 from ftc.sim.detection import DetectionSpec
 from ftc.sim.metrics import metric_names as engine_metric_names
 from ftc.sim.metrics import output_names
@@ -34,7 +35,6 @@ from ftc.sim.runsize import steps_of
 from ftc.sim.sensor import SensorFaultSpec
 from ftc.sim.signals import DISTURBANCE_KINDS, INPUT_KINDS, DisturbanceSpec, InputSpec
 from ftc.sim.trajectory import STATE
-from ftc.sim.trigger import TRIGGER_KEYS, parse_trigger
 
 OBSERVERS = ("corrected", "printed")
 #: ``controller.gains`` names that are not files: the continuous LMI design, the design for

@@ -1,7 +1,7 @@
 """The scenario keys of sensor faults, fault triggers and detection (docs/scenarios.md).
 
 ``[[sensor_fault]]`` tables (:class:`ftc.sim.sensor.SensorFaultSpec`), the ``when`` /
-``until`` / ``repeat`` keys of any fault (:mod:`ftc.sim.trigger`) and the ``[detection]``
+``until`` / ``repeat`` keys of any fault (:mod:`ftc.sim.condition`) and the ``[detection]``
 table (:class:`ftc.sim.detection.DetectionSpec`). Every error is one line naming the key.
 """
 
@@ -13,9 +13,9 @@ from typing import Any
 
 from ftc import FTCError
 from ftc.config.checks import choice, number, table
+from ftc.sim.condition import TRIGGER_KEYS, parse_trigger
 from ftc.sim.detection import CALIBRATE_MIN, DETECTION_METRICS, DetectionSpec
 from ftc.sim.sensor import DROPOUT_MODES, SENSOR_KEYS, SENSOR_KINDS, SensorFaultSpec
-from ftc.sim.trigger import TRIGGER_KEYS, parse_trigger
 
 #: A sensor fault of these kinds needs one of these keys to act.
 SENSOR_NEEDS: dict[str, tuple[str, ...]] = {

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from ftc.sim.trigger import Trigger
+    from ftc.sim.condition import Trigger
 
 ADDITIVE = ("paper", "step", "bias", "ramp", "sinusoid")
 #: The paper fault's own windows [s] (section 4.2), closed: ``paper_fault`` is 0 outside.

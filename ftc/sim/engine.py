@@ -51,14 +51,12 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ftc import FTCError
 from ftc.control.antiwindup import StuckDetector, integral_step, saturate
 from ftc.control.laws import (
-    LoopMatrices,
     expm_affine,
     matvec,
     rk4_affine,
@@ -66,153 +64,38 @@ from ftc.control.laws import (
     solve_p,
 )
 from ftc.model.disturbance import disturbance_qfrc
-from ftc.model.plant import X_FROM_FULLPHYSICS, BatchPlant, fullphysics_from_x
-from ftc.sim.actuator import ActuatorArrays
+from ftc.model.plant import X_FROM_FULLPHYSICS, fullphysics_from_x
 from ftc.sim.delay import DelayLine
+from ftc.sim.loop_events import (
+    AUTHORITY_GAP,
+    MAX_AUTHORITY_EVENTS,
+    authority_text,
+    note_unlisted,
+    stuck_text,
+)
+from ftc.sim.loop_io import (
+    CHUNK,
+    INTERNAL_STATES,
+    ArraySignals,
+    BatchInputs,
+    BatchOutput,
+    SignalChunk,
+    SignalSource,
+    Timing,
+)
 from ftc.sim.metrics import MetricAccumulator
-from ftc.sim.sensing import Sensing
 from ftc.sim.sensor import measured_columns, output_states
-from ftc.sim.trajectory import COLUMNS, MEASURED, STATE
+from ftc.sim.stopping import ANGLE_BOUND, COMMAND_BOUND, RATE_BOUND, divergence_cause
+from ftc.sim.trajectory import COLUMNS, MEASURED
 
-#: A run is stopped and marked diverged when a state leaves these bounds (or is NaN), and
-#: also on any non-finite value or MuJoCo warning (see :func:`divergence_cause`).
-ANGLE_BOUND = 100.0  # rad
-RATE_BOUND = 1.0e3  # rad/s
-COMMAND_BOUND = 1.0e4  # V, on u_f: catches controller wind-up behind a saturated actuator
+#: The data of a call (:mod:`ftc.sim.loop_io`) is re-exported: callers import it from here.
+__all__ = [
+    "CHUNK", "ENGINE_ENV", "INTERNAL_STATES", "ArraySignals", "BatchInputs", "BatchOutput",
+    "SignalChunk", "SignalSource", "Timing", "engine_path", "run_batch", "run_numpy",
+]  # fmt: skip
 
 _XI = X_FROM_FULLPHYSICS
 _QPOS = np.array([1, 2])  # theta_m, theta_l in the full-physics state
-
-
-@dataclass
-class SignalChunk:
-    """The exogenous signals of a batch over steps ``k0 .. k1 - 1`` (K = k1 - k0)."""
-
-    u: np.ndarray  # (B, K) nominal input
-    d: np.ndarray  # (B, K, q) disturbance
-    noise: np.ndarray | None  # (B, K, m) or None
-    actuator: ActuatorArrays  # (B, K) arrays
-
-
-class SignalSource:
-    """Exogenous signals produced window by window (consecutive windows, in order), so a
-    long run never holds (B, T) arrays. ``steps`` is the run's length T."""
-
-    steps: int
-
-    def chunk(self, k0: int, k1: int) -> SignalChunk:
-        raise NotImplementedError
-
-
-class ArraySignals(SignalSource):
-    """A :class:`SignalSource` over precomputed (B, T, ...) arrays."""
-
-    def __init__(
-        self, u: np.ndarray, d: np.ndarray, noise: np.ndarray | None, actuator: ActuatorArrays
-    ) -> None:
-        self.u, self.d, self.noise, self.actuator = u, d, noise, actuator
-        self.steps = u.shape[1]
-
-    def chunk(self, k0: int, k1: int) -> SignalChunk:
-        a = self.actuator
-        act = ActuatorArrays(a.gain[:, k0:k1], a.add[:, k0:k1], a.stuck[:, k0:k1],
-                             a.stuck_value[:, k0:k1], a.limit)  # fmt: skip
-        noise = None if self.noise is None else self.noise[:, k0:k1]
-        return SignalChunk(self.u[:, k0:k1], self.d[:, k0:k1], noise, act)
-
-
-@dataclass(frozen=True)
-class Timing:
-    """When the controller runs and how late its signals are, in physics steps ``dt``.
-
-    The controller runs at the control instants ``t_k = k N dt`` and holds its command in
-    between (zero-order hold); it reads the measurement taken ``measurement_steps``
-    earlier, and the actuator receives each command ``input_steps`` later (0 V before the
-    first one arrives). ``discretisation`` is how the software states advance over a
-    period: ``"rk4"`` (one RK4 step of size ``N dt``) or ``"exact"`` (the matrix
-    exponential of the affine dynamics with the inputs held). See ``docs/timing.md``.
-    """
-
-    period_steps: int = 1
-    measurement_steps: int = 0
-    input_steps: int = 0
-    discretisation: str = "rk4"
-
-
-@dataclass
-class BatchInputs:
-    """Everything the engine needs for a batch of B scenarios, as plain arrays.
-
-    The exogenous signals come either as whole-run arrays (``u``, ``d``, ``noise``,
-    ``actuator``) or, for long runs, from ``signals`` window by window (then the arrays
-    may be None); :func:`ftc.suite.batch.prepare` gives a ``signals`` source.
-    """
-
-    plant: BatchPlant
-    mats: LoopMatrices
-    R: np.ndarray  # (n, q) disturbance distribution, shared
-    Jm: np.ndarray  # (B,) plant rotor inertias (for the disturbance torques)
-    Jl: np.ndarray  # (B,)
-    u: np.ndarray | None  # (B, T) nominal input
-    d: np.ndarray | None  # (B, T, q) disturbance
-    noise: np.ndarray | None  # (B, T, m) or None
-    actuator: ActuatorArrays | None
-    controller_on: np.ndarray  # (B,) bool
-    derivative: np.ndarray  # (B,) of "model" | "ideal" | "filtered"
-    tau: np.ndarray  # (B,) derivative filter time constant
-    dt: float
-    window_start: np.ndarray  # (B,)
-    x0: np.ndarray = field(default_factory=lambda: np.zeros((1, 4)))
-    signals: SignalSource | None = None
-    #: (D (B, n), b (B,)) of the equivalent actuator-channel fault
-    #: (:class:`ftc.sim.metrics.MetricAccumulator`); None: the plant is the design model.
-    fault_map: tuple[np.ndarray, np.ndarray] | None = None
-    #: (B,) bool: the limit-aware law (:mod:`ftc.control.antiwindup`) runs; None: none does.
-    anti_windup: np.ndarray | None = None
-    #: Sensor faults, triggered faults and detection (:class:`ftc.sim.sensing.Sensing`);
-    #: None: none of them (no work done). Triggered actuator faults are written into the
-    #: signal windows' actuator arrays.
-    sensing: Sensing | None = None
-    #: The control period and the delays, shared by the batch (default: the paper's loop,
-    #: the controller at every physics step, no delay).
-    timing: Timing = field(default_factory=Timing)
-
-    def source(self) -> SignalSource:
-        if self.signals is not None:
-            return self.signals
-        if self.u is None or self.d is None or self.actuator is None:
-            raise ValueError("BatchInputs needs either signals or the u, d and actuator arrays")
-        return ArraySignals(self.u, self.d, self.noise, self.actuator)
-
-
-#: Steps per signal window: bounds the memory of the signals at B x CHUNK, whatever T.
-CHUNK = 1000
-
-
-@dataclass
-class BatchOutput:
-    metrics: list[dict[str, float]]
-    diverged_at: np.ndarray  # (B,), NaN when the run completed
-    trajectory: dict[str, np.ndarray] | None  # columns (B, T) when recorded
-    #: Why each run was stopped ("" when it completed), see :func:`divergence_cause`.
-    diverged_cause: list[str] = field(default_factory=list)
-    #: Per run, what the limit-aware law recorded as (t, level, text): the fault exceeding
-    #: the actuator's authority, a stuck actuator detected.
-    events: list[list[tuple[float, str, str]]] = field(default_factory=list)
-    #: (B, 3n + 2p + nI + m): per run, the largest magnitude over the run of every internal
-    #: state of the controller, in the order of :data:`INTERNAL_STATES` (up to its stop).
-    internal_max: np.ndarray | None = None
-
-
-#: The blocks of :attr:`BatchOutput.internal_max`: the reference model x_r (n), the
-#: observer state z (n), q = fhat - Gamma Phi e_y (p), the integral x_I (nI), the
-#: derivative filter (m), the fault estimate fhat (p) and the estimate xhat (n).
-INTERNAL_STATES = ("x_r", "z", "q", "x_I", "derivative_filter", "fhat", "xhat")
-
-#: At most this many "fault exceeds actuator authority" events per run (then one note).
-MAX_AUTHORITY_EVENTS = 10
-#: An excess of authority closer than this [s] to the previous one continues it.
-AUTHORITY_GAP = 0.5
 
 
 #: The environment variable that forces the engine's path (:func:`engine_path`):
@@ -550,55 +433,3 @@ def run_numpy(
     return BatchOutput(
         acc.results(diverged_at), diverged_at, traj, causes, events, internal_max
     )
-
-
-def authority_text(need: float, limit: float) -> str:
-    """The event text of a fault exceeding the actuator's authority."""
-    return (f"fault exceeds actuator authority: |u + compensation| = {need:.5g} V, beyond "
-            f"the {limit:g} V limit")  # fmt: skip
-
-
-def stuck_text(value: float, t: float) -> str:
-    """The event text of a stuck actuator detected at ``t`` with the value estimated."""
-    return (f"actuator stuck at {value:.3g} V from {t:.3f} s (detected; integral and "
-            "adaptation frozen, command held)")  # fmt: skip
-
-
-def note_unlisted(events: list[list[tuple[float, str, str]]], n_exceed: np.ndarray) -> None:
-    """Append, per run, one note on the excesses of authority beyond
-    :data:`MAX_AUTHORITY_EVENTS` not listed."""
-    for b in np.flatnonzero(n_exceed > MAX_AUTHORITY_EVENTS):
-        events[b].append((events[b][-1][0], "INFO", f"{n_exceed[b] - MAX_AUTHORITY_EVENTS} "
-                          "further excesses of actuator authority not listed"))
-
-
-#: The cause of a run stopped on a non-finite input or software state.
-NONFINITE_CAUSE = "a non-finite actuator input or controller / observer state"
-
-
-def divergence_cause(
-    b: int, plant: BatchPlant, state: np.ndarray, u_f: np.ndarray, finite: np.ndarray
-) -> str:
-    """Why run ``b`` of a batch was stopped, in words, from its step's checks.
-
-    In order: a MuJoCo warning (an unstable simulation that MuJoCo reset), a non-finite
-    actuator input or software state, a non-finite plant state, a state beyond its bound,
-    the command ``u_f`` beyond :data:`COMMAND_BOUND` (:func:`bound_cause`).
-    """
-    if plant.unstable is not None and plant.unstable[b]:
-        return plant.causes.get(b, "MuJoCo reset the simulation")
-    if not finite[b]:
-        return NONFINITE_CAUSE
-    return bound_cause(state[b, _XI], float(u_f[b]))
-
-
-def bound_cause(x: np.ndarray, u_f: float) -> str:
-    """The text of a stop on the bounds: the first plant state of ``x`` (n,) non-finite or
-    beyond its bound, else the command ``u_f`` beyond :data:`COMMAND_BOUND`."""
-    bounds = (ANGLE_BOUND, RATE_BOUND, ANGLE_BOUND, RATE_BOUND)
-    for name, v, lim in zip(STATE, x, bounds, strict=True):
-        if not np.isfinite(v):
-            return f"non-finite plant state {name}"
-        if abs(v) > lim:
-            return f"plant state {name} = {v:.4g} beyond +-{lim:g}"
-    return f"command u_f = {u_f:.4g} V beyond +-{COMMAND_BOUND:g} V"

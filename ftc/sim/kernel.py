@@ -48,24 +48,17 @@ from ftc.control.antiwindup import (
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import LiveStep, fullphysics_from_x
 from ftc.sim.compiled import Kernel, import_numba
-from ftc.sim.engine import (
-    ANGLE_BOUND,
+from ftc.sim.loop_events import (
     AUTHORITY_GAP,
-    CHUNK,
-    COMMAND_BOUND,
     MAX_AUTHORITY_EVENTS,
-    NONFINITE_CAUSE,
-    RATE_BOUND,
-    BatchInputs,
-    BatchOutput,
-    SignalChunk,
     authority_text,
-    bound_cause,
     note_unlisted,
     stuck_text,
 )
+from ftc.sim.loop_io import CHUNK, BatchInputs, BatchOutput, SignalChunk
 from ftc.sim.metrics import MetricAccumulator
 from ftc.sim.sensor import output_states
+from ftc.sim.stopping import ANGLE_BOUND, COMMAND_BOUND, NONFINITE_CAUSE, RATE_BOUND, bound_cause
 from ftc.sim.trajectory import COLUMNS, MEASURED
 
 #: Why a run stopped, by the code the kernel records (texts made by :func:`run_kernel`).
@@ -631,7 +624,7 @@ def run_kernel(
 
     Same arguments and result (:class:`ftc.sim.engine.BatchOutput`). Raises FTCError for
     a batch outside :func:`supported`. ``events`` stay empty (no limit-aware law); a
-    stopped run's cause is the text of :func:`ftc.sim.engine.divergence_cause` (MuJoCo's
+    stopped run's cause is the text of :func:`ftc.sim.stopping.divergence_cause` (MuJoCo's
     own warning text for a warned run).
     """
     why = supported(inp)

@@ -34,9 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ftc.sim.actuator import fault_wave
+from ftc.sim.condition import Trigger
 from ftc.sim.metrics import output_names
 from ftc.sim.trajectory import STATE
-from ftc.sim.trigger import Trigger, TriggerBank, group_kinds, live_get
+from ftc.sim.trigger import TriggerBank, group_kinds, live_get
 
 SENSOR_KINDS = ("bias", "drift", "scale", "stuck", "dropout", "noise")
 #: Keys each kind accepts (besides type, channel, start, end and the trigger keys).

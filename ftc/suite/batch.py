@@ -39,7 +39,7 @@ class RunResult:
     metrics: dict[str, float]
     diverged_at: float
     trajectory: dict[str, np.ndarray] | None
-    #: Why the run was stopped ("" when it completed; :func:`ftc.sim.engine.divergence_cause`).
+    #: Why the run was stopped ("" when it completed; :func:`ftc.sim.stopping.divergence_cause`).
     diverged_cause: str = ""
     #: What the limit-aware law recorded, (t, level, text) (:class:`ftc.sim.engine.BatchOutput`).
     events: list[tuple[float, str, str]] = field(default_factory=list)
