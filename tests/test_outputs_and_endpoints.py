@@ -328,7 +328,9 @@ def test_concurrent_runs_into_one_directory(tmp_path: Path) -> None:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and p.poll() is None:
             lock = out / LOCK
-            if lock.exists() and lock.read_text().strip() == str(p.pid):
+            # the lock holds its pid and the directory names its owner (written just after)
+            held = lock.exists() and lock.read_text().strip() == str(p.pid)
+            if held and owner_of(out) is not None:
                 break
             time.sleep(0.02)
         assert p.poll() is None
