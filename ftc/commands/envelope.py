@@ -115,20 +115,10 @@ def run(args: argparse.Namespace) -> int:
     if cert.get("certified") is None:
         print(f"nominal certificate: not checked ({cert['reason']})")
     else:
-        verdict = "certified" if cert["certified"] else "not certified"
-        print(
-            f"nominal certificate: {verdict}; it covers {cert['covered']} of the points "
-            f"(design plant, additive faults), {cert['diverged_covered']} of them diverged"
-            + ("" if cert["consistent"] else ": CONTRADICTION with the certificate")
-        )
+        print(coverage_line("nominal certificate", "(design plant, additive faults)", cert))
         b = cert.get("box")
         if b is not None:
-            verdict = "certified" if b["certified"] else "not certified"
-            print(
-                f"box certificate ({b['label']}): {verdict}; it covers {b['covered']} of the "
-                f"points, {b['diverged_covered']} of them diverged"
-                + ("" if b["consistent"] else ": CONTRADICTION with the certificate")
-            )
+            print(coverage_line(f"box certificate ({b['label']})", "", b))
     sat = cert.get("saturation")
     if sat is not None:
         from ftc.envelope.saturation import saturation_lines
@@ -168,3 +158,14 @@ def table(rep: dict[str, Any]) -> str:
             parts.append(f"{arrow} in [{b['lo']:.6g}, {b['hi']:.6g}]")
         lines.append(f"{head} {q}: " + "; ".join(parts))
     return "\n".join(lines)
+
+
+def coverage_line(name: str, what: str, c: dict[str, Any]) -> str:
+    """One certificate's line: its verdict and how many points it covers, how many of them
+    diverged, and a contradiction when one did."""
+    verdict = "certified" if c["certified"] else "not certified"
+    points = f"the points {what}".rstrip()
+    return (
+        f"{name}: {verdict}; it covers {c['covered']} of {points}, {c['diverged_covered']} "
+        "of them diverged" + ("" if c["consistent"] else ": CONTRADICTION with the certificate")
+    )

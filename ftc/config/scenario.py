@@ -22,6 +22,7 @@ from ftc.config.checks import choice, number, table, text
 from ftc.config.criteria import Criterion, parse_criterion
 from ftc.config.sensing import check_detection_metric, parse_detection, parse_sensor_fault, tables
 from ftc.control.gains import check_gains_file
+from ftc.control.laws import DISCRETISATIONS
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
@@ -44,8 +45,6 @@ DERIVATIVES = ("model", "ideal", "filtered")
 #: ``[controller] anti_windup``: the limit-aware law (docs/closed_loop.md, "Actuator
 #: limits") or the paper's unlimited law; the default is the first with a voltage limit.
 ANTI_WINDUP = ("back_calculation", "none")
-#: ``[controller] discretisation``: of the software states over a control period.
-DISCRETISATIONS = ("rk4", "exact")
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,12 @@ def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (M @ v[..., None])[..., 0]
 
 
+#: How the controller's software states advance over a control period: one explicit RK4
+#: step (:func:`rk4_affine`, the default) or the matrix exponential (:func:`expm_affine`);
+#: ``[controller] discretisation`` and the sampled-data certificate's ``software``.
+DISCRETISATIONS = ("rk4", "exact")
+
+
 def rk4_affine(M: np.ndarray, c: np.ndarray, x: np.ndarray, dt: float) -> np.ndarray:
     """One RK4 step of x' = M x + c with M (B, n, n) and c (B, n) held over the step."""
     k1 = matvec(M, x) + c

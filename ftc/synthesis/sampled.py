@@ -65,7 +65,7 @@ from ftc.synthesis.error_system import check_inputs, membership_grid, state_orde
 GRID_TOL = 1e-9
 
 #: Discretisations of the software states over a period (:class:`Timing`).
-SOFTWARE_STEPS = ("rk4", "exact")
+SOFTWARE_STEPS = laws.DISCRETISATIONS
 
 
 def steps_of(value: float, dt: float, what: str) -> int:
