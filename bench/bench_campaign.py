@@ -52,10 +52,30 @@ ROBUSTNESS = VALIDATION_DIR / "campaigns" / "robustness.toml"
 FTC = Path(sys.executable).with_name("ftc")
 
 
+def _scale_starts(families: list[dict], factor: float) -> None:
+    """Scale the fault families' start times (numbers or distribution bounds) in place."""
+    for fam in families:
+        for fault in fam.get("fault", []):
+            start = fault.get("start")
+            if isinstance(start, int | float):
+                fault["start"] = start * factor
+            elif isinstance(start, dict):
+                for key in ("low", "high", "value", "mean"):
+                    if key in start:
+                        start[key] = start[key] * factor
+
+
 def campaign(duration: float, samples: int, batch: int, features: bool) -> Campaign:
-    """The shipped robustness campaign, shortened, optionally with noise and saturation."""
+    """The shipped robustness campaign, shortened, optionally with noise and saturation.
+
+    Shorter than the shipped runs (60 s), the fault families' start times shrink in
+    proportion, so that every fault starts inside the run (the campaign refuses a fault
+    that starts after the run's end)."""
     data = tomllib.loads(ROBUSTNESS.read_text())
     data.update(samples=samples, batch_size=batch, name=f"bench_{samples}x{duration:g}s")
+    base = tomllib.loads((ROBUSTNESS.parent / data["base"]).read_text())
+    if duration < base["duration"]:
+        _scale_starts(data["fault_family"], duration / base["duration"])
     override = {"duration": duration, "metrics": {"window_start": min(10.0, duration / 3)}}
     if features:
         override |= {"noise": {"std": 1e-4}, "actuator": {"voltage_limit": 5.0}}

@@ -245,3 +245,23 @@ def test_without_numba_the_numpy_loop_runs_with_one_warning(monkeypatch):
     monkeypatch.setenv(ENGINE_ENV, "kernel")
     with pytest.raises(FTCError, match="numba cannot be imported"):
         engine_path(inp)
+
+
+def test_designs_give_each_run_its_own_matrices_bit_for_bit():
+    """The kernel's table of distinct designs (``_designs``): a batch of six runs over
+    three designs, two of which differ only in the sign of a zero, gives three rows, and
+    every run's row is its own input bit for bit."""
+    from ftc.sim.kernel import _designs
+
+    rng = np.random.default_rng(7)
+    a, h = rng.normal(size=(3, 2, 5)), rng.normal(size=(3, 4))
+    a[0, 1, 2], h[0, 1] = 0.0, 0.0
+    a[2], h[2] = a[0], h[0]
+    a[2, 1, 2] = -0.0  # equal as numbers, not as bits
+    runs = [0, 1, 0, 2, 1, 0]
+    gidx, (a1, h1) = _designs(a[runs], h[runs])
+    assert a1.shape == (3, 2, 5) and h1.shape == (3, 4)
+    assert gidx.dtype == np.int64 and a1.flags.c_contiguous
+    np.testing.assert_array_equal(a1[gidx].view(np.uint64), a[runs].view(np.uint64))
+    np.testing.assert_array_equal(h1[gidx].view(np.uint64), h[runs].view(np.uint64))
+    assert len(set(gidx.tolist())) == 3

@@ -64,13 +64,20 @@ class Kernel(Generic[P, R]):
     ----------
     py_func
         The plain Python function (runs uncompiled, e.g. in a debugger).
+    inline
+        True for a helper of another kernel: numba inlines it into its callers at
+        compile time (``inline="always"``), which also lets it drop the reference counts
+        of the arrays passed to it (a call of a compiled function with array arguments
+        costs two atomic updates per array otherwise: measured 0.5 us per scenario-step
+        of the engine's kernel, ``docs/speed.md``).
     cached
         None before the first call; then True when the compiled code is cached on disk,
         False when no cache directory was writable.
     """
 
-    def __init__(self, py_func: Callable[P, R]) -> None:
+    def __init__(self, py_func: Callable[P, R], inline: bool = False) -> None:
         self.py_func = py_func
+        self.inline = inline
         self.cached: bool | None = None
         self._dispatcher: Callable[P, R] | None = None
         functools.update_wrapper(self, py_func)
@@ -79,11 +86,14 @@ class Kernel(Generic[P, R]):
         """numba's dispatcher of the function (imports numba on the first call)."""
         if self._dispatcher is None:
             numba = import_numba()
+            opts: dict[str, Any] = {"nogil": True}
+            if self.inline:
+                opts["inline"] = "always"
             try:
-                self._dispatcher = numba.njit(cache=True, nogil=True)(self.py_func)
+                self._dispatcher = numba.njit(cache=True, **opts)(self.py_func)
                 self.cached = True
             except RuntimeError:  # "cannot cache function ...: no locator available"
-                self._dispatcher = numba.njit(nogil=True)(self.py_func)
+                self._dispatcher = numba.njit(**opts)(self.py_func)
                 self.cached = False
         return self._dispatcher
 

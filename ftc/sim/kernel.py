@@ -75,7 +75,7 @@ def _step(
     first, t_fin, t, dt, live_t, j, fin_j, rec_row,  # step control
     phys, tcol, xcols, ucols, warn,  # MuJoCo side
     u_w, d0_w, qfrc_w, inc_w, noise_w, gain_w, add_w, stuck_w, sv_w, limit,  # signals
-    C, ICT2, T2, H, sigma, packed, on, lo, hi, fmD, fmb, bound, y_of,  # matrices
+    C, ICT2, T2, H, sigma, packed, gidx, on, lo, hi, fmD, fmb, bound, y_of,  # matrices
     w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held, was_stuck,
     ws, first_end, last_start, count, win_sq, win_max, run_sq, run_max, total,  # metrics
     out_steps, first_sq, last_sq, u_f_max, fhat_max, internal_max, rows,
@@ -86,6 +86,8 @@ def _step(
 ):  # fmt: skip
     """One step for every scenario; see the module docstring (compiled by numba).
 
+    The design matrices (``ICT2``, ``T2``, ``H``, ``sigma``, ``packed``, ``E_aw``) hold one
+    row per distinct design of the batch, run b uses row ``gidx[b]`` (:func:`_designs`).
     ``phys`` holds the plant's rows in place (:class:`ftc.model.plant.LiveStep`): the time
     in column ``tcol``, x in ``xcols``, the voltage and the two generalised forces in
     ``ucols``; ``warn[b]`` is nonzero where MuJoCo warned on run b since the counters were
@@ -134,6 +136,7 @@ def _step(
     oG = oK + p * nK
     oB = oG + p * m
     for b in range(B):
+        g = gidx[b]  # the run's design: its rows of the design matrices
         if not first:
             for i in range(2):
                 phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
@@ -196,12 +199,12 @@ def _step(
             mu0 = (xc - lo) / (hi - lo)
             mu1 = 1.0 - mu0
             for q in range(fl.shape[0]):
-                fl[q] = 0.0 + mu0 * packed[b, 0, q] + mu1 * packed[b, 1, q]
+                fl[q] = 0.0 + mu0 * packed[g, 0, q] + mu1 * packed[g, 1, q]
             # observer output, e_y, fault estimate
             for r in range(n):
                 acc = 0.0
                 for i in range(m):
-                    acc += T2[b, r, i] * y[i]
+                    acc += T2[g, r, i] * y[i]
                 xhat[r] = w[b, n + r] + acc
             for r in range(m):
                 acc = 0.0
@@ -431,11 +434,11 @@ def _step(
                 internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
             # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
             keep = 0.0 if frozen[b] else 1.0
-            sg = sigma[b] * keep
+            sg = sigma[g] * keep
             for r in range(m):
                 acc = 0.0
                 for i in range(m):
-                    acc += ICT2[b, r, i] * y[i]
+                    acc += ICT2[g, r, i] * y[i]
                 tmp[r] = acc
             eyy = 0.0
             for i in range(m):
@@ -476,10 +479,10 @@ def _step(
                 for i in range(nI):
                     acc = 0.0
                     for r in range(m):
-                        acc += H[b, i, r] * eyr[r]
+                        acc += H[g, i, r] * eyr[r]
                     xi_new = xI[b, i] + Ts * acc
                     if any_aw:
-                        xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[b, i] * (u_c - u_f))
+                        xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[g, i] * (u_c - u_f))
                     xI[b, i] = xi_new
             for i in range(m):
                 gphi[b, i] = fl[oG + i]
@@ -587,8 +590,9 @@ def compiled() -> Callable[..., None]:
     the same way first, so that :func:`_step` calls them as compiled functions."""
     if "step" not in _COMPILED:
         g = globals()
-        for name in ("_mv", "_rk4", "_record", "_event", "_step"):
-            g[name] = Kernel(g[name]).dispatcher()
+        for name in ("_mv", "_rk4", "_record", "_event"):
+            g[name] = Kernel(g[name], inline=True).dispatcher()
+        g["_step"] = Kernel(g["_step"]).dispatcher()
         _COMPILED["step"] = g["_step"]
     return _COMPILED["step"]
 
@@ -668,8 +672,10 @@ def run_kernel(
     width = len(COLUMNS) + len(MEASURED)
     rows = np.full((B, -(-T // every) if record else 0, width), np.nan)
     c = np.ascontiguousarray
-    consts = (C, ICT2, T2, c(mats.H, dtype=float), c(mats.sigma, dtype=float),
-              c(mats.packed, dtype=float), on, lo, hi, fmD, fmb, bound,
+    E_all = np.zeros((B, nI)) if mats.E_aw is None else mats.E_aw[:, :, 0]
+    gidx, (ICT2, T2, H, sigma, packed, E_aw) = _designs(
+        ICT2, T2, mats.H, np.broadcast_to(mats.sigma, (B,)), mats.packed, E_all)
+    consts = (C, ICT2, T2, H, sigma, packed, gidx, on, lo, hi, fmD, fmb, bound,
               output_states(C).astype(np.int64))  # fmt: skip
     state = (w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held, was_stuck)
     metric = (acc.ws, acc.first_end, acc.last_start, acc.count, acc.win_sq, acc.win_max,
@@ -678,7 +684,6 @@ def run_kernel(
     mj = (live.rows, int(cols[0]), c(cols[[1, 3, 2, 4]]), c(cols[5:8]), live.warn)
     aw = np.zeros(B, dtype=np.bool_) if inp.anti_windup is None else inp.anti_windup.astype(bool)
     aw &= inp.controller_on.astype(bool)
-    E_aw = np.zeros((B, nI)) if mats.E_aw is None else c(mats.E_aw[:, :, 0], dtype=float)
     cap = MAX_AUTHORITY_EVENTS + 1  # at most that many authority events and one stuck
     det_at, det_sv = np.full(B, np.nan), np.full(B, np.nan)
     n_exceed, ev_n = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
@@ -768,6 +773,26 @@ def run_kernel(
         note_unlisted(events, n_exceed)
         acc.stuck_at, acc.stuck_value = det_at, det_sv
     return BatchOutput(acc.results(dead_at), dead_at, traj, causes, events, internal_max)
+
+
+def _designs(*per_run: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """The distinct designs of a batch: ``(gidx, rows)``, each array of ``per_run`` (one
+    row per run) reduced to one row per distinct design (float64, C-contiguous), run b's
+    design being row ``gidx[b]`` (int64).
+
+    A campaign's batch holds a few gains sets over many plants, so its observer and
+    controller matrices repeat (2 distinct designs in a batch of 128 runs of the shipped
+    robustness campaign): one row per design keeps the kernel's working set in the cache
+    between the MuJoCo steps. Two runs share a design when all their rows are equal bit
+    for bit, so each run gets exactly its own matrices.
+    """
+    flat = [np.ascontiguousarray(a, dtype=float) for a in per_run]
+    B = flat[0].shape[0]
+    key = np.concatenate([a.reshape(B, -1) for a in flat], axis=1)
+    _, first, gidx = np.unique(key.view(np.uint64), axis=0, return_index=True,
+                               return_inverse=True)  # fmt: skip
+    return np.ascontiguousarray(gidx.reshape(B), dtype=np.int64), tuple(
+        np.ascontiguousarray(a[first]) for a in flat)
 
 
 def _window(
