@@ -23,6 +23,7 @@ from ftc.config.criteria import Criterion, parse_criterion
 from ftc.config.sensing import check_detection_metric, parse_detection, parse_sensor_fault, tables
 from ftc.control.gains import check_gains_file
 from ftc.control.laws import DISCRETISATIONS
+from ftc.control.timing import Timing, whole_steps
 from ftc.files.names import check_name, check_path, printable
 from ftc.files.reading import path_kind, read_toml
 from ftc.model.params import Params, params_from_mapping
@@ -107,12 +108,20 @@ class Scenario:
         return int(round(self.duration / self.dt))
 
     @property
+    def timing(self) -> Timing:
+        """The engine's timing: the control period and the delays in physics steps
+        (checked to be whole numbers when the file was read) and the discretisation."""
+        c = self.controller
+        return Timing.from_seconds(
+            c.period, self.dt, c.measurement_delay, c.input_delay, c.discretisation
+        )
+
+    @property
     def timing_steps(self) -> tuple[int, int, int]:
         """``(N, d_y, d_u)``: the control period and the measurement and input delays in
-        physics steps (checked to be whole numbers when the file was read)."""
-        c = self.controller
-        n = 1 if c.period is None else int(round(c.period / self.dt))
-        return n, int(round(c.measurement_delay * n)), int(round(c.input_delay * n))
+        physics steps (:attr:`timing`)."""
+        t = self.timing
+        return t.period_steps, t.measurement_steps, t.input_steps
 
     @property
     def anti_windup(self) -> str:
@@ -268,7 +277,7 @@ def _parse_scenario(data: dict[str, Any], source: str, notes: list[str]) -> Scen
     kw["sensor_faults"] = tuple(sensor)
     windows = [(f"fault[{i}]", a, b) for i, f in enumerate(specs) for a, b in f.windows]
     windows += [(f"sensor_fault[{i}]", f.start, f.end) for i, f in enumerate(sensor)]
-    n_period = 1 if ctrl.period is None else round(ctrl.period / kw["dt"])
+    n_period = Timing.from_seconds(ctrl.period, kw["dt"]).period_steps
     own_loop = n_period > 1 or bool(ctrl.measurement_delay or ctrl.input_delay)
     kw["detection"] = parse_detection(data.get("detection"), len(channels), kw["duration"],
                                       kw["dt"], windows, own_loop, bool(sensor))  # fmt: skip
@@ -342,9 +351,10 @@ def _timing(ctrl: ControllerSpec, c: dict[str, Any], dt: float, duration: float)
     n = 1
     if "period" in c:
         period = float(number("controller.period", c["period"], positive=True))
-        n = int(round(period / dt))
-        if n < 1 or abs(n * dt - period) > 1e-9 * period:
+        whole = whole_steps(period / dt)
+        if whole is None or whole < 1:
             raise FTCError(f"controller.period={period!r} is not an integer multiple of dt={dt!r}")
+        n = whole
         if period > duration:
             raise FTCError(
                 f"controller.period={period!r} is longer than the run (duration={duration!r})"
@@ -352,13 +362,13 @@ def _timing(ctrl: ControllerSpec, c: dict[str, Any], dt: float, duration: float)
     delays = {}
     for key in ("input_delay", "measurement_delay"):
         d = float(number(f"controller.{key}", c.get(key, 0.0), nonnegative=True))
-        steps = d * n
-        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        steps = whole_steps(d * n)
+        if steps is None:
             raise FTCError(
-                f"controller.{key}={d!r} control periods is {steps:.6g} physics steps of "
+                f"controller.{key}={d!r} control periods is {d * n:.6g} physics steps of "
                 f"dt={dt!r}: only a whole number of steps is exact"
             )
-        if round(steps) * dt >= duration:
+        if steps * dt >= duration:
             raise FTCError(f"controller.{key}={d!r} control periods is not shorter than the run")
         delays[key] = d
     disc = choice("controller.discretisation", c.get("discretisation", "rk4"), DISCRETISATIONS)

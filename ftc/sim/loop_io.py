@@ -1,5 +1,6 @@
 """What one engine call takes and gives: a batch's inputs, its signals window by window,
-its control timing, and its output (:func:`ftc.sim.engine.run_batch`).
+its control timing (:class:`ftc.control.timing.Timing`, in physics steps), and its output
+(:func:`ftc.sim.engine.run_batch`).
 
 Plain data shared by the engine's two loops, the numpy loop (:func:`ftc.sim.engine.run_numpy`)
 and the compiled kernel (:mod:`ftc.sim.kernel`), so neither imports the other.
@@ -12,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ftc.control.laws import LoopMatrices
+from ftc.control.timing import Timing
 from ftc.model.plant import BatchPlant
 from ftc.sim.actuator import ActuatorArrays
 from ftc.sim.sensing import Sensing
@@ -52,24 +54,6 @@ class ArraySignals(SignalSource):
                              a.stuck_value[:, k0:k1], a.limit)  # fmt: skip
         noise = None if self.noise is None else self.noise[:, k0:k1]
         return SignalChunk(self.u[:, k0:k1], self.d[:, k0:k1], noise, act)
-
-
-@dataclass(frozen=True)
-class Timing:
-    """When the controller runs and how late its signals are, in physics steps ``dt``.
-
-    The controller runs at the control instants ``t_k = k N dt`` and holds its command in
-    between (zero-order hold); it reads the measurement taken ``measurement_steps``
-    earlier, and the actuator receives each command ``input_steps`` later (0 V before the
-    first one arrives). ``discretisation`` is how the software states advance over a
-    period: ``"rk4"`` (one RK4 step of size ``N dt``) or ``"exact"`` (the matrix
-    exponential of the affine dynamics with the inputs held). See ``docs/timing.md``.
-    """
-
-    period_steps: int = 1
-    measurement_steps: int = 0
-    input_steps: int = 0
-    discretisation: str = "rk4"
 
 
 @dataclass

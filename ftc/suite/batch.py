@@ -21,7 +21,7 @@ from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.progress import RunProgress
 from ftc.sim.actuator import fault_arrays
 from ftc.sim.detection import DetectionSpec, Detector, default_scales
-from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, Timing, run_batch
+from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
 from ftc.sim.metrics import output_names
 from ftc.sim.sensing import Sensing
 from ftc.sim.sensor import SensorBank
@@ -125,12 +125,6 @@ def period_warning(s: Scenario, g: Gains) -> str | None:
     return None if note is None else f"warning: {s.source}: controller.gains: {note}"
 
 
-def timing_key(s: Scenario) -> tuple[int, int, int, str]:
-    """What a batch must share of the controller's timing: period and delays in physics
-    steps, discretisation (:class:`ftc.sim.engine.Timing`)."""
-    return (*s.timing_steps, s.controller.discretisation)
-
-
 def prepare(
     scenarios: list[Scenario], gains: list[Gains]
 ) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
@@ -144,7 +138,7 @@ def prepare(
     for s in scenarios:
         if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
             raise InternalError("a batch must share dt, duration and outputs")
-        if timing_key(s) != timing_key(s0):
+        if s.timing != s0.timing:
             raise InternalError("a batch must share the control period and delays")
     if len(gains) != len(scenarios):
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
@@ -172,7 +166,7 @@ def prepare(
         fault_map=fault_map(scenarios, models),
         anti_windup=np.array([s.anti_windup == "back_calculation" for s in scenarios]),
         sensing=sensing(scenarios, mats.C, s0.dt),
-        timing=Timing(*s0.timing_steps, s0.controller.discretisation),
+        timing=s0.timing,
     )
     return inp, gains, models
 
@@ -222,7 +216,7 @@ def run_scenarios(
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
-        key = (s.dt, s.steps, s.outputs, s.record_every, timing_key(s))
+        key = (s.dt, s.steps, s.outputs, s.record_every, s.timing)
         groups.setdefault(key, []).append(i)
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():

@@ -58,26 +58,13 @@ from scipy.linalg import expm
 from ftc import FTCError
 from ftc.control import laws
 from ftc.control.gains import Gains
+from ftc.control.timing import Timing as EngineTiming
+from ftc.control.timing import whole_steps
 from ftc.model.ts import TSModel
 from ftc.synthesis.error_system import check_inputs, membership_grid, state_order
 
-#: Tolerance on "an integer number of physics steps" (periods and delays).
-GRID_TOL = 1e-9
-
 #: Discretisations of the software states over a period (:class:`Timing`).
 SOFTWARE_STEPS = laws.DISCRETISATIONS
-
-
-def steps_of(value: float, dt: float, what: str) -> int:
-    """``value / dt`` as an integer, or a one-line :class:`ftc.FTCError`."""
-    if not (math.isfinite(value) and value >= 0):
-        raise FTCError(f"{what}={value!r} must be a finite number >= 0")
-    n = value / dt
-    if abs(n - round(n)) > GRID_TOL * max(1.0, n):
-        raise FTCError(
-            f"{what}={value:g} s is not a whole number of physics steps (dt = {dt:g} s)"
-        )
-    return int(round(n))
 
 
 @dataclass(frozen=True)
@@ -115,7 +102,13 @@ class Timing:
             raise FTCError(f"dt={self.dt!r} must be a positive time step [s]")
         if not (math.isfinite(self.period) and self.period > 0):
             raise FTCError(f"period={self.period!r} must be a positive time [s]")
-        if steps_of(self.period, self.dt, "period") < 1:
+        n = whole_steps(self.period / self.dt)
+        if n is None:
+            raise FTCError(
+                f"period={self.period:g} s is not a whole number of physics steps "
+                f"(dt = {self.dt:g} s)"
+            )
+        if n < 1:
             raise FTCError(f"period={self.period:g} s is shorter than dt = {self.dt:g} s")
         for name in ("input_delay", "measurement_delay"):
             d = getattr(self, name)
@@ -123,22 +116,30 @@ class Timing:
                 raise FTCError(f"{name}={d!r} must be a number of control periods >= 0")
             if d > 100:
                 raise FTCError(f"{name}={d:g} periods: at most 100")
-            k = d * self.period / self.dt
-            if abs(k - round(k)) > GRID_TOL * max(1.0, k):
+            if whole_steps(d * n) is None:
                 raise FTCError(
-                    f"{name}={d:g} periods is {k:g} physics steps of {self.dt:g} s: not a "
+                    f"{name}={d:g} periods is {d * n:g} physics steps of {self.dt:g} s: not a "
                     "whole number, so the delay cannot be represented exactly"
                 )
 
     @property
+    def engine(self) -> EngineTiming:
+        """The same timing in physics steps, as the engine runs it
+        (:meth:`ftc.control.timing.Timing.from_seconds`)."""
+        return EngineTiming.from_seconds(
+            self.period, self.dt, self.measurement_delay, self.input_delay, self.software
+        )
+
+    @property
     def steps(self) -> int:
         """``N = Ts / dt``."""
-        return int(round(self.period / self.dt))
+        return self.engine.period_steps
 
-    def split(self, delay: float) -> tuple[int, int]:
-        """``(D, r)``: whole periods and remaining physics steps of a delay."""
-        total = int(round(delay * self.steps))
-        return divmod(total, self.steps)
+    def split(self, delay_steps: int) -> tuple[int, int]:
+        """``(D, r)``: whole periods and remaining physics steps of a delay of
+        ``delay_steps`` physics steps (:attr:`engine`'s ``input_steps`` or
+        ``measurement_steps``)."""
+        return divmod(delay_steps, self.steps)
 
 
 def rk4_matrices(M: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -272,8 +273,8 @@ def layout(ts: TSModel, gains: Gains, timing: Timing) -> Layout:
     """Sizes and buffer lengths: ``D_u (+1 when fractional)`` commands, ``D_y`` (``+1``
     when fractional) measurements."""
     h, n, p = ts.B.shape
-    D_u, r_u = timing.split(timing.input_delay)
-    D_y, r_y = timing.split(timing.measurement_delay)
+    D_u, r_u = timing.split(timing.engine.input_steps)
+    D_y, r_y = timing.split(timing.engine.measurement_steps)
     return Layout(
         n=n,
         m=gains.C.shape[0],
