@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -508,6 +509,9 @@ def near_unique(*mats: np.ndarray, rel: float = 1e-7) -> np.ndarray:
 #: Vertices the active-set solves start with, and the most violated ones added per round.
 ACTIVE_START = 8
 ACTIVE_ADD = 16
+#: The solver's bound is inflated by these (relative, and times the margin ``eps``) in
+#: turn until the numpy re-check holds at every vertex: at most 1 %.
+INFLATE = (0.0, 1e-6, 1e-4, 1e-3, 1e-2)
 
 
 def lmi_worst(A: np.ndarray, P: np.ndarray, alpha: float) -> np.ndarray:
@@ -687,30 +691,67 @@ def l2_gain(
         )
         return np.linalg.eigvalsh((M + np.swapaxes(M, 1, 2)) / 2)[:, -1]
 
+    def solve(form: str) -> Callable[[np.ndarray], tuple[np.ndarray, float] | None]:
+        return lambda active: _solve_bounded_real(Au[active], Bu[active], Cz, kappa, form, eps=eps)
+
     every = np.arange(Au.shape[0])
+    first = _first_active(Au, Bu, sel, start)
+    # an active set first; where Clarabel fails on it (it does on some degenerate subsets)
+    # or it stops growing, the whole vertex set in both forms, as without an active set
+    found = _bounded_real_active(
+        [(solve("squared"), first), (solve("squared"), every), (solve("linear"), every)],
+        lambda Pv, g: bool(np.all(worst_at(A, B, Pv, g) < 0)),
+        lambda Pv, g: worst_at(Au, Bu, Pv, g),
+        eps,
+    )
+    if found is None:
+        return L2Gain(None, None, states, time.perf_counter() - t0)
+    Pv, g, active = found
+    return L2Gain(float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0, sel[active])
+
+
+def _first_active(
+    Au: np.ndarray, Bu: np.ndarray, sel: np.ndarray, start: np.ndarray | None
+) -> np.ndarray:
+    """The first active set of a bounded-real solve: :func:`_start`, with the vertices of
+    ``start`` (indices into the full vertex set; ``sel`` maps the unique ones to it)."""
     first = _start(Au, Bu)
     if start is not None and start.size:
         first = np.union1d(first, np.flatnonzero(np.isin(sel, start)))
-    # an active set first; where Clarabel fails on it (it does on some degenerate subsets)
-    # or it stops growing, the whole vertex set in both forms, as without an active set
-    for form, active in (("squared", first), ("squared", every), ("linear", every)):
+    return first
+
+
+def _bounded_real_active(
+    rounds: list[tuple[Callable[[np.ndarray], tuple[np.ndarray, float] | None], np.ndarray]],
+    holds: Callable[[np.ndarray, float], bool],
+    worst: Callable[[np.ndarray, float], np.ndarray],
+    eps: float,
+) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """The constraint generation of :func:`l2_gain` and :func:`l2_gain_output`.
+
+    For each ``(solve, active)`` of ``rounds`` in turn: ``solve(active)`` gives ``(P, g)``
+    on the active vertices (None: failed, next round); the bound ``g`` inflated by
+    :data:`INFLATE` is returned with ``P`` and the active set as soon as ``holds(P, g)``
+    (the numpy re-check at every vertex); otherwise the active set grows by the most
+    violated of ``worst(P, g)`` (per unique vertex, :func:`_grow`) and is solved again,
+    until nothing new is violated (next round). None when no round certifies.
+    """
+    for solve, active in rounds:
         while True:
-            found = _solve_bounded_real(Au[active], Bu[active], Cz, kappa, form, eps=eps)
+            found = solve(active)
             if found is None:
                 break
-            Pv, g2v = found
-            for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
-                g = g2v * (1 + inflate) + inflate * eps
-                if np.all(worst_at(A, B, Pv, g) < 0):
-                    return L2Gain(
-                        float(np.sqrt(g)) * s_b, Pv, states, time.perf_counter() - t0, sel[active]
-                    )
+            Pv, gv = found
+            for inflate in INFLATE:
+                g = gv * (1 + inflate) + inflate * eps
+                if holds(Pv, g):
+                    return Pv, g, active
             # the active set's solution fails elsewhere: add the most violated vertices
-            grown = _grow(active, worst_at(Au, Bu, Pv, g2v), 0.0)
+            grown = _grow(active, worst(Pv, gv), 0.0)
             if grown is None:
                 break
             active = grown
-    return L2Gain(None, None, states, time.perf_counter() - t0)
+    return None
 
 
 def output_block(
@@ -762,28 +803,25 @@ def l2_gain_output(
     sel = near_unique(A, B, C, D)
     Au, Bu, Cu, Du = A[sel], B[sel], C[sel], D[sel]
     eps = lmi.margin(*Au)
-    first = _start(Au, Bu)
-    if start is not None and start.size:
-        first = np.union1d(first, np.flatnonzero(np.isin(sel, start)))
-    for active in (first, np.arange(Au.shape[0])):
-        while True:
-            found = lmi_direct.bounded_real_linear(
-                Au[active], Bu[active], Cu[active], Du[active], kappa, eps
-            )
-            if found is None:
-                break
-            Pv, gv = found
-            for inflate in (0.0, 1e-6, 1e-4, 1e-3, 1e-2):
-                g = gv * (1 + inflate) + inflate * eps
-                if np.all(output_block(A, B, C, D, Pv, g) < 0) and lmi.min_eig_sym(Pv) > 0:
-                    # P / s_b is the block's P for the unscaled (B, D) at gamma = g s_b
-                    # (congruence with diag(I, s_b I, s_b I), times 1 / s_b)
-                    return L2Gain(g * s_b, Pv / s_b, states, time.perf_counter() - t0, sel[active])
-            grown = _grow(active, output_block(Au, Bu, Cu, Du, Pv, gv), 0.0)
-            if grown is None:
-                break
-            active = grown
-    return L2Gain(None, None, states, time.perf_counter() - t0)
+
+    def solve(active: np.ndarray) -> tuple[np.ndarray, float] | None:
+        return lmi_direct.bounded_real_linear(
+            Au[active], Bu[active], Cu[active], Du[active], kappa, eps
+        )
+
+    first = _first_active(Au, Bu, sel, start)
+    found = _bounded_real_active(
+        [(solve, first), (solve, np.arange(Au.shape[0]))],
+        lambda Pv, g: bool(np.all(output_block(A, B, C, D, Pv, g) < 0)) and lmi.min_eig_sym(Pv) > 0,
+        lambda Pv, g: output_block(Au, Bu, Cu, Du, Pv, g),
+        eps,
+    )
+    if found is None:
+        return L2Gain(None, None, states, time.perf_counter() - t0)
+    Pv, g, active = found
+    # P / s_b is the block's P for the unscaled (B, D) at gamma = g s_b
+    # (congruence with diag(I, s_b I, s_b I), times 1 / s_b)
+    return L2Gain(g * s_b, Pv / s_b, states, time.perf_counter() - t0, sel[active])
 
 
 def l2_gain_fixed_p(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, P0: np.ndarray) -> float | None:
@@ -829,7 +867,7 @@ def l2_gain_fixed_p(A: np.ndarray, B: np.ndarray, Cz: np.ndarray, P0: np.ndarray
     logt, g = (best.x, best.fun) if best.fun <= vals[i] else (grid[i], vals[i])
     t = float(np.exp(logt))
     nw = B.shape[2]
-    for inflate in (1e-6, 1e-4, 1e-3, 1e-2):
+    for inflate in INFLATE[1:]:
         gi = g * (1 + inflate)
         M = np.block(
             [
