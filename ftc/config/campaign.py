@@ -985,9 +985,10 @@ def estimate_campaign(camp: Campaign, workers: int | None = None) -> Estimate:
     group = min(RECORD_GROUP, recorded)
     workers_bytes = w * (WORKER_BYTES + batch * BATCH_BYTES_PER_RUN)
     memory = float(BASE_BYTES + units * SUMMARY_BYTES_PER_RUN + workers_bytes)
-    seconds = -(-n_batches // w) * run_time(steps, batch)
+    timing, sensing = camp.base.timing, camp.base.sensing
+    seconds = -(-n_batches // w) * run_time(steps, batch, timing, sensing)
     if recorded:  # re-run RECORD_GROUP at a time in the client, trajectories kept
         memory = max(memory, suite_memory([rows] * group, group))
-        seconds += -(-recorded // RECORD_GROUP) * run_time(steps, group)
+        seconds += -(-recorded // RECORD_GROUP) * run_time(steps, group, timing, sensing)
         seconds += recorded * rows * ROW_SECONDS
     return Estimate(units, steps, memory, seconds)

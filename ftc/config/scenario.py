@@ -104,6 +104,12 @@ class Scenario:
         return self.detection is not None or bool(self.sensor_faults)
 
     @property
+    def sensing(self) -> bool:
+        """Whether the run needs the engine's sensing hooks (:class:`ftc.sim.sensing.Sensing`):
+        a sensor fault, a triggered fault or the detection metrics."""
+        return self.scored or any(f.trigger is not None for f in self.faults)
+
+    @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 

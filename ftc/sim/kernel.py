@@ -603,14 +603,25 @@ def supported(inp: BatchInputs) -> str:
         return f"one input channel, not p = {p}"
     if not np.isin(inp.derivative, DERIVATIVES).all():
         return f"the derivatives {', '.join(DERIVATIVES)} only"
-    if inp.sensing is not None:
-        return "no sensor faults, triggered faults or detection"
-    if tm.discretisation != "rk4":
-        return "the rk4 discretisation of the software states only"
+    why = supports(inp.sensing is not None, tm.discretisation)
+    if why:
+        return why
     if mats.model.premise.index != 2 or mats.model.premise.name != "sin(x3)/x3":
         return "the premise sin(x3)/x3 only"
     if mats.packed.shape[1] != 2:
         return "two vertices only"
+    return ""
+
+
+def supports(sensing: bool, discretisation: str) -> str:
+    """The part of :func:`supported` a scenario file decides: why the kernel cannot run a
+    batch with the engine's sensing hooks or not (``sensing``: sensor faults, triggered
+    faults or detection) and with that ``discretisation``, or ``""`` when it can (the run
+    size estimate's choice of cost, :func:`ftc.sim.runsize.run_time`)."""
+    if sensing:
+        return "no sensor faults, triggered faults or detection"
+    if discretisation != "rk4":
+        return "the rk4 discretisation of the software states only"
     return ""
 
 

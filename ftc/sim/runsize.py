@@ -9,6 +9,19 @@ that into an estimate of peak memory and wall time, from the per-row and per-ste
 below (measured on the shipped scenarios; ``docs/scenarios.md`` says where); they are
 estimates, good to a factor of about two.
 
+The time of a batch is that of the loop that runs it (:func:`ftc.sim.engine.engine_path`):
+the compiled kernel (:mod:`ftc.sim.kernel`) for the batches it supports, whose controller
+costs once per control period, else the numpy loop (:func:`ftc.sim.engine.run_numpy`:
+sensor faults, triggered faults, detection, the ``exact`` discretisation). The kernel's
+constants were measured on 2026-12-17 by timing :func:`ftc.sim.engine.run_batch` on the
+default suite shortened to 5 s (``bench/bench_runsize.py``; 2-core Xeon VM shared with
+other work, numba 0.68, best of 5, CPU time equal to wall time): per physics step 24.4 us
+for one run and 59.9 us for its five (the controller at every step), 24.3 us and 56.8 us
+with a control period of 10 steps; that is 15.5 us + B x (8.1 us + 0.8 us / N) for B runs
+whose controller runs every N steps. The constants below are those figures times about
+1.25, rounded up. The numpy loop's are from before the kernel (the controller at every
+step).
+
 Refused before any work (one-line :class:`ftc.FTCError`, the estimate in the message):
 
 * a run of more than :data:`MAX_STEPS` steps, or whose ``duration / dt`` is not finite;
@@ -24,10 +37,11 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from ftc import FTCError
+from ftc.control.timing import Timing
 
 #: Most engine steps of one run (days of wall time; its estimate is in ``docs/scenarios.md``).
 MAX_STEPS = 10**9
@@ -51,9 +65,16 @@ BATCH_BYTES_PER_RUN = 256 * 2**10
 #: A campaign worker process at rest, and the client's columns per run of the summary.
 WORKER_BYTES = 96 * 2**20
 SUMMARY_BYTES_PER_RUN = 512
-#: Wall time of one engine step of a batch of B runs: STEP_SECONDS + B * STEP_SECONDS_PER_RUN.
-STEP_SECONDS = 1.3e-4
-STEP_SECONDS_PER_RUN = 8e-6
+#: Wall time of one physics step of a batch of B runs on the compiled kernel, the
+#: controller every N steps: STEP_SECONDS + B * (STEP_SECONDS_PER_RUN +
+#: CONTROL_SECONDS_PER_RUN / N) (measured: 15.5 us + B x (8.1 us + 0.8 us / N)).
+STEP_SECONDS = 2e-5
+STEP_SECONDS_PER_RUN = 1e-5
+CONTROL_SECONDS_PER_RUN = 1e-6
+#: The same on the numpy loop (batches the kernel does not run): NUMPY_STEP_SECONDS +
+#: B * NUMPY_STEP_SECONDS_PER_RUN, measured with the controller at every step.
+NUMPY_STEP_SECONDS = 1.3e-4
+NUMPY_STEP_SECONDS_PER_RUN = 8e-6
 #: Per recorded row: model-mismatch statistics, the table and the recording.
 ROW_SECONDS = 2e-5
 #: Campaigns re-run their recorded cases this many at a time (ftc.campaign.summary).
@@ -116,9 +137,18 @@ def machine_memory() -> float:
     return total
 
 
-def run_time(steps: int, batch: int) -> float:
-    """Wall time [s] of ``steps`` engine steps of a batch of ``batch`` runs."""
-    return steps * (STEP_SECONDS + batch * STEP_SECONDS_PER_RUN)
+def run_time(steps: int, batch: int, timing: Timing | None = None, sensing: bool = False) -> float:
+    """Wall time [s] of ``steps`` physics steps of a batch of ``batch`` runs at ``timing``
+    (default: the controller at every step) with the engine's sensing hooks or not: on
+    the compiled kernel when it runs such a batch (:func:`ftc.sim.kernel.supports`), else
+    on the numpy loop."""
+    from ftc.sim.kernel import supports
+
+    timing = timing or Timing()
+    if supports(sensing, timing.discretisation):
+        return steps * (NUMPY_STEP_SECONDS + batch * NUMPY_STEP_SECONDS_PER_RUN)
+    per_run = STEP_SECONDS_PER_RUN + CONTROL_SECONDS_PER_RUN / timing.period_steps
+    return steps * (STEP_SECONDS + batch * per_run)
 
 
 def recorded_rows(steps: int, record_every: int) -> int:
@@ -135,7 +165,8 @@ def steps_of(duration: float, dt: float, record_every: int = 1) -> int:
     steps = max(1, int(round(n)))
     if steps > MAX_STEPS:
         rows = recorded_rows(steps, record_every)
-        est = Estimate(1, steps, suite_memory([rows], 1), suite_time([(steps, 1)], [rows]))
+        seconds = suite_time([(steps, 1, None, False)], [rows])
+        est = Estimate(1, steps, suite_memory([rows], 1), seconds)
         raise FTCError(
             f"duration={duration!r} / dt={dt!r} gives {steps:.3g} steps, more than the "
             f"{MAX_STEPS:.0e} a run may have ({est.describe()})"
@@ -154,8 +185,10 @@ def suite_memory(rows: list[int], batch: int) -> float:
     )
 
 
-def suite_time(groups: list[tuple[int, int]], rows: list[int]) -> float:
-    return sum(run_time(t, b) for t, b in groups) + sum(rows) * ROW_SECONDS
+def suite_time(groups: Sequence[tuple[int, int, Timing | None, bool]], rows: list[int]) -> float:
+    """Wall time [s] of batches ``(steps, runs, timing, sensing)`` (:func:`run_time`) and
+    of ``rows`` recorded rows."""
+    return sum(run_time(*g) for g in groups) + sum(rows) * ROW_SECONDS
 
 
 def check(est: Estimate, what: str) -> str | None:

@@ -21,7 +21,7 @@ from ftc.model.ts import TSModel, build_ts_model, printed_ts_model
 from ftc.progress import RunProgress
 from ftc.sim.actuator import fault_arrays
 from ftc.sim.detection import DetectionSpec, Detector, default_scales
-from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, run_batch
+from ftc.sim.engine import BatchInputs, SignalChunk, SignalSource, Timing, run_batch
 from ftc.sim.metrics import output_names
 from ftc.sim.sensing import Sensing
 from ftc.sim.sensor import SensorBank
@@ -174,8 +174,7 @@ def prepare(
 def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | None:
     """The batch's sensor faults, triggered faults and detector
     (:class:`ftc.sim.sensing.Sensing`); None when no scenario has any of them."""
-    triggered = any(f.trigger is not None for s in scenarios for f in s.faults)
-    if not triggered and not any(s.scored for s in scenarios):
+    if not any(s.sensing for s in scenarios):
         return None
     channels = output_names(C)
     sensors = None
@@ -202,6 +201,12 @@ def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | No
     return Sensing([list(s.faults) for s in scenarios], sensors, detector)
 
 
+def batch_key(s: Scenario) -> tuple[float, int, str, int, Timing]:
+    """What the scenarios of one batch share (:func:`run_scenarios`): ``dt``, the number
+    of steps, the outputs, ``record_every`` and the controller's timing."""
+    return (s.dt, s.steps, s.outputs, s.record_every, s.timing)
+
+
 def run_scenarios(
     scenarios: list[Scenario],
     gains: list[Gains],
@@ -216,8 +221,7 @@ def run_scenarios(
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
-        key = (s.dt, s.steps, s.outputs, s.record_every, s.timing)
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(batch_key(s), []).append(i)
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():
         batch = [scenarios[i] for i in idx]

@@ -20,6 +20,7 @@ from ftc import FTCError
 from ftc.config.criteria import evaluate_criteria
 from ftc.config.scenario import Scenario, load_scenario
 from ftc.control.gains import Gains
+from ftc.control.timing import Timing
 from ftc.files.names import printable
 from ftc.files.reading import path_kind
 from ftc.io.recording import saturation_events, sector_events
@@ -37,7 +38,7 @@ from ftc.sim.runsize import (
     suite_memory,
     suite_time,
 )
-from ftc.suite.batch import RunResult, fault_events, run_scenarios
+from ftc.suite.batch import RunResult, batch_key, fault_events, run_scenarios
 
 DEFAULT_SUITE = VALIDATION_DIR / "paper"
 
@@ -218,17 +219,17 @@ def flatten_mismatch(summary: dict[str, Any]) -> dict[str, float]:
 def estimate_suite(scenarios: Iterable[Scenario]) -> Estimate:
     """Estimate of ``ftc validate`` on ``scenarios``, recordings and figures included.
 
-    Scenarios sharing ``(dt, steps, outputs, record_every)`` run as one batch
-    (:func:`ftc.suite.batch.run_scenarios`); every trajectory is kept until the outputs are
-    written. The design of ``"design"`` gains (a few seconds) is not counted.
+    Scenarios sharing a :func:`ftc.suite.batch.batch_key` run as one batch
+    (:func:`ftc.suite.batch.run_scenarios`), on the loop its timing and sensing hooks
+    choose (:func:`ftc.sim.runsize.run_time`); every trajectory is kept until the outputs
+    are written. The design of ``"design"`` gains (a few seconds) is not counted.
     """
-    groups: dict[tuple[float, int, str, int], int] = {}
+    groups: dict[tuple[float, int, str, int, Timing], list[Scenario]] = {}
     rows: list[int] = []
     for s in scenarios:
-        key = (s.dt, s.steps, s.outputs, s.record_every)
-        groups[key] = groups.get(key, 0) + 1
+        groups.setdefault(batch_key(s), []).append(s)
         rows.append(recorded_rows(s.steps, s.record_every))
-    batch = max(groups.values(), default=0)
+    batch = max((len(g) for g in groups.values()), default=0)
     steps = max((k[1] for k in groups), default=0)
-    times = [(k[1], b) for k, b in groups.items()]
+    times = [(k[1], len(g), k[4], any(s.sensing for s in g)) for k, g in groups.items()]
     return Estimate(len(rows), steps, suite_memory(rows, batch), suite_time(times, rows))
