@@ -125,12 +125,6 @@ def period_warning(s: Scenario, g: Gains) -> str | None:
     return None if note is None else f"warning: {s.source}: controller.gains: {note}"
 
 
-def timing_key(s: Scenario) -> tuple[int, int, int, str]:
-    """What a batch must share of the controller's timing: period and delays in physics
-    steps, discretisation (:class:`ftc.sim.engine.Timing`)."""
-    return (*s.timing_steps, s.controller.discretisation)
-
-
 def prepare(
     scenarios: list[Scenario], gains: list[Gains]
 ) -> tuple[BatchInputs, list[Gains], list[TSModel]]:
@@ -144,7 +138,7 @@ def prepare(
     for s in scenarios:
         if (s.dt, s.steps, s.outputs) != (s0.dt, s0.steps, s0.outputs):
             raise InternalError("a batch must share dt, duration and outputs")
-        if timing_key(s) != timing_key(s0):
+        if s.timing != s0.timing:
             raise InternalError("a batch must share the control period and delays")
     if len(gains) != len(scenarios):
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
@@ -172,7 +166,7 @@ def prepare(
         fault_map=fault_map(scenarios, models),
         anti_windup=np.array([s.anti_windup == "back_calculation" for s in scenarios]),
         sensing=sensing(scenarios, mats.C, s0.dt),
-        timing=Timing(*s0.timing_steps, s0.controller.discretisation),
+        timing=s0.timing,
     )
     return inp, gains, models
 
@@ -180,8 +174,7 @@ def prepare(
 def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | None:
     """The batch's sensor faults, triggered faults and detector
     (:class:`ftc.sim.sensing.Sensing`); None when no scenario has any of them."""
-    triggered = any(f.trigger is not None for s in scenarios for f in s.faults)
-    if not triggered and not any(s.scored for s in scenarios):
+    if not any(s.sensing for s in scenarios):
         return None
     channels = output_names(C)
     sensors = None
@@ -208,6 +201,12 @@ def sensing(scenarios: list[Scenario], C: np.ndarray, dt: float) -> Sensing | No
     return Sensing([list(s.faults) for s in scenarios], sensors, detector)
 
 
+def batch_key(s: Scenario) -> tuple[float, int, str, int, Timing]:
+    """What the scenarios of one batch share (:func:`run_scenarios`): ``dt``, the number
+    of steps, the outputs, ``record_every`` and the controller's timing."""
+    return (s.dt, s.steps, s.outputs, s.record_every, s.timing)
+
+
 def run_scenarios(
     scenarios: list[Scenario],
     gains: list[Gains],
@@ -222,8 +221,7 @@ def run_scenarios(
         raise InternalError(f"{len(gains)} gains for {len(scenarios)} scenarios")
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(scenarios):
-        key = (s.dt, s.steps, s.outputs, s.record_every, timing_key(s))
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(batch_key(s), []).append(i)
     results: list[RunResult | None] = [None] * len(scenarios)
     for idx in groups.values():
         batch = [scenarios[i] for i in idx]
