@@ -15,11 +15,17 @@ saturation), the RK4 step of ``[x_r; z; q]``, the integral ``x_I``, the divergen
 :meth:`~ftc.sim.metrics.MetricAccumulator.results` then gives the metrics).
 
 What it supports is :func:`supported` (the rule :func:`ftc.sim.engine.engine_path`
-applies): the paper's loop at every physics step (no control period, no delays), the
-``model`` derivative, one input channel, the premise ``sin(x3)/x3`` on two vertices,
-actuator faults of every kind including stuck windows and a voltage limit without the
-limit-aware law, no sensor faults, triggers or detection. The rest runs on the numpy
-loop.
+applies): one input channel, the premise ``sin(x3)/x3`` on two vertices, the ``model``,
+``ideal`` and ``filtered`` derivatives, actuator faults of every kind including stuck
+windows, a voltage limit with or without the limit-aware law (its stuck detector and
+events), a control period with zero-order hold and measurement and input delays with the
+``rk4`` discretisation. Sensor faults, triggered faults and detection, the ``exact``
+discretisation and ``p > 1`` run on the numpy loop.
+
+Speed (``docs/speed.md``): the helpers are inlined into :func:`_step` (no reference
+counting per array argument), and the design matrices of a batch are one table of its
+distinct designs indexed per run (:func:`_designs`: a campaign batch of 128 runs over two
+gains sets holds two rows), so the working set stays in the cache between MuJoCo steps.
 
 Results: equal to the numpy loop's within round-off, not bit for bit: the kernel's
 mat-vecs and blends sum in a fixed order without FMA, numpy's batched matmul goes through
@@ -638,9 +644,10 @@ def run_kernel(
     """:func:`ftc.sim.engine.run_batch` on the compiled kernel, one call per step.
 
     Same arguments and result (:class:`ftc.sim.engine.BatchOutput`). Raises FTCError for
-    a batch outside :func:`supported`. ``events`` stay empty (no limit-aware law); a
-    stopped run's cause is the text of :func:`ftc.sim.stopping.divergence_cause` (MuJoCo's
-    own warning text for a warned run).
+    a batch outside :func:`supported`. ``events`` hold the limit-aware law's texts
+    (:mod:`ftc.sim.loop_events`), as the numpy loop's; a stopped run's cause is the text
+    of :func:`ftc.sim.stopping.divergence_cause` (MuJoCo's own warning text for a warned
+    run).
     """
     why = supported(inp)
     if why:

@@ -14,7 +14,7 @@ the compiled kernel (:mod:`ftc.sim.kernel`) for the batches it supports, whose c
 costs once per control period, else the numpy loop (:func:`ftc.sim.engine.run_numpy`:
 sensor faults, triggered faults, detection, the ``exact`` discretisation). The kernel's
 constants were measured on 2026-12-17 by timing :func:`ftc.sim.engine.run_batch` on the
-default suite shortened to 5 s (``bench/bench_runsize.py``; 2-core Xeon VM shared with
+default suite shortened to 5 s (``bench/bench_runsize.py``; 2-core AMD EPYC VM shared with
 other work, numba 0.68, best of 5, CPU time equal to wall time): per physics step 24.4 us
 for one run and 59.9 us for its five (the controller at every step), 24.3 us and 56.8 us
 with a control period of 10 steps; that is 15.5 us + B x (8.1 us + 0.8 us / N) for B runs
