@@ -183,12 +183,16 @@ def test_diverging_run_matches_numpy_loop():
     assert_same(ref, got)
 
 
-@pytest.mark.parametrize("method", ["batch", "rollout"])
-def test_mujoco_warning_stops_with_the_plants_text(method):
+CASES = [("batch", "window"), ("batch", "batch"), ("rollout", "batch")]
+
+
+@pytest.mark.parametrize(("method", "stepper"), CASES)
+def test_mujoco_warning_stops_with_the_plants_text(method, stepper):
     """A 1e150 V step overflows MuJoCo's acceleration: MuJoCo warns and resets, and both
     paths stop the run with the plant's own warning text at the same step; on the
     ``rollout`` method of :class:`ftc.model.plant.BatchPlant` the kernel's live rows give
-    what the numpy loop gives."""
+    what the numpy loop gives; the kernel's own C plants (``stepper="window"``) give the
+    text of ``mujoco.batch``."""
     sc = next(s for s in paper(0.5) if s.name == "b_fault_no_ftc")
     sc = replace(sc, window_start=0.1)
     big = replace(sc, seed=3, faults=(FaultSpec("step", 0.2, math.inf, {"value": 1e150}),))
@@ -197,7 +201,8 @@ def test_mujoco_warning_stops_with_the_plants_text(method):
     inputs = [prepare(scen, gains)[0] for _ in range(2)]
     for inp in inputs:
         inp.plant = BatchPlant(inp.plant.models, method=method)
-    ref, got = run_numpy(inputs[0], record=True), run_kernel(inputs[1], record=True)
+    ref = run_numpy(inputs[0], record=True)
+    got = run_kernel(inputs[1], record=True, stepper=stepper)
     if method == "batch":  # rollout's own handling of the overflow is its own
         assert ref.diverged_cause[1].startswith("MuJoCo"), ref.diverged_cause[1]
     assert_same(ref, got)
@@ -265,3 +270,45 @@ def test_designs_give_each_run_its_own_matrices_bit_for_bit():
     np.testing.assert_array_equal(a1[gidx].view(np.uint64), a[runs].view(np.uint64))
     np.testing.assert_array_equal(h1[gidx].view(np.uint64), h[runs].view(np.uint64))
     assert len(set(gidx.tolist())) == 3
+
+
+def _bits(out):
+    """A batch output as comparable bits (NaN-aware): trajectories, metrics, stops,
+    causes, events, internal maxima."""
+    traj = {k: v.tobytes() for k, v in out.trajectory.items()}
+    mets = [{k: np.float64(v).tobytes() for k, v in m.items()} for m in out.metrics]
+    return (traj, mets, out.diverged_at.tobytes(), out.diverged_cause, out.events,
+            out.internal_max.tobytes())  # fmt: skip
+
+
+@pytest.mark.parametrize("period", [None, 0.003])
+def test_both_steppers_give_the_same_bits(period):
+    """The kernel stepping its own C models run after run (``stepper="window"``,
+    :mod:`ftc.model.native`) and the kernel around ``mujoco.batch`` step after step
+    (``"batch"``) give the same bits: five plants of different parameters, the paper's
+    fault, a stuck actuator under the limit-aware law, a weak limit with a step fault and a
+    run diverging on its bound, every 1 ms and with a control period, a measurement and
+    an input delay; recorded every second step."""
+    from ftc.model.native import available as native_available
+
+    if not native_available():
+        pytest.skip("libmujoco cannot be called: the window stepper falls back to batch")
+    sc = next(s for s in paper(2.0) if s.name == "c_fault_ftc_design")
+    if period is not None:
+        sc = replace(sc, controller=replace(sc.controller, period=period,
+                                            measurement_delay=1.0, input_delay=1.0))  # fmt: skip
+    stuck = replace(sc, seed=2, voltage_limit=0.5, params=replace(sc.params, k=sc.params.k * 1.2),
+                    faults=(FaultSpec("stuck", 1.0, math.inf, {"value": 0.05}),))  # fmt: skip
+    step = FaultSpec("step", 0.5, math.inf, {"value": 0.3})
+    weak = replace(sc, seed=4, voltage_limit=0.12, params=replace(sc.params, Jl=sc.params.Jl * 0.8),
+                   faults=(*sc.faults, step))  # fmt: skip
+    big = replace(sc, seed=3, params=replace(sc.params, m=sc.params.m * 1.1),
+                  faults=(FaultSpec("step", 0.3, math.inf, {"value": 1e4}),))  # fmt: skip
+    other = replace(sc, seed=5, params=replace(sc.params, Bv=sc.params.Bv * 0.9))
+    scen = [sc, stuck, weak, big, other]
+    gains = resolve_gains(scen)
+    out = {st: run_kernel(prepare(scen, gains)[0], record=True, record_every=2, stepper=st)
+           for st in ("window", "batch")}  # fmt: skip
+    assert 0.3 < out["batch"].diverged_at[3] < 2.0
+    assert out["batch"].events[2] and out["batch"].events[2][0][1] == "WARN"  # the weak limit
+    assert _bits(out["window"]) == _bits(out["batch"])

@@ -378,13 +378,32 @@ class BatchPlant:
         hit = self._warned.any(axis=1)
         for b in np.flatnonzero(hit):
             w = int(np.flatnonzero(self._warned[b])[0])
-            text = mujoco.mju_warningText(w, int(self._warning[b, w, 0]))
-            reset = w in _RESET_WARNINGS
-            self.causes[int(b)] = ("MuJoCo reset the simulation: " if reset else "MuJoCo: ") + (
-                " ".join(str(text).split())
-            )
+            self.causes[int(b)] = warning_cause(w, int(self._warning[b, w, 0]))
         self._warning[hit] = 0
         return hit
+
+
+def warning_cause(w: int, info: int) -> str:
+    """The cause text of MuJoCo warning ``w`` (``mjtWarning``) with its ``lastinfo``."""
+    text = " ".join(str(mujoco.mju_warningText(w, info)).split())
+    return ("MuJoCo reset the simulation: " if w in _RESET_WARNINGS else "MuJoCo: ") + text
+
+
+def step_cause(model: mujoco.MjModel, row: np.ndarray) -> str:
+    """The cause text of the first MuJoCo warning of one step of ``model`` from ``row``
+    (8,): the full-physics state (time, qpos, qvel) and the inputs (ctrl, qfrc_applied),
+    as a live row (:class:`LiveStep`) holds them before the step; the text
+    :class:`BatchPlant` gives for that step (``"MuJoCo reset the simulation"`` when the
+    step raises none)."""
+    capture_mujoco_warnings()
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(model, data, np.ascontiguousarray(row[:5], dtype=float), STATE_SPEC)
+    mujoco.mj_setState(model, data, np.ascontiguousarray(row[5:8], dtype=float), CONTROL_SPEC)
+    mujoco.mj_step(model, data)
+    for w in range(int(mujoco.mjtWarning.mjNWARNING)):
+        if data.warning[w].number:
+            return warning_cause(w, int(data.warning[w].lastinfo))
+    return "MuJoCo reset the simulation"
 
 
 @dataclass

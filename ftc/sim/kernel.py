@@ -36,12 +36,14 @@ BLAS kernels with their own order; the closed loop contracts, so the difference 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from typing import Any
 
+import mujoco
 import numpy as np
 
-from ftc import FTCError
+from ftc import FTCError, InternalError
 from ftc.control.antiwindup import (
     HOLD,
     LIMIT_FRACTION,
@@ -52,7 +54,9 @@ from ftc.control.antiwindup import (
     TAU_VALUE,
 )
 from ftc.model.disturbance import disturbance_qfrc
-from ftc.model.plant import LiveStep, fullphysics_from_x
+from ftc.model.native import NativePlants
+from ftc.model.native import available as native_available
+from ftc.model.plant import LiveStep, fullphysics_from_x, step_cause
 from ftc.sim.compiled import Kernel, import_numba
 from ftc.sim.loop_events import (
     AUTHORITY_GAP,
@@ -77,20 +81,13 @@ EVENT_AUTHORITY, EVENT_STUCK = 1, 2
 RATIO2, MIN_EXCITATION2 = RATIO**2, MIN_EXCITATION**2
 
 
-def _step(
-    first, t_fin, t, dt, live_t, j, fin_j, rec_row,  # step control
-    phys, tcol, xcols, ucols, warn,  # MuJoCo side
-    u_w, d0_w, qfrc_w, inc_w, noise_w, gain_w, add_w, stuck_w, sv_w, limit,  # signals
-    C, ICT2, T2, H, sigma, packed, gidx, on, lo, hi, fmD, fmb, bound, y_of,  # matrices
-    w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held, was_stuck,
-    ws, first_end, last_start, count, win_sq, win_max, run_sq, run_max, total,  # metrics
-    out_steps, first_sq, last_sq, u_f_max, fhat_max, internal_max, rows,
-    any_aw, aw, E_aw, frozen, s_hold, last_exceed, n_exceed, det, detected, det_at, det_sv,
-    det_started, ev_n, ev_t, ev_code, ev_val, sat_time, exceed_time, exceed_at,  # limits
-    any_special, deriv, tau, w_filt, eyr_prev, d_w, Rm,  # derivative variants
-    control, Ts, hold, hxr, hxhat, d_y, d_u, ybuf, ubuf, heads,  # period and delays
-):  # fmt: skip
-    """One step for every scenario; see the module docstring (compiled by numba).
+def _one(b, first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a, scr):
+    """Step ``k`` (``j`` of its window) of run ``b``: the per-run body of the loop.
+
+    ``a`` holds the loop's arrays and constants (:func:`run_kernel` builds it; its names
+    are unpacked below), ``scr`` the scratch arrays of :func:`_scratch`. Returns 1 when the
+    run is stopped on a MuJoCo warning by this call, else 0.
+
 
     The design matrices (``ICT2``, ``T2``, ``H``, ``sigma``, ``packed``, ``E_aw``) hold one
     row per distinct design of the batch, run b uses row ``gidx[b]`` (:func:`_designs`).
@@ -108,31 +105,24 @@ def _step(
     held), the actuator (stuck windows included), the metrics, the software states over
     the period ``Ts`` and the plant's input.
     """
-    B = w.shape[0]
+    (
+        phys, tcol, xcols, ucols, warn, u_w, d0_w, qfrc_w, noise_w, gain_w, add_w, stuck_w,
+        sv_w, limit, C, ICT2, T2, H, sigma, packed, gidx, on, lo, hi, fmD, fmb, bound,
+        y_of, w, xI, gphi, alive, dead_at, cause, dead_x, u_f_prev, u_act_prev, held,
+        was_stuck, ws, first_end, last_start, count, win_sq, win_max, run_sq, run_max,
+        total, out_steps, first_sq, last_sq, u_f_max, fhat_max, internal_max, rows, any_aw,
+        aw, E_aw, frozen, s_hold, last_exceed, n_exceed, det, detected, det_at, det_sv,
+        ev_n, ev_t, ev_code, ev_val, sat_time, exceed_time, exceed_at, any_special, deriv,
+        tau, w_filt, eyr_prev, d_w, Rm, Ts, hold, hxr, hxhat, d_y, d_u, ybuf, ubuf
+    ) = a  # fmt: skip
+    x, y, y_now, xhat, ey, eyr, fl, kin, Mf, cin, c, k1, k2, k3, k4, tmp, GPhiC, e, internal = scr
     m, n = C.shape
     p = 1
-    nwarn = 0
+    warned = 0
     nI = xI.shape[1]
     nw = 2 * n + p
-    x = np.empty(n)
-    y = np.empty(m)
-    y_now = np.empty(m)
-    xhat = np.empty(n)
-    ey = np.empty(m)
-    eyr = np.empty(m)
-    fl = np.empty(packed.shape[2])
-    kin = np.empty(m + nI + p + m)
-    Mf = np.zeros((nw, nw))
-    cin = np.empty(1 + p + m + p)
-    c = np.empty(nw)
-    k1 = np.empty(nw)
-    k2 = np.empty(nw)
-    k3 = np.empty(nw)
-    k4 = np.empty(nw)
-    tmp = np.empty(nw)
-    GPhiC = np.empty(n)
-    e = np.empty(win_sq.shape[1])
-    internal = np.empty(internal_max.shape[1])
+    head_y = k % ybuf.shape[1]  # the delay lines' heads: one slot per step, 0 at k = 0
+    head_u = k % ubuf.shape[1]
     # offsets of the packed blocks M (2n, 2n), Cin (2n, nc), K (p, nK), GPhi (p, m), Bm (n, p)
     nc = 1 + p + m + p
     oM = 0
@@ -141,367 +131,466 @@ def _step(
     nK = m + nI + p + m
     oG = oK + p * nK
     oB = oG + p * m
-    for b in range(B):
-        g = gidx[b]  # the run's design: its rows of the design matrices
-        if not first:
-            for i in range(2):
-                phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
-            if alive[b]:
-                code = 0
-                for i in range(warn.shape[1]):
-                    if warn[b, i] != 0:
-                        code = 1
-                if code == 1:
-                    nwarn += 1
-                s = u_act_prev[b] + w[b].sum() + xI[b].sum() + w_filt[b].sum()
-                if not math.isfinite(s) and code == 0:
-                    code = 2
-                if code == 0:
-                    for i in range(n):
-                        v = phys[b, xcols[i]]
-                        if not (abs(v) <= bound[i]):
-                            code = 3
-                if code == 0 and not (abs(u_f_prev[b]) <= COMMAND_BOUND):
-                    code = 4
-                if code != 0:
-                    for i in range(n):
-                        dead_x[b, i] = phys[b, xcols[i]]
-                    alive[b] = False
-                    dead_at[b] = t_fin
-                    cause[b] = code
-                    phys[b, tcol] = 0.0
-                    for i in range(n):
-                        phys[b, xcols[i]] = 0.0
-                    w[b, :] = 0.0
-                    xI[b, :] = 0.0
-                    w_filt[b, :] = 0.0
-        if j < 0:
-            continue
-        live = 1.0 if alive[b] else 0.0
+    g = gidx[b]  # the run's design: its rows of the design matrices
+    if not first:
+        for i in range(2):
+            phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
+        if alive[b]:
+            code = 0
+            for i in range(warn.shape[1]):
+                if warn[b, i] != 0:
+                    code = 1
+            if code == 1:
+                warned = 1
+            s = u_act_prev[b] + w[b].sum() + xI[b].sum() + w_filt[b].sum()
+            if not math.isfinite(s) and code == 0:
+                code = 2
+            if code == 0:
+                for i in range(n):
+                    v = phys[b, xcols[i]]
+                    if not (abs(v) <= bound[i]):
+                        code = 3
+            if code == 0 and not (abs(u_f_prev[b]) <= COMMAND_BOUND):
+                code = 4
+            if code != 0:
+                for i in range(n):
+                    dead_x[b, i] = phys[b, xcols[i]]
+                alive[b] = False
+                dead_at[b] = t_fin
+                cause[b] = code
+                phys[b, tcol] = 0.0
+                for i in range(n):
+                    phys[b, xcols[i]] = 0.0
+                w[b, :] = 0.0
+                xI[b, :] = 0.0
+                w_filt[b, :] = 0.0
+    if j < 0:
+        return warned
+    live = 1.0 if alive[b] else 0.0
+    for i in range(n):
+        x[i] = phys[b, xcols[i]]
+    for r in range(m):
+        acc = 0.0
         for i in range(n):
-            x[i] = phys[b, xcols[i]]
+            acc += x[i] * C[r, i]
+        y_now[r] = acc + noise_w[b, j, r]
+    if d_y > 0:  # the controller reads the measurement taken d_y steps earlier
+        if first:  # before the first one arrives: the measurement at t = 0
+            for q in range(ybuf.shape[1]):
+                for r in range(m):
+                    ybuf[b, q, r] = y_now[r]
+        for r in range(m):
+            y[r] = ybuf[b, head_y, r]
+            ybuf[b, head_y, r] = y_now[r]
+    else:
+        for r in range(m):
+            y[r] = y_now[r]
+    if control:  # a control instant t_k: the law runs
+        theta_l = y[2]
+        a = theta_l / np.pi
+        yy = np.pi * (a if a != 0.0 else 1.0e-20)
+        xi = math.sin(yy) / yy
+        xc = min(max(xi, lo), hi)
+        mu0 = (xc - lo) / (hi - lo)
+        mu1 = 1.0 - mu0
+        for q in range(fl.shape[0]):
+            fl[q] = 0.0 + mu0 * packed[g, 0, q] + mu1 * packed[g, 1, q]
+        # observer output, e_y, fault estimate
+        for r in range(n):
+            acc = 0.0
+            for i in range(m):
+                acc += T2[g, r, i] * y[i]
+            xhat[r] = w[b, n + r] + acc
         for r in range(m):
             acc = 0.0
             for i in range(n):
-                acc += x[i] * C[r, i]
-            y_now[r] = acc + noise_w[b, j, r]
-        if d_y > 0:  # the controller reads the measurement taken d_y steps earlier
-            if first:  # before the first one arrives: the measurement at t = 0
-                for q in range(ybuf.shape[1]):
-                    for r in range(m):
-                        ybuf[b, q, r] = y_now[r]
-            for r in range(m):
-                y[r] = ybuf[b, heads[0], r]
-                ybuf[b, heads[0], r] = y_now[r]
+                acc += xhat[i] * C[r, i]
+            ey[r] = y[r] - acc
+        fhat = w[b, 2 * n]
+        if live_t:  # a previous step: the exact sum of (7)
+            acc = 0.0
+            for i in range(m):
+                acc += gphi[b, i] * ey[i]
+            fhat = fhat + acc
         else:
-            for r in range(m):
-                y[r] = y_now[r]
-        if control:  # a control instant t_k: the law runs
-            theta_l = y[2]
-            a = theta_l / np.pi
-            yy = np.pi * (a if a != 0.0 else 1.0e-20)
-            xi = math.sin(yy) / yy
-            xc = min(max(xi, lo), hi)
-            mu0 = (xc - lo) / (hi - lo)
-            mu1 = 1.0 - mu0
-            for q in range(fl.shape[0]):
-                fl[q] = 0.0 + mu0 * packed[g, 0, q] + mu1 * packed[g, 1, q]
-            # observer output, e_y, fault estimate
-            for r in range(n):
-                acc = 0.0
-                for i in range(m):
-                    acc += T2[g, r, i] * y[i]
-                xhat[r] = w[b, n + r] + acc
-            for r in range(m):
-                acc = 0.0
+            fhat = fhat + 0.0
+        if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
+            fhat = 0.0
+        for r in range(m):
+            acc = 0.0
+            for i in range(n):
+                acc += w[b, i] * C[r, i]
+            eyr[r] = acc - y[r]
+        u = u_w[b, j]
+        # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
+        # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
+        # filtered, rhs = the filtered difference of e_yr, gain = 0
+        dv = deriv[b]
+        ga = gain_w[b, j]
+        for r in range(n):
+            ax = 0.0
+            axh = 0.0
+            for i in range(n):
+                ax += fl[oM + r * 2 * n + i] * w[b, i]
+                axh += fl[oM + r * 2 * n + i] * xhat[i]
+            bm = fl[oB + r]
+            if dv == 1:
+                axx = 0.0
                 for i in range(n):
-                    acc += xhat[i] * C[r, i]
-                ey[r] = y[r] - acc
-            fhat = w[b, 2 * n]
-            if live_t:  # a previous step: the exact sum of (7)
-                acc = 0.0
-                for i in range(m):
-                    acc += gphi[b, i] * ey[i]
-                fhat = fhat + acc
+                    axx += fl[oM + r * 2 * n + i] * x[i]
+                dd = 0.0
+                for q in range(Rm.shape[1]):
+                    dd += d_w[b, j, q] * Rm[r, q]
+                tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
             else:
-                fhat = fhat + 0.0
-            if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
-                fhat = 0.0
-            for r in range(m):
-                acc = 0.0
-                for i in range(n):
-                    acc += w[b, i] * C[r, i]
-                eyr[r] = acc - y[r]
-            u = u_w[b, j]
-            # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
-            # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
-            # filtered, rhs = the filtered difference of e_yr, gain = 0
-            dv = deriv[b]
-            ga = gain_w[b, j]
+                tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
+        if any_special:
+            if live_t:
+                for i in range(m):
+                    w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
+                        tau[b] + Ts)
+            for i in range(m):
+                eyr_prev[b, i] = eyr[i]
+        kd = 0.0
+        for i in range(m):
+            cb = 0.0
             for r in range(n):
-                ax = 0.0
-                axh = 0.0
-                for i in range(n):
-                    ax += fl[oM + r * 2 * n + i] * w[b, i]
-                    axh += fl[oM + r * 2 * n + i] * xhat[i]
-                bm = fl[oB + r]
-                if dv == 1:
-                    axx = 0.0
-                    for i in range(n):
-                        axx += fl[oM + r * 2 * n + i] * x[i]
-                    dd = 0.0
-                    for q in range(Rm.shape[1]):
-                        dd += d_w[b, j, q] * Rm[r, q]
-                    tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
-                else:
-                    tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
-            if any_special:
-                if live_t:
-                    for i in range(m):
-                        w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
-                            tau[b] + Ts)
-                for i in range(m):
-                    eyr_prev[b, i] = eyr[i]
-            kd = 0.0
-            for i in range(m):
+                cb += C[i, r] * fl[oB + r]
+            if dv == 1:
+                cb = cb * ga
+            elif dv == 2:
                 cb = 0.0
-                for r in range(n):
-                    cb += C[i, r] * fl[oB + r]
-                if dv == 1:
-                    cb = cb * ga
-                elif dv == 2:
-                    cb = 0.0
-                kd += fl[oK + m + nI + p + i] * cb
-            den = 1.0 + kd
-            for i in range(m):
-                kin[i] = eyr[i]
-            for i in range(nI):
-                kin[m + i] = xI[b, i]
-            kin[m + nI] = fhat
-            for i in range(m):
-                acc = 0.0
-                for r in range(n):
-                    acc += tmp[r] * C[i, r]
-                kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
+            kd += fl[oK + m + nI + p + i] * cb
+        den = 1.0 + kd
+        for i in range(m):
+            kin[i] = eyr[i]
+        for i in range(nI):
+            kin[m + i] = xI[b, i]
+        kin[m + nI] = fhat
+        for i in range(m):
             acc = 0.0
-            for i in range(nK):
-                acc += fl[oK + i] * kin[i]
-            v = acc / den
-            u_f = u + on[b] * v
-            u_c = u_f
-            exceeded = False
-            saturated = False
-            if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
-                lim = limit[b]
-                if aw[b]:
-                    u_c = min(max(u_f, -lim), lim)
-                if frozen[b]:
-                    u_c = s_hold[b]
-                need = u + fl[oK + m + nI] * fhat
-                exceeded = aw[b] and alive[b] and abs(need) > lim
-                saturated = aw[b] and alive[b] and abs(u_f) > lim
-                if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
-                    n_exceed[b] += 1
-                    if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
-                        _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
-                if exceeded:
-                    last_exceed[b] = t
-                # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
-                a = u_c + fhat
-                if not det_started[0]:
-                    det[b, 0] = u
-                    det[b, 1] = a
-                    det[b, 4] = a
-                det[b, 0] += (Ts / TAU_HP) * (u - det[b, 0])
-                det[b, 1] += (Ts / TAU_HP) * (a - det[b, 1])
-                det[b, 4] += (Ts / TAU_VALUE) * (a - det[b, 4])
-                hu = u - det[b, 0]
-                ha = a - det[b, 1]
-                det[b, 2] += (Ts / TAU_ENERGY) * (hu * hu - det[b, 2])
-                det[b, 3] += (Ts / TAU_ENERGY) * (ha * ha - det[b, 3])
-                cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
-                    abs(det[b, 4]) < LIMIT_FRACTION * lim)
-                det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
-                if det[b, 5] * Ts >= HOLD and aw[b] and alive[b] and not detected[b]:
-                    detected[b] = True
-                    det_at[b] = t
-                    det_sv[b] = det[b, 4]
-                    _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
-                    frozen[b] = True  # from here on (the software step below included)
-                    s_hold[b] = det[b, 4]
-            for i in range(n):
-                hxr[b, i] = w[b, i]
-                hxhat[b, i] = xhat[i]
-            hold[b, 0] = u
-            hold[b, 1] = u_f
-            hold[b, 2] = u_c
-            hold[b, 3] = fhat
-            hold[b, 4] = theta_l
-            hold[b, 5] = xi
-            hold[b, 6] = mu0
-            hold[b, 7] = mu1
-            hold[b, 8] = 1.0 if exceeded else 0.0
-            hold[b, 9] = 1.0 if saturated else 0.0
-        # between control instants the law's outputs are held (zero-order hold)
-        u = hold[b, 0]
-        u_f = hold[b, 1]
-        u_c = hold[b, 2]
-        fhat = hold[b, 3]
-        theta_l = hold[b, 4]
-        xi = hold[b, 5]
-        mu0 = hold[b, 6]
-        mu1 = hold[b, 7]
-        exceeded = hold[b, 8] != 0.0
-        saturated = hold[b, 9] != 0.0
+            for r in range(n):
+                acc += tmp[r] * C[i, r]
+            kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
+        acc = 0.0
+        for i in range(nK):
+            acc += fl[oK + i] * kin[i]
+        v = acc / den
+        u_f = u + on[b] * v
+        u_c = u_f
+        exceeded = False
+        saturated = False
+        if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
+            lim = limit[b]
+            if aw[b]:
+                u_c = min(max(u_f, -lim), lim)
+            if frozen[b]:
+                u_c = s_hold[b]
+            need = u + fl[oK + m + nI] * fhat
+            exceeded = aw[b] and alive[b] and abs(need) > lim
+            saturated = aw[b] and alive[b] and abs(u_f) > lim
+            if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
+                n_exceed[b] += 1
+                if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
+                    _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
+            if exceeded:
+                last_exceed[b] = t
+            # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
+            a = u_c + fhat
+            if k == 0:  # the first control instant: the filters start
+                det[b, 0] = u
+                det[b, 1] = a
+                det[b, 4] = a
+            det[b, 0] += (Ts / TAU_HP) * (u - det[b, 0])
+            det[b, 1] += (Ts / TAU_HP) * (a - det[b, 1])
+            det[b, 4] += (Ts / TAU_VALUE) * (a - det[b, 4])
+            hu = u - det[b, 0]
+            ha = a - det[b, 1]
+            det[b, 2] += (Ts / TAU_ENERGY) * (hu * hu - det[b, 2])
+            det[b, 3] += (Ts / TAU_ENERGY) * (ha * ha - det[b, 3])
+            cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
+                abs(det[b, 4]) < LIMIT_FRACTION * lim)
+            det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
+            if det[b, 5] * Ts >= HOLD and aw[b] and alive[b] and not detected[b]:
+                detected[b] = True
+                det_at[b] = t
+                det_sv[b] = det[b, 4]
+                _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
+                frozen[b] = True  # from here on (the software step below included)
+                s_hold[b] = det[b, 4]
         for i in range(n):
-            xhat[i] = hxhat[b, i]
-        # the command the actuator receives, d_u steps late (0 V before the first)
-        if d_u > 0:
-            u_cmd = ubuf[b, heads[1], 0]
-            u_in = ubuf[b, heads[1], 1]
-            ubuf[b, heads[1], 0] = u_c
-            ubuf[b, heads[1], 1] = u
-        else:
-            u_cmd = u_c
-            u_in = u
-        st = stuck_w[b, j]
-        if st and not was_stuck[b]:  # onset: the given value, or the command held
-            held[b] = u_cmd if math.isnan(sv_w[b, j]) else sv_w[b, j]
-        was_stuck[b] = st
-        ua = gain_w[b, j] * (u_cmd if alive[b] else 0.0) + add_w[b, j]
-        if st:
-            ua = held[b]
-        u_act = min(max(ua, -limit[b]), limit[b])
-        if rec_row >= 0:
-            _record(rows[b, rec_row], t, x, hxr[b], xhat, u, u_f, u_act, u_cmd, u_c, fhat,
-                    d0_w[b, j], xi, mu0, mu1, theta_l, y_now, y_of)  # fmt: skip
-        # metrics (MetricAccumulator.add / add_limits)
-        win = live * (1.0 if t >= ws[b] else 0.0)
-        f = u_act - u_cmd
-        feq = 0.0
+            hxr[b, i] = w[b, i]
+            hxhat[b, i] = xhat[i]
+        hold[b, 0] = u
+        hold[b, 1] = u_f
+        hold[b, 2] = u_c
+        hold[b, 3] = fhat
+        hold[b, 4] = theta_l
+        hold[b, 5] = xi
+        hold[b, 6] = mu0
+        hold[b, 7] = mu1
+        hold[b, 8] = 1.0 if exceeded else 0.0
+        hold[b, 9] = 1.0 if saturated else 0.0
+    # between control instants the law's outputs are held (zero-order hold)
+    u = hold[b, 0]
+    u_f = hold[b, 1]
+    u_c = hold[b, 2]
+    fhat = hold[b, 3]
+    theta_l = hold[b, 4]
+    xi = hold[b, 5]
+    mu0 = hold[b, 6]
+    mu1 = hold[b, 7]
+    exceeded = hold[b, 8] != 0.0
+    saturated = hold[b, 9] != 0.0
+    for i in range(n):
+        xhat[i] = hxhat[b, i]
+    # the command the actuator receives, d_u steps late (0 V before the first)
+    if d_u > 0:
+        u_cmd = ubuf[b, head_u, 0]
+        u_in = ubuf[b, head_u, 1]
+        ubuf[b, head_u, 0] = u_c
+        ubuf[b, head_u, 1] = u
+    else:
+        u_cmd = u_c
+        u_in = u
+    st = stuck_w[b, j]
+    if st and not was_stuck[b]:  # onset: the given value, or the command held
+        held[b] = u_cmd if math.isnan(sv_w[b, j]) else sv_w[b, j]
+    was_stuck[b] = st
+    ua = gain_w[b, j] * (u_cmd if alive[b] else 0.0) + add_w[b, j]
+    if st:
+        ua = held[b]
+    u_act = min(max(ua, -limit[b]), limit[b])
+    if rec_row >= 0:
+        _record(rows[b, rec_row], t, x, hxr[b], xhat, u, u_f, u_act, u_cmd, u_c, fhat,
+                d0_w[b, j], xi, mu0, mu1, theta_l, y_now, y_of)  # fmt: skip
+    # metrics (MetricAccumulator.add / add_limits)
+    win = live * (1.0 if t >= ws[b] else 0.0)
+    f = u_act - u_cmd
+    feq = 0.0
+    for i in range(n):
+        feq += fmD[b, i] * x[i]
+    feq = feq + fmb[b] * u_act - u_cmd
+    for r in range(m):
+        acc = 0.0
         for i in range(n):
-            feq += fmD[b, i] * x[i]
-        feq = feq + fmb[b] * u_act - u_cmd
+            acc += (hxr[b, i] - x[i]) * C[r, i]
+        e[r] = acc
+    e[m] = f - fhat
+    for i in range(n):
+        e[m + 1 + i] = x[i] - xhat[i]
+    e[m + 1 + n] = feq - fhat
+    count[b] += win
+    for i in range(e.shape[0]):
+        e[i] *= win
+        win_sq[b, i] += e[i] * e[i]
+        win_max[b, i] = max(win_max[b, i], abs(e[i]))
+    total[b] += live
+    rr0 = u_act * live
+    rr1 = (u_cmd - u_in) * live
+    rr2 = f * live
+    rr3 = feq * live
+    run_sq[b, 0] += rr0 * rr0
+    run_sq[b, 1] += rr1 * rr1
+    run_sq[b, 2] += rr2 * rr2
+    run_sq[b, 3] += rr3 * rr3
+    run_max[b, 0] = max(run_max[b, 0], abs(rr0))
+    run_max[b, 1] = max(run_max[b, 1], abs(rr1))
+    run_max[b, 2] = max(run_max[b, 2], abs(rr2))
+    run_max[b, 3] = max(run_max[b, 3], abs(rr3))
+    out_steps[b] += live * (1.0 if abs(theta_l) > np.pi / 2 else 0.0)
+    fe = 1.0 if t < first_end[b] else 0.0
+    la = 1.0 if t >= last_start[b] else 0.0
+    for r in range(m):
+        sq = e[r] ** 2
+        first_sq[b, r] += fe * sq
+        last_sq[b, r] += la * sq
+    u_f_max[b] = max(u_f_max[b], live * abs(u_f))
+    sat_time[b] += dt * (1.0 if saturated else 0.0)
+    exceed_time[b] += dt * (1.0 if exceeded else 0.0)
+    if exceeded and math.isnan(exceed_at[b]):
+        exceed_at[b] = t
+    fhat_max[b] = max(fhat_max[b], live * abs(fhat))
+    # the plant's input
+    phys[b, ucols[0]] = u_act if alive[b] else 0.0
+    phys[b, ucols[1]] = qfrc_w[b, j, 0]
+    phys[b, ucols[2]] = qfrc_w[b, j, 1]
+    if control:  # the software states only change at the control instants
+        for i in range(nw):
+            internal[i] = abs(w[b, i])
+        for i in range(nI):
+            internal[nw + i] = abs(xI[b, i])
+        for i in range(m):
+            internal[nw + nI + i] = abs(w_filt[b, i])
+        internal[nw + nI + m] = abs(fhat)
+        for i in range(n):
+            internal[nw + nI + m + 1 + i] = abs(xhat[i])
+        for i in range(internal.shape[0]):
+            internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
+        # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
+        keep = 0.0 if frozen[b] else 1.0
+        sg = sigma[g] * keep
         for r in range(m):
             acc = 0.0
-            for i in range(n):
-                acc += (hxr[b, i] - x[i]) * C[r, i]
-            e[r] = acc
-        e[m] = f - fhat
-        for i in range(n):
-            e[m + 1 + i] = x[i] - xhat[i]
-        e[m + 1 + n] = feq - fhat
-        count[b] += win
-        for i in range(e.shape[0]):
-            e[i] *= win
-            win_sq[b, i] += e[i] * e[i]
-            win_max[b, i] = max(win_max[b, i], abs(e[i]))
-        total[b] += live
-        rr0 = u_act * live
-        rr1 = (u_cmd - u_in) * live
-        rr2 = f * live
-        rr3 = feq * live
-        run_sq[b, 0] += rr0 * rr0
-        run_sq[b, 1] += rr1 * rr1
-        run_sq[b, 2] += rr2 * rr2
-        run_sq[b, 3] += rr3 * rr3
-        run_max[b, 0] = max(run_max[b, 0], abs(rr0))
-        run_max[b, 1] = max(run_max[b, 1], abs(rr1))
-        run_max[b, 2] = max(run_max[b, 2], abs(rr2))
-        run_max[b, 3] = max(run_max[b, 3], abs(rr3))
-        out_steps[b] += live * (1.0 if abs(theta_l) > np.pi / 2 else 0.0)
-        fe = 1.0 if t < first_end[b] else 0.0
-        la = 1.0 if t >= last_start[b] else 0.0
-        for r in range(m):
-            sq = e[r] ** 2
-            first_sq[b, r] += fe * sq
-            last_sq[b, r] += la * sq
-        u_f_max[b] = max(u_f_max[b], live * abs(u_f))
-        sat_time[b] += dt * (1.0 if saturated else 0.0)
-        exceed_time[b] += dt * (1.0 if exceeded else 0.0)
-        if exceeded and math.isnan(exceed_at[b]):
-            exceed_at[b] = t
-        fhat_max[b] = max(fhat_max[b], live * abs(fhat))
-        # the plant's input
-        phys[b, ucols[0]] = u_act if alive[b] else 0.0
-        phys[b, ucols[1]] = qfrc_w[b, j, 0]
-        phys[b, ucols[2]] = qfrc_w[b, j, 1]
-        if control:  # the software states only change at the control instants
-            for i in range(nw):
-                internal[i] = abs(w[b, i])
-            for i in range(nI):
-                internal[nw + i] = abs(xI[b, i])
             for i in range(m):
-                internal[nw + nI + i] = abs(w_filt[b, i])
-            internal[nw + nI + m] = abs(fhat)
-            for i in range(n):
-                internal[nw + nI + m + 1 + i] = abs(xhat[i])
-            for i in range(internal.shape[0]):
-                internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
-            # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
-            keep = 0.0 if frozen[b] else 1.0
-            sg = sigma[g] * keep
+                acc += ICT2[g, r, i] * y[i]
+            tmp[r] = acc
+        eyy = 0.0
+        for i in range(m):
+            eyy += fl[oG + i] * tmp[i]
+        eyy = eyy * keep
+        for i in range(n):
+            acc = 0.0
             for r in range(m):
-                acc = 0.0
-                for i in range(m):
-                    acc += ICT2[g, r, i] * y[i]
-                tmp[r] = acc
-            eyy = 0.0
-            for i in range(m):
-                eyy += fl[oG + i] * tmp[i]
-            eyy = eyy * keep
+                acc += fl[oG + r] * C[r, i]
+            GPhiC[i] = acc
+        for r in range(2 * n):
+            for i in range(2 * n):
+                Mf[r, i] = fl[oM + r * 2 * n + i]
+        for r in range(n):
+            Fr = fl[oC + (n + r) * nc + nc - 1] * keep
             for i in range(n):
+                Mf[n + r, n + i] -= Fr * GPhiC[i]
+            Mf[n + r, 2 * n] = Fr
+        for i in range(n):
+            Mf[2 * n, n + i] = -sg * GPhiC[i]
+        cin[0] = u
+        cin[1] = u_c
+        for i in range(m):
+            cin[2 + i] = y[i]
+        cin[2 + m] = eyy
+        for r in range(2 * n):
+            acc = 0.0
+            for i in range(nc):
+                acc += fl[oC + r * nc + i] * cin[i]
+            c[r] = acc
+        c[2 * n] = sg * eyy
+        acc = 0.0
+        for i in range(m):
+            acc += fl[oG + i] * ey[i]
+        w[b, 2 * n] = fhat - acc
+        _rk4(Mf, c, w[b], Ts, k1, k2, k3, k4, tmp)
+        if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
+            for i in range(nI):
                 acc = 0.0
                 for r in range(m):
-                    acc += fl[oG + r] * C[r, i]
-                GPhiC[i] = acc
-            for r in range(2 * n):
-                for i in range(2 * n):
-                    Mf[r, i] = fl[oM + r * 2 * n + i]
-            for r in range(n):
-                Fr = fl[oC + (n + r) * nc + nc - 1] * keep
-                for i in range(n):
-                    Mf[n + r, n + i] -= Fr * GPhiC[i]
-                Mf[n + r, 2 * n] = Fr
-            for i in range(n):
-                Mf[2 * n, n + i] = -sg * GPhiC[i]
-            cin[0] = u
-            cin[1] = u_c
-            for i in range(m):
-                cin[2 + i] = y[i]
-            cin[2 + m] = eyy
-            for r in range(2 * n):
-                acc = 0.0
-                for i in range(nc):
-                    acc += fl[oC + r * nc + i] * cin[i]
-                c[r] = acc
-            c[2 * n] = sg * eyy
-            acc = 0.0
-            for i in range(m):
-                acc += fl[oG + i] * ey[i]
-            w[b, 2 * n] = fhat - acc
-            _rk4(Mf, c, w[b], Ts, k1, k2, k3, k4, tmp)
-            if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
-                for i in range(nI):
-                    acc = 0.0
-                    for r in range(m):
-                        acc += H[g, i, r] * eyr[r]
-                    xi_new = xI[b, i] + Ts * acc
-                    if any_aw:
-                        xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[g, i] * (u_c - u_f))
-                    xI[b, i] = xi_new
-            for i in range(m):
-                gphi[b, i] = fl[oG + i]
-        u_f_prev[b] = u_f
-        u_act_prev[b] = u_act
-    if any_aw and j >= 0 and control:
-        det_started[0] = True
-    if j >= 0:
-        if d_y > 0:
-            heads[0] = (heads[0] + 1) % ybuf.shape[1]
-        if d_u > 0:
-            heads[1] = (heads[1] + 1) % ubuf.shape[1]
+                    acc += H[g, i, r] * eyr[r]
+                xi_new = xI[b, i] + Ts * acc
+                if any_aw:
+                    xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[g, i] * (u_c - u_f))
+                xI[b, i] = xi_new
+        for i in range(m):
+            gphi[b, i] = fl[oG + i]
+    u_f_prev[b] = u_f
+    u_act_prev[b] = u_act
+    return warned
+
+
+def _step(first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a, scr):
+    """Step ``k`` of every run (:func:`_one` for each run; compiled by numba), MuJoCo
+    stepping the batch between two calls (:class:`ftc.model.plant.LiveStep`, whose rows
+    and warning counters are ``a[0]`` and ``a[4]``). Returns the number of runs stopped on
+    a MuJoCo warning (then the caller clears the counters)."""
+    nwarn = 0
+    for b in range(a[0].shape[0]):
+        nwarn += _one(b, first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a,
+                      scr)  # fmt: skip
     return nwarn
+
+
+def _window(fns, maddr, daddr, specs, timestep, maxval, before, k0, K, every, record, N,
+            t_grid, t_prev, dt, inc_prev, inc_cur, a, scr):  # fmt: skip
+    """Steps ``k0 .. k0 + K - 1`` (one signal window) of every run, run after run, MuJoCo
+    stepped here (compiled by numba; ``K = 0``: the end of the last step, ``k0`` the
+    number of steps and ``inc_prev``, ``t_prev`` the last window's): for each run, each
+    step's :func:`_one`, then
+    ``mj_setState`` of the row's state and inputs, ``mj_step`` and ``mj_getState`` on the
+    run's own C model and data (:class:`ftc.model.native.NativePlants`; the addresses
+    ``fns``, ``maddr``, ``daddr``), the order of MuJoCo's ``rollout``: one run's model,
+    data and loop state stay in the cache through the window.
+
+    The rows ``a[0]`` are (B, 8): time, qpos, qvel, ctrl, qfrc_applied. A C ``mjData``'s
+    warning counters are not in its state, so the steps on which MuJoCo warns are told by
+    what its warnings do to this plant: a step that does not end at its start time plus
+    the model's time step was reset (a bad position, velocity or acceleration), and a
+    control that is not finite or beyond ``maxval`` (``mujoco.mjMAXVAL``, MuJoCo's own
+    bound) raised ``mjWARN_BADCTRL``. Then the run's flag ``a[4][b, 0]`` is set (its
+    next :func:`_one` stops it, as a warning counter does) and its row before the step
+    kept in ``before[b]``: :func:`ftc.model.plant.step_cause` replays that step for the
+    warning's own text. Returns the number of runs flagged."""
+    phys = a[0]
+    warn = a[4]
+    nwarn = 0
+    row = np.empty(8)
+    final = K == 0  # the end of the run's last step only (its increments and checks)
+    for b in range(phys.shape[0]):
+        for jj in range(1 if final else K):
+            j = -1 if final else jj
+            k = k0 + jj
+            rec_row = k // every if record and k % every == 0 and not final else -1
+            inc = inc_cur if j > 0 else inc_prev
+            fin_j = j - 1 if j > 0 else inc_prev.shape[1] - 1
+            t_fin = (t_grid[j - 1] if j > 0 else t_prev) + dt
+            t = t_fin if final else t_grid[j]
+            _one(b, k == 0, t_fin, t, dt, k > 0, j, inc, fin_j, rec_row, k, k % N == 0 and
+                 not final, a, scr)  # fmt: skip
+            if final:
+                continue
+            for i in range(8):
+                row[i] = phys[b, i]
+            _call_state(fns[1], maddr[b], daddr[b], phys[b, 0:8], specs[1])
+            _call_step(fns[0], maddr[b], daddr[b])
+            _call_state(fns[2], maddr[b], daddr[b], phys[b, 0:5], specs[0])
+            reset = phys[b, 0] != row[0] + timestep[b]
+            if (reset or not (abs(row[5]) <= maxval)) and warn[b, 0] == 0:
+                warn[b, 0] = 1
+                nwarn += 1
+                for i in range(8):
+                    before[b, i] = row[i]
+    return nwarn
+
+
+#: numba intrinsics calling a C function by address (:func:`_intrinsics`), set by
+#: :func:`compiled` before :func:`_window` is compiled.
+_call_step: Any = None
+_call_state: Any = None
+
+
+def _intrinsics(numba: Any) -> tuple[Any, Any]:
+    """numba intrinsics calling a C function by address: ``f(m, d)`` (``mj_step``) and
+    ``f(m, d, double* state, int spec)`` (``mj_setState``, ``mj_getState``). The
+    addresses are arguments, not constants, so the compiled code can be cached."""
+    from llvmlite import ir
+
+    types = numba.types
+    vp = ir.IntType(8).as_pointer()
+
+    @numba.extending.intrinsic
+    def call_step(typingctx: Any, f: Any, m: Any, d: Any) -> Any:
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            fty = ir.FunctionType(ir.VoidType(), [vp, vp])
+            fp = builder.inttoptr(args[0], fty.as_pointer())
+            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64), codegen
+
+    @numba.extending.intrinsic
+    def call_state(typingctx: Any, f: Any, m: Any, d: Any, arr: Any, spec: Any) -> Any:
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            dp = ir.DoubleType().as_pointer()
+            fty = ir.FunctionType(ir.VoidType(), [vp, vp, dp, ir.IntType(32)])
+            fp = builder.inttoptr(args[0], fty.as_pointer())
+            ary = context.make_array(signature.args[3])(context, builder, args[3])
+            data = builder.bitcast(ary.data, dp)
+            spec32 = builder.trunc(args[4], ir.IntType(32))
+            builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                              data, spec32])  # fmt: skip
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64, arr, types.int64), codegen
+
+    return call_step, call_state
 
 
 def _event(b, t, code, value, ev_n, ev_t, ev_code, ev_val):
@@ -590,17 +679,62 @@ def available() -> bool:
     return bool(_COMPILED["numba"])
 
 
-def compiled() -> Callable[..., None]:
-    """The numba-compiled :func:`_step`, compiled (or loaded from the cache of
-    :mod:`ftc.sim.compiled`) on the first call of a process; its helpers are compiled
-    the same way first, so that :func:`_step` calls them as compiled functions."""
-    if "step" not in _COMPILED:
+def _helpers() -> None:
+    """Make the kernel's helpers numba dispatchers, inlined into their callers (once)."""
+    if "helpers" not in _COMPILED:
         g = globals()
-        for name in ("_mv", "_rk4", "_record", "_event"):
+        for name in ("_mv", "_rk4", "_record", "_event", "_one"):
             g[name] = Kernel(g[name], inline=True).dispatcher()
+        _COMPILED["helpers"] = True
+
+
+def compiled() -> Callable[..., int]:
+    """The numba-compiled :func:`_step`, compiled (or loaded from the cache of
+    :mod:`ftc.sim.compiled`) on the first call of a process, its helpers inlined."""
+    if "step" not in _COMPILED:
+        _helpers()
+        g = globals()
         g["_step"] = Kernel(g["_step"]).dispatcher()
         _COMPILED["step"] = g["_step"]
     return _COMPILED["step"]
+
+
+def compiled_window() -> Callable[..., int]:
+    """The numba-compiled :func:`_window` (MuJoCo called by address; compiled or loaded
+    like :func:`compiled`)."""
+    if "window" not in _COMPILED:
+        _helpers()
+        g = globals()
+        g["_call_step"], g["_call_state"] = _intrinsics(import_numba())
+        g["_window"] = Kernel(g["_window"]).dispatcher()
+        _COMPILED["window"] = g["_window"]
+    return _COMPILED["window"]
+
+
+#: MuJoCo's bound on a control (``mj_isBad``): beyond it, or not finite, it warns.
+MAXVAL = float(mujoco.mjMAXVAL)
+#: The ways :func:`run_kernel` steps MuJoCo (its ``stepper``).
+STEPPERS = ("window", "batch")
+#: The environment variable that forces one of :data:`STEPPERS`.
+STEPPER_ENV = "FTC_STEPPER"
+
+
+def default_stepper() -> str:
+    """``$FTC_STEPPER`` when set, else ``"window"`` (``"batch"`` where ``libmujoco``
+    cannot be called: :func:`ftc.model.native.available`)."""
+    return os.environ.get(STEPPER_ENV) or "window"
+
+
+def _scratch(m: int, n: int, nI: int, q: int, ne: int, ni: int) -> tuple[np.ndarray, ...]:
+    """The scratch arrays of :func:`_one`, in the order it unpacks them (reused by every
+    run and step: each is written before it is read; ``Mf``'s entries outside the ones
+    :func:`_one` writes stay 0)."""
+    p = 1
+    nw = 2 * n + p
+    return (np.empty(n), np.empty(m), np.empty(m), np.empty(n), np.empty(m), np.empty(m),
+            np.empty(q), np.empty(m + nI + p + m), np.zeros((nw, nw)), np.empty(1 + p + m + p),
+            np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw),
+            np.empty(n), np.empty(ne), np.empty(ni))  # fmt: skip
 
 
 def supported(inp: BatchInputs) -> str:
@@ -640,8 +774,14 @@ def run_kernel(
     record: bool = False,
     record_every: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    stepper: str | None = None,
 ) -> BatchOutput:
-    """:func:`ftc.sim.engine.run_batch` on the compiled kernel, one call per step.
+    """:func:`ftc.sim.engine.run_batch` on the compiled kernel.
+
+    ``stepper`` (default :func:`default_stepper`): ``"window"``, one compiled call per
+    signal window stepping MuJoCo itself run after run (:func:`_window`); ``"batch"``,
+    one compiled call per step around one ``mujoco.batch`` step of the batch
+    (:func:`_step`). The same bits either way (``tests/test_kernel.py``).
 
     Same arguments and result (:class:`ftc.sim.engine.BatchOutput`). Raises FTCError for
     a batch outside :func:`supported`. ``events`` hold the limit-aware law's texts
@@ -652,8 +792,13 @@ def run_kernel(
     why = supported(inp)
     if why:
         raise FTCError(f"the compiled engine cannot run this batch: it supports {why}")
-    kern = compiled()
     mats, dt = inp.mats, inp.dt
+    how = stepper if stepper is not None else default_stepper()
+    if how not in STEPPERS:
+        raise InternalError(f"stepper={how!r}: expected one of {', '.join(STEPPERS)}")
+    if how == "window" and not native_available():
+        how = "batch"
+    kern = compiled() if how == "batch" else compiled_window()
     src = inp.source()
     B, T = inp.Jm.shape[0], src.steps
     C = np.ascontiguousarray(mats.C, dtype=float)
@@ -662,8 +807,19 @@ def run_kernel(
     ICT2 = np.ascontiguousarray(np.eye(m) - C @ mats.T2, dtype=float)  # (B, m, m)
     mats.check_assumption4()
     x0 = np.ascontiguousarray(np.broadcast_to(inp.x0, (B, n)), dtype=float)
-    live: LiveStep = inp.plant.live(fullphysics_from_x(x0))
-    cols = live.cols
+    native: NativePlants | None = None
+    live: LiveStep | None = None
+    if how == "window":
+        native = NativePlants(inp.plant.models)
+        rows0 = np.zeros((B, 8))
+        rows0[:, :5] = fullphysics_from_x(x0)
+        cols = np.arange(8)
+        # laid out as the Batch's counters (int32, strided): the same compiled types
+        warn = np.zeros((B, 1, 2), dtype=np.int32)[:, :, 1]
+        before = np.zeros((B, 8))
+    else:
+        live = inp.plant.live(fullphysics_from_x(x0))
+        rows0, cols, warn = live.rows, live.cols, live.warn
     T2 = np.ascontiguousarray(mats.T2, dtype=float)
     w = np.concatenate([x0, x0 - (T2 @ (x0 @ C.T)[..., None])[..., 0], np.zeros((B, p))],
                        axis=1)  # fmt: skip
@@ -699,7 +855,7 @@ def run_kernel(
     metric = (acc.ws, acc.first_end, acc.last_start, acc.count, acc.win_sq, acc.win_max,
               acc.run_sq, acc.run_max, acc.total, acc.out_steps, acc.first_sq, acc.last_sq,
               acc.u_f_max, acc.fhat_max, internal_max, rows)  # fmt: skip
-    mj = (live.rows, int(cols[0]), c(cols[[1, 3, 2, 4]]), c(cols[5:8]), live.warn)
+    mj = (rows0, int(cols[0]), c(cols[[1, 3, 2, 4]]), c(cols[5:8]), warn)
     aw = np.zeros(B, dtype=np.bool_) if inp.anti_windup is None else inp.anti_windup.astype(bool)
     aw &= inp.controller_on.astype(bool)
     cap = MAX_AUTHORITY_EVENTS + 1  # at most that many authority events and one stuck
@@ -708,7 +864,7 @@ def run_kernel(
     ev_t, ev_val, ev_code = np.zeros((B, cap)), np.zeros((B, cap)), np.zeros((B, cap), np.int64)
     limits = (bool(aw.any()), aw, E_aw, np.zeros(B, dtype=np.bool_), np.zeros(B),
               np.full(B, -np.inf), n_exceed, np.zeros((B, 6)), np.zeros(B, dtype=np.bool_),
-              det_at, det_sv, np.zeros(1, dtype=np.bool_), ev_n, ev_t, ev_code, ev_val,
+              det_at, det_sv, ev_n, ev_t, ev_code, ev_val,
               acc.sat_time, acc.exceed_time, acc.exceed_at)  # fmt: skip
     deriv = np.array([DERIVATIVES.index(str(v)) for v in inp.derivative], dtype=np.int64)
     w_filt = np.zeros((B, m))
@@ -718,60 +874,70 @@ def run_kernel(
     tm = inp.timing
     N, d_y, d_u = int(tm.period_steps), int(tm.measurement_steps), int(tm.input_steps)
     timing = (N * dt, np.zeros((B, 10)), np.zeros((B, n)), np.zeros((B, n)), d_y, d_u,
-              np.zeros((B, max(d_y, 1), m)), np.zeros((B, max(d_u, 1), 2)),
-              np.zeros(2, dtype=np.int64))  # fmt: skip
-    k0 = k1 = 0
-    args: list[Any] = []
-    at_ctl = 0
+              np.zeros((B, max(d_y, 1), m)), np.zeros((B, max(d_u, 1), 2)))  # fmt: skip
+    scr = _scratch(m, n, nI, packed.shape[2], acc.win_sq.shape[1], internal_max.shape[1])
+    k1 = 0
     win: tuple[np.ndarray, ...] = ()
     inc_prev = np.zeros((B, 1, 2))
-    t_grid: np.ndarray = np.zeros(1)
-    t_done = 0.0
+    t_prev = 0.0
+    causes_mj: dict[int, str] = {}
+    a: tuple[Any, ...] = ()
     err_state = np.seterr(over="ignore", invalid="ignore")
     try:
-        for k in range(T):
-            if k == k1:
-                k0, k1 = k, min(k + CHUNK, T)
-                if progress is not None:
-                    progress(k, int(alive.sum()))
-                if win:
-                    inc_prev = win[3]
-                win = _window(src.chunk(k0, k1), R, J, R_pos, m)
-                t_grid = np.arange(k0, k1) * dt
-                args = [k == 0, 0.0, 0.0, dt, False, 0, 0, -1, *mj, *win[:3], inc_prev,
-                        *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
-                        True, *timing]  # fmt: skip
-                at_ctl = 8 + len(mj) + len(win) + len(consts) + len(state) + len(metric) + len(
-                    limits) + len(special) + 1  # fmt: skip
-            j = k - k0
-            if j == 1:  # the position increments of this window from its second step on
-                args[8 + len(mj) + 3] = win[3]
-            t = float(t_grid[j])
-            args[0:8] = (k == 0, t_done, t, dt, k > 0, j,
-                         j - 1 if j > 0 else inc_prev.shape[1] - 1,
-                         k // every if record and k % every == 0 else -1)  # fmt: skip
-            args[at_ctl] = k % N == 0
-            if kern(*args):
-                live.clear()
-            live.step()
-            t_done = t + dt
-        if T:
-            if kern(False, t_done, t_done, dt, True, -1, T - 1 - k0, -1, *mj, *win[:3], win[3],
-                    *win[4:-1], *consts, *state, *metric, *limits, *special, win[-1], Rm,
-                    False, *timing):  # fmt: skip
+        for k0 in range(0, T, CHUNK):
+            k1 = min(k0 + CHUNK, T)
+            if progress is not None:
+                progress(k0, int(alive.sum()))
+            if win:
+                inc_prev = win[3]
+            win = _window_signals(src.chunk(k0, k1), R, J, R_pos, m)
+            t_grid = np.arange(k0, k1) * dt
+            a = (*mj, *win[:3], *win[4:-1], *consts, *state, *metric, *limits, *special,
+                 win[-1], Rm, *timing)  # fmt: skip
+            if native is not None:
+                if kern(native.fns, native.maddr, native.daddr, native.specs, native.timestep,
+                        MAXVAL, before, k0, k1 - k0, every, record, N, t_grid, t_prev, dt,
+                        inc_prev, win[3], a, scr):  # fmt: skip
+                    for hit in np.flatnonzero(warn[:, 0] != 0).tolist():
+                        if hit not in causes_mj:
+                            causes_mj[hit] = step_cause(native.models[hit], before[hit])
+            else:
+                assert live is not None
+                for j in range(k1 - k0):
+                    k = k0 + j
+                    t = float(t_grid[j])
+                    inc, fin_j = (win[3], j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
+                    rec_row = k // every if record and k % every == 0 else -1
+                    if kern(k == 0, t_prev + dt, t, dt, k > 0, j, inc, fin_j, rec_row, k,
+                            k % N == 0, a, scr):  # fmt: skip
+                        live.clear()
+                    live.step()
+                    t_prev = t
+            t_prev = float(t_grid[-1])
+        if T and native is not None:  # the end of the last step: its increments and checks
+            kern(native.fns, native.maddr, native.daddr, native.specs, native.timestep, MAXVAL,
+                 before, T, 0, every, record, N, t_grid, t_prev, dt, win[3], win[3], a,
+                 scr)  # fmt: skip
+        elif T and live is not None:
+            t_done = t_prev + dt
+            if kern(False, t_done, t_done, dt, True, -1, win[3], win[3].shape[1] - 1, -1, T,
+                    False, a, scr):  # fmt: skip
                 live.clear()
     finally:
         np.seterr(**err_state)
+        if native is not None:
+            native.close()
     traj = None
     if record:
         for stop in np.flatnonzero(~np.isnan(dead_at)):
             rows[stop, -(-int(round(dead_at[stop] / dt)) // every) :, 1:] = np.nan
         traj = {name: rows[:, :, i] for i, name in enumerate((*COLUMNS, *MEASURED))}
     causes = []
+    plant_causes = inp.plant.causes if native is None else causes_mj
     for b in range(B):
         code = int(cause[b])
         if code == CODE_WARNED:
-            causes.append(inp.plant.causes.get(b, "MuJoCo reset the simulation"))
+            causes.append(plant_causes.get(b, "MuJoCo reset the simulation"))
         elif code == CODE_NONFINITE:
             causes.append(NONFINITE_CAUSE)
         elif code in (CODE_STATE, CODE_COMMAND):
@@ -813,7 +979,7 @@ def _designs(*per_run: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         np.ascontiguousarray(a[first]) for a in flat)
 
 
-def _window(
+def _window_signals(
     ch: SignalChunk, R: np.ndarray, J: np.ndarray, R_pos: np.ndarray, m: int
 ) -> tuple[np.ndarray, ...]:
     """The kernel's signal arrays of one window (:class:`ftc.sim.engine.SignalChunk`),
