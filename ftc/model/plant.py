@@ -255,10 +255,23 @@ class BatchPlant:
         self.unstable: np.ndarray | None = None
         #: Simulation index -> the text of the MuJoCo warning that made it unstable.
         self.causes: dict[int, str] = {}
-        self.mode = "rollout"
+        self._mode = "rollout"
         self._batch: Any = None
         capture_mujoco_warnings()
-        if method == "batch":
+        # The Batch is built on first use (it costs about 6 ms per simulation to check the
+        # expanded fields): a compiled loop stepping its own C models never needs it.
+        self._pending = nthread if method == "batch" else None
+
+    @property
+    def mode(self) -> str:
+        """How the batch steps: ``"expanded"``, ``"models"`` or ``"rollout"`` (see the class
+        docstring)."""
+        self._ensure_batch()
+        return self._mode
+
+    def _ensure_batch(self) -> None:
+        if self._pending is not None:
+            nthread, self._pending = self._pending, None
             self._start_batch(nthread)
 
     def _start_batch(self, nthread: int) -> None:
@@ -270,12 +283,12 @@ class BatchPlant:
         models = self.models
         try:
             b = Batch(models[0], len(models), nthread=nthread)
-            self.mode = "expanded" if _expand_params(b, models, MODEL_FIELDS) else "models"
-            if self.mode == "models":
+            self._mode = "expanded" if _expand_params(b, models, MODEL_FIELDS) else "models"
+            if self._mode == "models":
                 b = Batch(models[0], len(models), nthread=nthread)
                 b.set_models(models)
         except (ValueError, TypeError, RuntimeError):
-            self.mode = "rollout"
+            self._mode = "rollout"
             return
         self._batch = b
         self._time, self._qpos, self._qvel = b.bind("time"), b.bind("qpos"), b.bind("qvel")
@@ -295,6 +308,7 @@ class BatchPlant:
         state = np.ascontiguousarray(state, dtype=float)
         if state.shape != (self.nbatch, 5):
             raise InternalError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
+        self._ensure_batch()
         if self._batch is None:
             return self._step_rollout(state, ctrl, qfrc)
         self._time[:] = state[:, 0]
@@ -323,6 +337,7 @@ class BatchPlant:
         state = np.ascontiguousarray(state, dtype=float)
         if state.shape != (self.nbatch, 5):
             raise InternalError(f"state has shape {state.shape}, expected ({self.nbatch}, 5)")
+        self._ensure_batch()
         if self._batch is None:
             rows = np.zeros((self.nbatch, 8))
             rows[:, :5] = state

@@ -43,7 +43,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ftc import FTCError, InternalError
+from ftc import FTCError
 from ftc.control.antiwindup import (
     HOLD,
     LIMIT_FRACTION,
@@ -795,7 +795,7 @@ def run_kernel(
     mats, dt = inp.mats, inp.dt
     how = stepper if stepper is not None else default_stepper()
     if how not in STEPPERS:
-        raise InternalError(f"stepper={how!r}: expected one of {', '.join(STEPPERS)}")
+        raise FTCError(f"{STEPPER_ENV}={how!r}: expected one of {', '.join(STEPPERS)}")
     if how == "window" and not native_available():
         how = "batch"
     kern = compiled() if how == "batch" else compiled_window()
