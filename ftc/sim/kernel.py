@@ -1,18 +1,27 @@
 """The compiled closed loop: the engine's path for the configurations it supports.
 
-:func:`run_kernel` runs the loop of :func:`ftc.sim.engine.run_batch` with ONE
-numba-compiled call per step for the whole batch (:func:`_step`, compiled through
-:mod:`ftc.sim.compiled`: ``njit(cache=True)``, no fastmath, cached once per machine)
-around ONE MuJoCo call per step for the whole batch, on the plant's rows in place
-(:meth:`ftc.model.plant.BatchPlant.live`: the ``mujoco.batch`` state rows, no copies).
-The kernel does, per scenario, everything the engine does per step but the MuJoCo step:
-the measurement, the memberships, the blend of the packed vertex matrices, the observer
-output and the fault estimate (the exact sum of (7)), the law (8) with its algebraic loop
-solved exactly for ``p = 1``, the actuator model (gain, offset, stuck windows,
-saturation), the RK4 step of ``[x_r; z; q]``, the integral ``x_I``, the divergence checks
-(bounds, non-finite values, MuJoCo warnings) and the online metric sums of
-:class:`ftc.sim.metrics.MetricAccumulator` (whose
-:meth:`~ftc.sim.metrics.MetricAccumulator.results` then gives the metrics).
+:func:`run_kernel` runs the loop of :func:`ftc.sim.engine.run_batch` compiled by numba
+(through :mod:`ftc.sim.compiled`: ``njit(cache=True)``, no fastmath, cached once per
+machine). The per-run body of one step, :func:`_one`, does everything the engine does
+per step but the MuJoCo step: the measurement, the memberships, the blend of the packed
+vertex matrices, the observer output and the fault estimate (the exact sum of (7)), the
+law (8) with its algebraic loop solved exactly for ``p = 1``, the actuator model (gain,
+offset, stuck windows, saturation), the RK4 step of ``[x_r; z; q]``, the integral
+``x_I``, the divergence checks (bounds, non-finite values, MuJoCo warnings) and the
+online metric sums of :class:`ftc.sim.metrics.MetricAccumulator` (whose
+:meth:`~ftc.sim.metrics.MetricAccumulator.results` then gives the metrics). Two drivers
+step MuJoCo around it (``stepper``):
+
+* ``"window"`` (default, :func:`_window`): one compiled call per signal window runs each
+  run through the window, calling ``mj_setState``, ``mj_step`` and ``mj_getState`` of
+  ``libmujoco`` by address on the run's own C model and data
+  (:class:`ftc.model.native.NativePlants`): the order of MuJoCo's ``rollout``, no Python
+  per step;
+* ``"batch"`` (:func:`_step`): one compiled call per step for the whole batch around
+  one ``mujoco.batch`` step on the plant's rows in place
+  (:meth:`ftc.model.plant.BatchPlant.live`); the fallback, and ``FTC_STEPPER=batch``.
+
+Both give the same bits.
 
 What it supports is :func:`supported` (the rule :func:`ftc.sim.engine.engine_path`
 applies): one input channel, the premise ``sin(x3)/x3`` on two vertices, the ``model``,
