@@ -312,3 +312,13 @@ def test_both_steppers_give_the_same_bits(period):
     assert 0.3 < out["batch"].diverged_at[3] < 2.0
     assert out["batch"].events[2] and out["batch"].events[2][0][1] == "WARN"  # the weak limit
     assert _bits(out["window"]) == _bits(out["batch"])
+
+
+def test_stepper_env_misspelt_is_one_line_error(monkeypatch):
+    """FTC_STEPPER set to something else than the two steppers: a one-line FTCError naming
+    the variable and the choices, before the loop starts."""
+    monkeypatch.setenv("FTC_STEPPER", "fast")
+    sc = paper(0.01)
+    inp = prepare(sc, resolve_gains(sc))[0]
+    with pytest.raises(FTCError, match=r"FTC_STEPPER='fast': expected one of window, batch"):
+        run_kernel(inp)
