@@ -805,9 +805,7 @@ def run_kernel(
     how = stepper if stepper is not None else default_stepper()
     if how not in STEPPERS:
         raise FTCError(f"{STEPPER_ENV}={how!r}: expected one of {', '.join(STEPPERS)}")
-    if how == "window" and not native_available():
-        how = "batch"
-    kern = compiled() if how == "batch" else compiled_window()
+    use_window = how == "window" and native_available()
     src = inp.source()
     B, T = inp.Jm.shape[0], src.steps
     C = np.ascontiguousarray(mats.C, dtype=float)
@@ -817,9 +815,14 @@ def run_kernel(
     mats.check_assumption4()
     x0 = np.ascontiguousarray(np.broadcast_to(inp.x0, (B, n)), dtype=float)
     native: NativePlants | None = None
+    if use_window:
+        try:  # a plant whose rows are not (time, qpos, qvel | ctrl, qfrc) steps by batch
+            native = NativePlants(inp.plant.models)
+        except RuntimeError:
+            native = None
+    kern = compiled() if native is None else compiled_window()
     live: LiveStep | None = None
-    if how == "window":
-        native = NativePlants(inp.plant.models)
+    if native is not None:
         rows0 = np.zeros((B, 8))
         rows0[:, :5] = fullphysics_from_x(x0)
         cols = np.arange(8)
