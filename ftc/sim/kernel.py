@@ -90,29 +90,44 @@ EVENT_AUTHORITY, EVENT_STUCK = 1, 2
 RATIO2, MIN_EXCITATION2 = RATIO**2, MIN_EXCITATION**2
 
 
-def _one(b, first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a, scr):
-    """Step ``k`` (``j`` of its window) of run ``b``: the per-run body of the loop.
+def _run(b, mj, fns, maddr, daddr, specs, timestep, maxval, before, k0, j0, j1, final, every,
+         record, N, t_grid, t_prev, dt, inc_prev, inc_cur, a, scr):  # fmt: skip
+    """Steps ``k0 + j0 .. k0 + j1 - 1`` of run ``b`` (steps ``j0 .. j1 - 1`` of the signal
+    window starting at step ``k0``): the per-run body of the loop. Returns the number of
+    MuJoCo warnings it saw (see below; then the caller looks at the flags or clears the
+    counters).
 
     ``a`` holds the loop's arrays and constants (:func:`run_kernel` builds it; its names
-    are unpacked below), ``scr`` the scratch arrays of :func:`_scratch`. Returns 1 when the
-    run is stopped on a MuJoCo warning by this call, else 0.
-
+    are unpacked below, once per call: a call covers a whole window of one run, so that
+    the unpacking and its reference counts are not paid per step), ``scr`` the scratch
+    arrays of :func:`_scratch`.
 
     The design matrices (``ICT2``, ``T2``, ``H``, ``sigma``, ``packed``, ``E_aw``) hold one
     row per distinct design of the batch, run b uses row ``gidx[b]`` (:func:`_designs`).
-    ``phys`` holds the plant's rows in place (:class:`ftc.model.plant.LiveStep`): the time
-    in column ``tcol``, x in ``xcols``, the voltage and the two generalised forces in
-    ``ucols``; ``warn[b]`` is nonzero where MuJoCo warned on run b since the counters were
-    last cleared (``clear()`` of :class:`ftc.model.plant.LiveStep`). Returns the number of runs
-    stopped on a MuJoCo warning by this call (then the caller clears).
+    ``phys`` holds the plant's rows: the time in column ``tcol``, x in ``xcols``, the
+    voltage and the two generalised forces in ``ucols``; ``warn[b]`` is nonzero where MuJoCo
+    warned on run b (a stepper's counters or flags, below).
 
-    First the end of the previous step (unless ``first``): the disturbance's position
-    increment ``inc_w[:, fin_j]`` added to the plant state, the divergence checks at
-    ``t_fin`` (a stopped run is frozen at rest, its state and command kept in ``dead_x``
-    for the cause's text). Then, unless ``j < 0`` (the final call), step ``j`` of the
-    window at time ``t``: the law at a control instant (``control``, else its outputs
-    held), the actuator (stuck windows included), the metrics, the software states over
-    the period ``Ts`` and the plant's input.
+    Each step: first the end of the previous step (unless it is step 0): the disturbance's
+    position increment added to the plant state, the divergence checks at the previous
+    step's end time (a stopped run is frozen at rest, its state and command kept in
+    ``dead_x`` for the cause's text). Then, unless ``final`` (the end of the run's last
+    step only: ``k0`` the number of steps, ``inc_prev`` and ``t_prev`` the last window's
+    increments and last time), the step at time ``t_grid[j]``: the law at a control
+    instant (every ``N`` steps, else its outputs held), the actuator (stuck windows
+    included), the metrics (the trajectory row every ``every`` steps when ``record``), the
+    software states over the period ``Ts`` and the plant's input. Then, with ``mj``,
+    MuJoCo steps the run: ``mj_setState`` of the row's state and inputs, ``mj_step`` and
+    ``mj_getState`` on the run's own C model and data (:class:`ftc.model.native.NativePlants`;
+    the addresses ``fns``, ``maddr``, ``daddr``). A C ``mjData``'s warning counters are not
+    in its state, so the steps on which MuJoCo warns are told by what its warnings do to
+    this plant: a step that does not end at its start time plus the model's time step was
+    reset (a bad position, velocity or acceleration), and a control that is not finite or
+    beyond ``maxval`` (``mujoco.mjMAXVAL``, MuJoCo's own bound) raised ``mjWARN_BADCTRL``.
+    Then the run's flag ``warn[b, 0]`` is set (its next step stops it, as a warning counter
+    does) and its row before the step kept in ``before[b]``:
+    :func:`ftc.model.plant.step_cause` replays that step for the warning's own text.
+    Without ``mj`` the caller steps MuJoCo (``mujoco.batch``) between calls of one step.
     """
     (
         phys, tcol, xcols, ucols, warn, u_w, d0_w, qfrc_w, noise_w, gain_w, add_w, stuck_w,
@@ -124,14 +139,12 @@ def _one(b, first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a
         ev_n, ev_t, ev_code, ev_val, sat_time, exceed_time, exceed_at, any_special, deriv,
         tau, w_filt, eyr_prev, d_w, Rm, Ts, hold, hxr, hxhat, d_y, d_u, ybuf, ubuf
     ) = a  # fmt: skip
-    x, y, y_now, xhat, ey, eyr, fl, kin, Mf, cin, c, k1, k2, k3, k4, tmp, GPhiC, e, internal = scr
+    (x, y, y_now, xhat, ey, eyr, fl, kin, Mf, cin, c, k1, k2, k3, k4, tmp, GPhiC, e, internal,
+     wv, row) = scr  # fmt: skip
     m, n = C.shape
     p = 1
-    warned = 0
     nI = xI.shape[1]
     nw = 2 * n + p
-    head_y = k % ybuf.shape[1]  # the delay lines' heads: one slot per step, 0 at k = 0
-    head_u = k % ubuf.shape[1]
     # offsets of the packed blocks M (2n, 2n), Cin (2n, nc), K (p, nK), GPhi (p, m), Bm (n, p)
     nc = 1 + p + m + p
     oM = 0
@@ -141,415 +154,392 @@ def _one(b, first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a
     oG = oK + p * nK
     oB = oG + p * m
     g = gidx[b]  # the run's design: its rows of the design matrices
-    if not first:
-        for i in range(2):
-            phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
-        if alive[b]:
-            code = 0
-            for i in range(warn.shape[1]):
-                if warn[b, i] != 0:
-                    code = 1
-            if code == 1:
-                warned = 1
-            s = u_act_prev[b] + w[b].sum() + xI[b].sum() + w_filt[b].sum()
-            if not math.isfinite(s) and code == 0:
-                code = 2
-            if code == 0:
-                for i in range(n):
-                    v = phys[b, xcols[i]]
-                    if not (abs(v) <= bound[i]):
-                        code = 3
-            if code == 0 and not (abs(u_f_prev[b]) <= COMMAND_BOUND):
-                code = 4
-            if code != 0:
-                for i in range(n):
-                    dead_x[b, i] = phys[b, xcols[i]]
-                alive[b] = False
-                dead_at[b] = t_fin
-                cause[b] = code
-                phys[b, tcol] = 0.0
-                for i in range(n):
-                    phys[b, xcols[i]] = 0.0
-                w[b, :] = 0.0
-                xI[b, :] = 0.0
-                w_filt[b, :] = 0.0
-    if j < 0:
-        return warned
-    live = 1.0 if alive[b] else 0.0
-    for i in range(n):
-        x[i] = phys[b, xcols[i]]
-    for r in range(m):
-        acc = 0.0
+    nwarn = 0
+    for jj in range(j0, j1):
+        j = -1 if final else jj
+        k = k0 + jj
+        first = k == 0
+        live_t = k > 0
+        control = k % N == 0 and not final
+        rec_row = k // every if record and k % every == 0 and not final else -1
+        inc_w = inc_cur if j > 0 else inc_prev  # the disturbance's position increments
+        fin_j = j - 1 if j > 0 else inc_prev.shape[1] - 1
+        t_fin = (t_grid[j - 1] if j > 0 else t_prev) + dt
+        t = t_fin if final else t_grid[j]
+        warned = 0
+        head_y = k % ybuf.shape[1]  # the delay lines' heads: one slot per step, 0 at k = 0
+        head_u = k % ubuf.shape[1]
+        if not first:
+            for i in range(2):
+                phys[b, xcols[2 * i]] += inc_w[b, fin_j, i]
+            if alive[b]:
+                code = 0
+                for i in range(warn.shape[1]):
+                    if warn[b, i] != 0:
+                        code = 1
+                if code == 1:
+                    warned = 1
+                s_w = 0.0  # the sums of the numpy loop's check, in numba's order (array.sum)
+                for i in range(w.shape[1]):
+                    s_w += w[b, i]
+                s_i = 0.0
+                for i in range(nI):
+                    s_i += xI[b, i]
+                s_f = 0.0
+                for i in range(w_filt.shape[1]):
+                    s_f += w_filt[b, i]
+                s = u_act_prev[b] + s_w + s_i + s_f
+                if not math.isfinite(s) and code == 0:
+                    code = 2
+                if code == 0:
+                    for i in range(n):
+                        v = phys[b, xcols[i]]
+                        if not (abs(v) <= bound[i]):
+                            code = 3
+                if code == 0 and not (abs(u_f_prev[b]) <= COMMAND_BOUND):
+                    code = 4
+                if code != 0:
+                    for i in range(n):
+                        dead_x[b, i] = phys[b, xcols[i]]
+                    alive[b] = False
+                    dead_at[b] = t_fin
+                    cause[b] = code
+                    phys[b, tcol] = 0.0
+                    for i in range(n):
+                        phys[b, xcols[i]] = 0.0
+                    w[b, :] = 0.0
+                    xI[b, :] = 0.0
+                    w_filt[b, :] = 0.0
+        nwarn += warned
+        if final:  # the end of the last step only
+            continue
+        live = 1.0 if alive[b] else 0.0
         for i in range(n):
-            acc += x[i] * C[r, i]
-        y_now[r] = acc + noise_w[b, j, r]
-    if d_y > 0:  # the controller reads the measurement taken d_y steps earlier
-        if first:  # before the first one arrives: the measurement at t = 0
-            for q in range(ybuf.shape[1]):
-                for r in range(m):
-                    ybuf[b, q, r] = y_now[r]
-        for r in range(m):
-            y[r] = ybuf[b, head_y, r]
-            ybuf[b, head_y, r] = y_now[r]
-    else:
-        for r in range(m):
-            y[r] = y_now[r]
-    if control:  # a control instant t_k: the law runs
-        theta_l = y[2]
-        a = theta_l / np.pi
-        yy = np.pi * (a if a != 0.0 else 1.0e-20)
-        xi = math.sin(yy) / yy
-        xc = min(max(xi, lo), hi)
-        mu0 = (xc - lo) / (hi - lo)
-        mu1 = 1.0 - mu0
-        for q in range(fl.shape[0]):
-            fl[q] = 0.0 + mu0 * packed[g, 0, q] + mu1 * packed[g, 1, q]
-        # observer output, e_y, fault estimate
-        for r in range(n):
-            acc = 0.0
-            for i in range(m):
-                acc += T2[g, r, i] * y[i]
-            xhat[r] = w[b, n + r] + acc
+            x[i] = phys[b, xcols[i]]
         for r in range(m):
             acc = 0.0
             for i in range(n):
-                acc += xhat[i] * C[r, i]
-            ey[r] = y[r] - acc
-        fhat = w[b, 2 * n]
-        if live_t:  # a previous step: the exact sum of (7)
-            acc = 0.0
-            for i in range(m):
-                acc += gphi[b, i] * ey[i]
-            fhat = fhat + acc
-        else:
-            fhat = fhat + 0.0
-        if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
-            fhat = 0.0
-        for r in range(m):
-            acc = 0.0
-            for i in range(n):
-                acc += w[b, i] * C[r, i]
-            eyr[r] = acc - y[r]
-        u = u_w[b, j]
-        # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
-        # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
-        # filtered, rhs = the filtered difference of e_yr, gain = 0
-        dv = deriv[b]
-        ga = gain_w[b, j]
-        for r in range(n):
-            ax = 0.0
-            axh = 0.0
-            for i in range(n):
-                ax += fl[oM + r * 2 * n + i] * w[b, i]
-                axh += fl[oM + r * 2 * n + i] * xhat[i]
-            bm = fl[oB + r]
-            if dv == 1:
-                axx = 0.0
-                for i in range(n):
-                    axx += fl[oM + r * 2 * n + i] * x[i]
-                dd = 0.0
-                for q in range(Rm.shape[1]):
-                    dd += d_w[b, j, q] * Rm[r, q]
-                tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
-            else:
-                tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
-        if any_special:
-            if live_t:
-                for i in range(m):
-                    w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
-                        tau[b] + Ts)
-            for i in range(m):
-                eyr_prev[b, i] = eyr[i]
-        kd = 0.0
-        for i in range(m):
-            cb = 0.0
-            for r in range(n):
-                cb += C[i, r] * fl[oB + r]
-            if dv == 1:
-                cb = cb * ga
-            elif dv == 2:
-                cb = 0.0
-            kd += fl[oK + m + nI + p + i] * cb
-        den = 1.0 + kd
-        for i in range(m):
-            kin[i] = eyr[i]
-        for i in range(nI):
-            kin[m + i] = xI[b, i]
-        kin[m + nI] = fhat
-        for i in range(m):
-            acc = 0.0
-            for r in range(n):
-                acc += tmp[r] * C[i, r]
-            kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
-        acc = 0.0
-        for i in range(nK):
-            acc += fl[oK + i] * kin[i]
-        v = acc / den
-        u_f = u + on[b] * v
-        u_c = u_f
-        exceeded = False
-        saturated = False
-        if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
-            lim = limit[b]
-            if aw[b]:
-                u_c = min(max(u_f, -lim), lim)
-            if frozen[b]:
-                u_c = s_hold[b]
-            need = u + fl[oK + m + nI] * fhat
-            exceeded = aw[b] and alive[b] and abs(need) > lim
-            saturated = aw[b] and alive[b] and abs(u_f) > lim
-            if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
-                n_exceed[b] += 1
-                if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
-                    _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
-            if exceeded:
-                last_exceed[b] = t
-            # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
-            a = u_c + fhat
-            if k == 0:  # the first control instant: the filters start
-                det[b, 0] = u
-                det[b, 1] = a
-                det[b, 4] = a
-            det[b, 0] += (Ts / TAU_HP) * (u - det[b, 0])
-            det[b, 1] += (Ts / TAU_HP) * (a - det[b, 1])
-            det[b, 4] += (Ts / TAU_VALUE) * (a - det[b, 4])
-            hu = u - det[b, 0]
-            ha = a - det[b, 1]
-            det[b, 2] += (Ts / TAU_ENERGY) * (hu * hu - det[b, 2])
-            det[b, 3] += (Ts / TAU_ENERGY) * (ha * ha - det[b, 3])
-            cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
-                abs(det[b, 4]) < LIMIT_FRACTION * lim)
-            det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
-            if det[b, 5] * Ts >= HOLD and aw[b] and alive[b] and not detected[b]:
-                detected[b] = True
-                det_at[b] = t
-                det_sv[b] = det[b, 4]
-                _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
-                frozen[b] = True  # from here on (the software step below included)
-                s_hold[b] = det[b, 4]
-        for i in range(n):
-            hxr[b, i] = w[b, i]
-            hxhat[b, i] = xhat[i]
-        hold[b, 0] = u
-        hold[b, 1] = u_f
-        hold[b, 2] = u_c
-        hold[b, 3] = fhat
-        hold[b, 4] = theta_l
-        hold[b, 5] = xi
-        hold[b, 6] = mu0
-        hold[b, 7] = mu1
-        hold[b, 8] = 1.0 if exceeded else 0.0
-        hold[b, 9] = 1.0 if saturated else 0.0
-    # between control instants the law's outputs are held (zero-order hold)
-    u = hold[b, 0]
-    u_f = hold[b, 1]
-    u_c = hold[b, 2]
-    fhat = hold[b, 3]
-    theta_l = hold[b, 4]
-    xi = hold[b, 5]
-    mu0 = hold[b, 6]
-    mu1 = hold[b, 7]
-    exceeded = hold[b, 8] != 0.0
-    saturated = hold[b, 9] != 0.0
-    for i in range(n):
-        xhat[i] = hxhat[b, i]
-    # the command the actuator receives, d_u steps late (0 V before the first)
-    if d_u > 0:
-        u_cmd = ubuf[b, head_u, 0]
-        u_in = ubuf[b, head_u, 1]
-        ubuf[b, head_u, 0] = u_c
-        ubuf[b, head_u, 1] = u
-    else:
-        u_cmd = u_c
-        u_in = u
-    st = stuck_w[b, j]
-    if st and not was_stuck[b]:  # onset: the given value, or the command held
-        held[b] = u_cmd if math.isnan(sv_w[b, j]) else sv_w[b, j]
-    was_stuck[b] = st
-    ua = gain_w[b, j] * (u_cmd if alive[b] else 0.0) + add_w[b, j]
-    if st:
-        ua = held[b]
-    u_act = min(max(ua, -limit[b]), limit[b])
-    if rec_row >= 0:
-        _record(rows[b, rec_row], t, x, hxr[b], xhat, u, u_f, u_act, u_cmd, u_c, fhat,
-                d0_w[b, j], xi, mu0, mu1, theta_l, y_now, y_of)  # fmt: skip
-    # metrics (MetricAccumulator.add / add_limits)
-    win = live * (1.0 if t >= ws[b] else 0.0)
-    f = u_act - u_cmd
-    feq = 0.0
-    for i in range(n):
-        feq += fmD[b, i] * x[i]
-    feq = feq + fmb[b] * u_act - u_cmd
-    for r in range(m):
-        acc = 0.0
-        for i in range(n):
-            acc += (hxr[b, i] - x[i]) * C[r, i]
-        e[r] = acc
-    e[m] = f - fhat
-    for i in range(n):
-        e[m + 1 + i] = x[i] - xhat[i]
-    e[m + 1 + n] = feq - fhat
-    count[b] += win
-    for i in range(e.shape[0]):
-        e[i] *= win
-        win_sq[b, i] += e[i] * e[i]
-        win_max[b, i] = max(win_max[b, i], abs(e[i]))
-    total[b] += live
-    rr0 = u_act * live
-    rr1 = (u_cmd - u_in) * live
-    rr2 = f * live
-    rr3 = feq * live
-    run_sq[b, 0] += rr0 * rr0
-    run_sq[b, 1] += rr1 * rr1
-    run_sq[b, 2] += rr2 * rr2
-    run_sq[b, 3] += rr3 * rr3
-    run_max[b, 0] = max(run_max[b, 0], abs(rr0))
-    run_max[b, 1] = max(run_max[b, 1], abs(rr1))
-    run_max[b, 2] = max(run_max[b, 2], abs(rr2))
-    run_max[b, 3] = max(run_max[b, 3], abs(rr3))
-    out_steps[b] += live * (1.0 if abs(theta_l) > np.pi / 2 else 0.0)
-    fe = 1.0 if t < first_end[b] else 0.0
-    la = 1.0 if t >= last_start[b] else 0.0
-    for r in range(m):
-        sq = e[r] ** 2
-        first_sq[b, r] += fe * sq
-        last_sq[b, r] += la * sq
-    u_f_max[b] = max(u_f_max[b], live * abs(u_f))
-    sat_time[b] += dt * (1.0 if saturated else 0.0)
-    exceed_time[b] += dt * (1.0 if exceeded else 0.0)
-    if exceeded and math.isnan(exceed_at[b]):
-        exceed_at[b] = t
-    fhat_max[b] = max(fhat_max[b], live * abs(fhat))
-    # the plant's input
-    phys[b, ucols[0]] = u_act if alive[b] else 0.0
-    phys[b, ucols[1]] = qfrc_w[b, j, 0]
-    phys[b, ucols[2]] = qfrc_w[b, j, 1]
-    if control:  # the software states only change at the control instants
-        for i in range(nw):
-            internal[i] = abs(w[b, i])
-        for i in range(nI):
-            internal[nw + i] = abs(xI[b, i])
-        for i in range(m):
-            internal[nw + nI + i] = abs(w_filt[b, i])
-        internal[nw + nI + m] = abs(fhat)
-        for i in range(n):
-            internal[nw + nI + m + 1 + i] = abs(xhat[i])
-        for i in range(internal.shape[0]):
-            internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
-        # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
-        keep = 0.0 if frozen[b] else 1.0
-        sg = sigma[g] * keep
-        for r in range(m):
-            acc = 0.0
-            for i in range(m):
-                acc += ICT2[g, r, i] * y[i]
-            tmp[r] = acc
-        eyy = 0.0
-        for i in range(m):
-            eyy += fl[oG + i] * tmp[i]
-        eyy = eyy * keep
-        for i in range(n):
-            acc = 0.0
+                acc += x[i] * C[r, i]
+            y_now[r] = acc + noise_w[b, j, r]
+        if d_y > 0:  # the controller reads the measurement taken d_y steps earlier
+            if first:  # before the first one arrives: the measurement at t = 0
+                for q in range(ybuf.shape[1]):
+                    for r in range(m):
+                        ybuf[b, q, r] = y_now[r]
             for r in range(m):
-                acc += fl[oG + r] * C[r, i]
-            GPhiC[i] = acc
-        for r in range(2 * n):
-            for i in range(2 * n):
-                Mf[r, i] = fl[oM + r * 2 * n + i]
-        for r in range(n):
-            Fr = fl[oC + (n + r) * nc + nc - 1] * keep
-            for i in range(n):
-                Mf[n + r, n + i] -= Fr * GPhiC[i]
-            Mf[n + r, 2 * n] = Fr
-        for i in range(n):
-            Mf[2 * n, n + i] = -sg * GPhiC[i]
-        cin[0] = u
-        cin[1] = u_c
-        for i in range(m):
-            cin[2 + i] = y[i]
-        cin[2 + m] = eyy
-        for r in range(2 * n):
-            acc = 0.0
-            for i in range(nc):
-                acc += fl[oC + r * nc + i] * cin[i]
-            c[r] = acc
-        c[2 * n] = sg * eyy
-        acc = 0.0
-        for i in range(m):
-            acc += fl[oG + i] * ey[i]
-        w[b, 2 * n] = fhat - acc
-        _rk4(Mf, c, w[b], Ts, k1, k2, k3, k4, tmp)
-        if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
+                y[r] = ybuf[b, head_y, r]
+                ybuf[b, head_y, r] = y_now[r]
+        else:
+            for r in range(m):
+                y[r] = y_now[r]
+        if control:  # a control instant t_k: the law runs
+            theta_l = y[2]
+            r_pi = theta_l / np.pi
+            yy = np.pi * (r_pi if r_pi != 0.0 else 1.0e-20)
+            xi = math.sin(yy) / yy
+            xc = min(max(xi, lo), hi)
+            mu0 = (xc - lo) / (hi - lo)
+            mu1 = 1.0 - mu0
+            for q in range(fl.shape[0]):
+                fl[q] = 0.0 + mu0 * packed[g, 0, q] + mu1 * packed[g, 1, q]
+            # observer output, e_y, fault estimate
+            for r in range(n):
+                acc = 0.0
+                for i in range(m):
+                    acc += T2[g, r, i] * y[i]
+                xhat[r] = w[b, n + r] + acc
+            for r in range(m):
+                acc = 0.0
+                for i in range(n):
+                    acc += xhat[i] * C[r, i]
+                ey[r] = y[r] - acc
+            fhat = w[b, 2 * n]
+            if live_t:  # a previous step: the exact sum of (7)
+                acc = 0.0
+                for i in range(m):
+                    acc += gphi[b, i] * ey[i]
+                fhat = fhat + acc
+            else:
+                fhat = fhat + 0.0
+            if frozen[b]:  # a stuck actuator detected: the fault estimate frozen at 0
+                fhat = 0.0
+            for r in range(m):
+                acc = 0.0
+                for i in range(n):
+                    acc += w[b, i] * C[r, i]
+                eyr[r] = acc - y[r]
+            u = u_w[b, j]
+            # law (8), engine.run_numpy's variants: model, rhs = C (x_r' - A xhat - B (fhat +
+            # u)), gain = C B; ideal, rhs = C (x_r' - A x - B (a u + b) - R d), gain = a C B;
+            # filtered, rhs = the filtered difference of e_yr, gain = 0
+            dv = deriv[b]
+            ga = gain_w[b, j]
+            for r in range(n):
+                ax = 0.0
+                axh = 0.0
+                for i in range(n):
+                    ax += fl[oM + r * 2 * n + i] * w[b, i]
+                    axh += fl[oM + r * 2 * n + i] * xhat[i]
+                bm = fl[oB + r]
+                if dv == 1:
+                    axx = 0.0
+                    for i in range(n):
+                        axx += fl[oM + r * 2 * n + i] * x[i]
+                    dd = 0.0
+                    for q in range(Rm.shape[1]):
+                        dd += d_w[b, j, q] * Rm[r, q]
+                    tmp[r] = (((ax + bm * u) - axx) - bm * (ga * u + add_w[b, j])) - dd
+                else:
+                    tmp[r] = ((ax + bm * u) - axh) - bm * (fhat + u)
+            if any_special:
+                if live_t:
+                    for i in range(m):
+                        w_filt[b, i] = (tau[b] * w_filt[b, i] + (eyr[i] - eyr_prev[b, i])) / (
+                            tau[b] + Ts)
+                for i in range(m):
+                    eyr_prev[b, i] = eyr[i]
+            kd = 0.0
+            for i in range(m):
+                cb = 0.0
+                for r in range(n):
+                    cb += C[i, r] * fl[oB + r]
+                if dv == 1:
+                    cb = cb * ga
+                elif dv == 2:
+                    cb = 0.0
+                kd += fl[oK + m + nI + p + i] * cb
+            den = 1.0 + kd
+            for i in range(m):
+                kin[i] = eyr[i]
             for i in range(nI):
+                kin[m + i] = xI[b, i]
+            kin[m + nI] = fhat
+            for i in range(m):
+                acc = 0.0
+                for r in range(n):
+                    acc += tmp[r] * C[i, r]
+                kin[m + nI + p + i] = w_filt[b, i] if dv == 2 else acc
+            acc = 0.0
+            for i in range(nK):
+                acc += fl[oK + i] * kin[i]
+            v = acc / den
+            u_f = u + on[b] * v
+            u_c = u_f
+            exceeded = False
+            saturated = False
+            if any_aw:  # the limit-aware law (ftc.control.antiwindup), engine.run_numpy's order
+                lim = limit[b]
+                if aw[b]:
+                    u_c = min(max(u_f, -lim), lim)
+                if frozen[b]:
+                    u_c = s_hold[b]
+                need = u + fl[oK + m + nI] * fhat
+                exceeded = aw[b] and alive[b] and abs(need) > lim
+                saturated = aw[b] and alive[b] and abs(u_f) > lim
+                if exceeded and t - last_exceed[b] > AUTHORITY_GAP:
+                    n_exceed[b] += 1
+                    if n_exceed[b] <= MAX_AUTHORITY_EVENTS:
+                        _event(b, t, EVENT_AUTHORITY, abs(need), ev_n, ev_t, ev_code, ev_val)
+                if exceeded:
+                    last_exceed[b] = t
+                # StuckDetector.update(t, u, u_c + fhat, alive) at the period dt
+                u_est = u_c + fhat
+                if k == 0:  # the first control instant: the filters start
+                    det[b, 0] = u
+                    det[b, 1] = u_est
+                    det[b, 4] = u_est
+                det[b, 0] += (Ts / TAU_HP) * (u - det[b, 0])
+                det[b, 1] += (Ts / TAU_HP) * (u_est - det[b, 1])
+                det[b, 4] += (Ts / TAU_VALUE) * (u_est - det[b, 4])
+                hu = u - det[b, 0]
+                ha = u_est - det[b, 1]
+                det[b, 2] += (Ts / TAU_ENERGY) * (hu * hu - det[b, 2])
+                det[b, 3] += (Ts / TAU_ENERGY) * (ha * ha - det[b, 3])
+                cond = (det[b, 3] < RATIO2 * det[b, 2]) and (det[b, 2] > MIN_EXCITATION2) and (
+                    abs(det[b, 4]) < LIMIT_FRACTION * lim)
+                det[b, 5] = det[b, 5] + 1.0 if cond else 0.0
+                if det[b, 5] * Ts >= HOLD and aw[b] and alive[b] and not detected[b]:
+                    detected[b] = True
+                    det_at[b] = t
+                    det_sv[b] = det[b, 4]
+                    _event(b, t, EVENT_STUCK, det[b, 4], ev_n, ev_t, ev_code, ev_val)
+                    frozen[b] = True  # from here on (the software step below included)
+                    s_hold[b] = det[b, 4]
+            for i in range(n):
+                hxr[b, i] = w[b, i]
+                hxhat[b, i] = xhat[i]
+            hold[b, 0] = u
+            hold[b, 1] = u_f
+            hold[b, 2] = u_c
+            hold[b, 3] = fhat
+            hold[b, 4] = theta_l
+            hold[b, 5] = xi
+            hold[b, 6] = mu0
+            hold[b, 7] = mu1
+            hold[b, 8] = 1.0 if exceeded else 0.0
+            hold[b, 9] = 1.0 if saturated else 0.0
+        # between control instants the law's outputs are held (zero-order hold)
+        u = hold[b, 0]
+        u_f = hold[b, 1]
+        u_c = hold[b, 2]
+        fhat = hold[b, 3]
+        theta_l = hold[b, 4]
+        xi = hold[b, 5]
+        mu0 = hold[b, 6]
+        mu1 = hold[b, 7]
+        exceeded = hold[b, 8] != 0.0
+        saturated = hold[b, 9] != 0.0
+        for i in range(n):
+            xhat[i] = hxhat[b, i]
+        # the command the actuator receives, d_u steps late (0 V before the first)
+        if d_u > 0:
+            u_cmd = ubuf[b, head_u, 0]
+            u_in = ubuf[b, head_u, 1]
+            ubuf[b, head_u, 0] = u_c
+            ubuf[b, head_u, 1] = u
+        else:
+            u_cmd = u_c
+            u_in = u
+        st = stuck_w[b, j]
+        if st and not was_stuck[b]:  # onset: the given value, or the command held
+            held[b] = u_cmd if math.isnan(sv_w[b, j]) else sv_w[b, j]
+        was_stuck[b] = st
+        ua = gain_w[b, j] * (u_cmd if alive[b] else 0.0) + add_w[b, j]
+        if st:
+            ua = held[b]
+        u_act = min(max(ua, -limit[b]), limit[b])
+        if rec_row >= 0:
+            _record(rows[b, rec_row], t, x, hxr[b], xhat, u, u_f, u_act, u_cmd, u_c, fhat,
+                    d0_w[b, j], xi, mu0, mu1, theta_l, y_now, y_of)  # fmt: skip
+        # metrics (MetricAccumulator.add / add_limits)
+        win = live * (1.0 if t >= ws[b] else 0.0)
+        f = u_act - u_cmd
+        feq = 0.0
+        for i in range(n):
+            feq += fmD[b, i] * x[i]
+        feq = feq + fmb[b] * u_act - u_cmd
+        for r in range(m):
+            acc = 0.0
+            for i in range(n):
+                acc += (hxr[b, i] - x[i]) * C[r, i]
+            e[r] = acc
+        e[m] = f - fhat
+        for i in range(n):
+            e[m + 1 + i] = x[i] - xhat[i]
+        e[m + 1 + n] = feq - fhat
+        count[b] += win
+        for i in range(e.shape[0]):
+            e[i] *= win
+            win_sq[b, i] += e[i] * e[i]
+            win_max[b, i] = max(win_max[b, i], abs(e[i]))
+        total[b] += live
+        rr0 = u_act * live
+        rr1 = (u_cmd - u_in) * live
+        rr2 = f * live
+        rr3 = feq * live
+        run_sq[b, 0] += rr0 * rr0
+        run_sq[b, 1] += rr1 * rr1
+        run_sq[b, 2] += rr2 * rr2
+        run_sq[b, 3] += rr3 * rr3
+        run_max[b, 0] = max(run_max[b, 0], abs(rr0))
+        run_max[b, 1] = max(run_max[b, 1], abs(rr1))
+        run_max[b, 2] = max(run_max[b, 2], abs(rr2))
+        run_max[b, 3] = max(run_max[b, 3], abs(rr3))
+        out_steps[b] += live * (1.0 if abs(theta_l) > np.pi / 2 else 0.0)
+        fe = 1.0 if t < first_end[b] else 0.0
+        la = 1.0 if t >= last_start[b] else 0.0
+        for r in range(m):
+            sq = e[r] ** 2
+            first_sq[b, r] += fe * sq
+            last_sq[b, r] += la * sq
+        u_f_max[b] = max(u_f_max[b], live * abs(u_f))
+        sat_time[b] += dt * (1.0 if saturated else 0.0)
+        exceed_time[b] += dt * (1.0 if exceeded else 0.0)
+        if exceeded and math.isnan(exceed_at[b]):
+            exceed_at[b] = t
+        fhat_max[b] = max(fhat_max[b], live * abs(fhat))
+        # the plant's input
+        phys[b, ucols[0]] = u_act if alive[b] else 0.0
+        phys[b, ucols[1]] = qfrc_w[b, j, 0]
+        phys[b, ucols[2]] = qfrc_w[b, j, 1]
+        if control:  # the software states only change at the control instants
+            for i in range(nw):
+                internal[i] = abs(w[b, i])
+            for i in range(nI):
+                internal[nw + i] = abs(xI[b, i])
+            for i in range(m):
+                internal[nw + nI + i] = abs(w_filt[b, i])
+            internal[nw + nI + m] = abs(fhat)
+            for i in range(n):
+                internal[nw + nI + m + 1 + i] = abs(xhat[i])
+            for i in range(internal.shape[0]):
+                internal_max[b, i] = max(internal_max[b, i], internal[i] if alive[b] else 0.0)
+            # [x_r; z; q] over the step: Mfull, c, RK4 (engine.run_batch, step 5)
+            keep = 0.0 if frozen[b] else 1.0
+            sg = sigma[g] * keep
+            for r in range(m):
+                acc = 0.0
+                for i in range(m):
+                    acc += ICT2[g, r, i] * y[i]
+                tmp[r] = acc
+            eyy = 0.0
+            for i in range(m):
+                eyy += fl[oG + i] * tmp[i]
+            eyy = eyy * keep
+            for i in range(n):
                 acc = 0.0
                 for r in range(m):
-                    acc += H[g, i, r] * eyr[r]
-                xi_new = xI[b, i] + Ts * acc
-                if any_aw:
-                    xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[g, i] * (u_c - u_f))
-                xI[b, i] = xi_new
-        for i in range(m):
-            gphi[b, i] = fl[oG + i]
-    u_f_prev[b] = u_f
-    u_act_prev[b] = u_act
-    return warned
-
-
-def _step(first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a, scr):
-    """Step ``k`` of every run (:func:`_one` for each run; compiled by numba), MuJoCo
-    stepping the batch between two calls (:class:`ftc.model.plant.LiveStep`, whose rows
-    and warning counters are ``a[0]`` and ``a[4]``). Returns the number of runs stopped on
-    a MuJoCo warning (then the caller clears the counters)."""
-    nwarn = 0
-    for b in range(a[0].shape[0]):
-        nwarn += _one(b, first, t_fin, t, dt, live_t, j, inc_w, fin_j, rec_row, k, control, a,
-                      scr)  # fmt: skip
-    return nwarn
-
-
-def _window(fns, maddr, daddr, specs, timestep, maxval, before, k0, K, every, record, N,
-            t_grid, t_prev, dt, inc_prev, inc_cur, a, scr):  # fmt: skip
-    """Steps ``k0 .. k0 + K - 1`` (one signal window) of every run, run after run, MuJoCo
-    stepped here (compiled by numba; ``K = 0``: the end of the last step, ``k0`` the
-    number of steps and ``inc_prev``, ``t_prev`` the last window's): for each run, each
-    step's :func:`_one`, then
-    ``mj_setState`` of the row's state and inputs, ``mj_step`` and ``mj_getState`` on the
-    run's own C model and data (:class:`ftc.model.native.NativePlants`; the addresses
-    ``fns``, ``maddr``, ``daddr``), the order of MuJoCo's ``rollout``: one run's model,
-    data and loop state stay in the cache through the window.
-
-    The rows ``a[0]`` are (B, 8): time, qpos, qvel, ctrl, qfrc_applied. A C ``mjData``'s
-    warning counters are not in its state, so the steps on which MuJoCo warns are told by
-    what its warnings do to this plant: a step that does not end at its start time plus
-    the model's time step was reset (a bad position, velocity or acceleration), and a
-    control that is not finite or beyond ``maxval`` (``mujoco.mjMAXVAL``, MuJoCo's own
-    bound) raised ``mjWARN_BADCTRL``. Then the run's flag ``a[4][b, 0]`` is set (its
-    next :func:`_one` stops it, as a warning counter does) and its row before the step
-    kept in ``before[b]``: :func:`ftc.model.plant.step_cause` replays that step for the
-    warning's own text. Returns the number of runs flagged."""
-    phys = a[0]
-    warn = a[4]
-    nwarn = 0
-    row = np.empty(8)
-    final = K == 0  # the end of the run's last step only (its increments and checks)
-    for b in range(phys.shape[0]):
-        for jj in range(1 if final else K):
-            j = -1 if final else jj
-            k = k0 + jj
-            rec_row = k // every if record and k % every == 0 and not final else -1
-            inc = inc_cur if j > 0 else inc_prev
-            fin_j = j - 1 if j > 0 else inc_prev.shape[1] - 1
-            t_fin = (t_grid[j - 1] if j > 0 else t_prev) + dt
-            t = t_fin if final else t_grid[j]
-            _one(b, k == 0, t_fin, t, dt, k > 0, j, inc, fin_j, rec_row, k, k % N == 0 and
-                 not final, a, scr)  # fmt: skip
-            if final:
-                continue
+                    acc += fl[oG + r] * C[r, i]
+                GPhiC[i] = acc
+            for r in range(2 * n):
+                for i in range(2 * n):
+                    Mf[r, i] = fl[oM + r * 2 * n + i]
+            for r in range(n):
+                Fr = fl[oC + (n + r) * nc + nc - 1] * keep
+                for i in range(n):
+                    Mf[n + r, n + i] -= Fr * GPhiC[i]
+                Mf[n + r, 2 * n] = Fr
+            for i in range(n):
+                Mf[2 * n, n + i] = -sg * GPhiC[i]
+            cin[0] = u
+            cin[1] = u_c
+            for i in range(m):
+                cin[2 + i] = y[i]
+            cin[2 + m] = eyy
+            for r in range(2 * n):
+                acc = 0.0
+                for i in range(nc):
+                    acc += fl[oC + r * nc + i] * cin[i]
+                c[r] = acc
+            c[2 * n] = sg * eyy
+            acc = 0.0
+            for i in range(m):
+                acc += fl[oG + i] * ey[i]
+            w[b, 2 * n] = fhat - acc
+            for i in range(nw):
+                wv[i] = w[b, i]
+            _rk4(Mf, c, wv, Ts, k1, k2, k3, k4, tmp)
+            for i in range(nw):
+                w[b, i] = wv[i]
+            if not frozen[b]:  # integral_step, back-calculation where the law is limit-aware
+                for i in range(nI):
+                    acc = 0.0
+                    for r in range(m):
+                        acc += H[g, i, r] * eyr[r]
+                    xi_new = xI[b, i] + Ts * acc
+                    if any_aw:
+                        xi_new = xi_new + (Ts if aw[b] else 0.0) * (E_aw[g, i] * (u_c - u_f))
+                    xI[b, i] = xi_new
+            for i in range(m):
+                gphi[b, i] = fl[oG + i]
+        u_f_prev[b] = u_f
+        u_act_prev[b] = u_act
+        if mj:  # MuJoCo's step of the run's own C model and data
             for i in range(8):
                 row[i] = phys[b, i]
-            _call_state(fns[1], maddr[b], daddr[b], phys[b, 0:8], specs[1])
+            _call_state(fns[1], maddr[b], daddr[b], phys, b, specs[1])
             _call_step(fns[0], maddr[b], daddr[b])
-            _call_state(fns[2], maddr[b], daddr[b], phys[b, 0:5], specs[0])
+            _call_state(fns[2], maddr[b], daddr[b], phys, b, specs[0])
             reset = phys[b, 0] != row[0] + timestep[b]
             if (reset or not (abs(row[5]) <= maxval)) and warn[b, 0] == 0:
                 warn[b, 0] = 1
@@ -559,15 +549,33 @@ def _window(fns, maddr, daddr, specs, timestep, maxval, before, k0, K, every, re
     return nwarn
 
 
+def _drive(mj, fns, maddr, daddr, specs, timestep, maxval, before, k0, j0, j1, final, every,
+           record, N, t_grid, t_prev, dt, inc_prev, inc_cur, a, scr):  # fmt: skip
+    """:func:`_run` for every run of the batch, run after run (compiled by numba; the
+    rows ``a[0]`` are (B, 8): time, qpos, qvel, ctrl, qfrc_applied). The two steppers of
+    :func:`run_kernel`: ``"window"`` calls it once per signal window with ``mj`` (MuJoCo
+    stepped here, the order of MuJoCo's ``rollout``: one run's model, data and loop state
+    stay in the cache through the window), ``"batch"`` once per step without, around one
+    ``mujoco.batch`` step of the batch (:class:`ftc.model.plant.LiveStep`). Returns the
+    number of MuJoCo warnings seen."""
+    nwarn = 0
+    for b in range(a[0].shape[0]):
+        nwarn += _run(b, mj, fns, maddr, daddr, specs, timestep, maxval, before, k0, j0, j1,
+                      final, every, record, N, t_grid, t_prev, dt, inc_prev, inc_cur, a,
+                      scr)  # fmt: skip
+    return nwarn
+
+
 #: numba intrinsics calling a C function by address (:func:`_intrinsics`), set by
-#: :func:`compiled` before :func:`_window` is compiled.
+#: :func:`compiled` before :func:`_drive` is compiled.
 _call_step: Any = None
 _call_state: Any = None
 
 
 def _intrinsics(numba: Any) -> tuple[Any, Any]:
     """numba intrinsics calling a C function by address: ``f(m, d)`` (``mj_step``) and
-    ``f(m, d, double* state, int spec)`` (``mj_setState``, ``mj_getState``). The
+    ``f(m, d, &arr[row, 0], int spec)`` (``mj_setState``, ``mj_getState`` on a row of a
+    C-contiguous 2-d array: no view, so no reference count, per call). The
     addresses are arguments, not constants, so the compiled code can be cached."""
     from llvmlite import ir
 
@@ -585,19 +593,24 @@ def _intrinsics(numba: Any) -> tuple[Any, Any]:
         return types.void(types.int64, types.int64, types.int64), codegen
 
     @numba.extending.intrinsic
-    def call_state(typingctx: Any, f: Any, m: Any, d: Any, arr: Any, spec: Any) -> Any:
+    def call_state(typingctx: Any, f: Any, m: Any, d: Any, arr: Any, row: Any, spec: Any) -> Any:
         def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            from numba.core import cgutils
+
             dp = ir.DoubleType().as_pointer()
             fty = ir.FunctionType(ir.VoidType(), [vp, vp, dp, ir.IntType(32)])
             fp = builder.inttoptr(args[0], fty.as_pointer())
-            ary = context.make_array(signature.args[3])(context, builder, args[3])
-            data = builder.bitcast(ary.data, dp)
-            spec32 = builder.trunc(args[4], ir.IntType(32))
+            aty = signature.args[3]
+            ary = context.make_array(aty)(context, builder, args[3])
+            zero = context.get_constant(types.intp, 0)
+            ptr = cgutils.get_item_pointer(context, builder, aty, ary, [args[4], zero])
+            spec32 = builder.trunc(args[5], ir.IntType(32))
             builder.call(fp, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
-                              data, spec32])  # fmt: skip
+                              builder.bitcast(ptr, dp), spec32])  # fmt: skip
             return context.get_dummy_value()
 
-        return types.void(types.int64, types.int64, types.int64, arr, types.int64), codegen
+        sig = types.void(types.int64, types.int64, types.int64, arr, types.int64, types.int64)
+        return sig, codegen
 
     return call_step, call_state
 
@@ -692,32 +705,22 @@ def _helpers() -> None:
     """Make the kernel's helpers numba dispatchers, inlined into their callers (once)."""
     if "helpers" not in _COMPILED:
         g = globals()
-        for name in ("_mv", "_rk4", "_record", "_event", "_one"):
+        for name in ("_mv", "_rk4", "_record", "_event", "_run"):
             g[name] = Kernel(g[name], inline=True).dispatcher()
         _COMPILED["helpers"] = True
 
 
 def compiled() -> Callable[..., int]:
-    """The numba-compiled :func:`_step`, compiled (or loaded from the cache of
-    :mod:`ftc.sim.compiled`) on the first call of a process, its helpers inlined."""
-    if "step" not in _COMPILED:
-        _helpers()
-        g = globals()
-        g["_step"] = Kernel(g["_step"]).dispatcher()
-        _COMPILED["step"] = g["_step"]
-    return _COMPILED["step"]
-
-
-def compiled_window() -> Callable[..., int]:
-    """The numba-compiled :func:`_window` (MuJoCo called by address; compiled or loaded
-    like :func:`compiled`)."""
-    if "window" not in _COMPILED:
+    """The numba-compiled :func:`_drive` (its helpers inlined, MuJoCo called by address),
+    compiled or loaded from the cache of :mod:`ftc.sim.compiled` on the first call of a
+    process."""
+    if "drive" not in _COMPILED:
         _helpers()
         g = globals()
         g["_call_step"], g["_call_state"] = _intrinsics(import_numba())
-        g["_window"] = Kernel(g["_window"]).dispatcher()
-        _COMPILED["window"] = g["_window"]
-    return _COMPILED["window"]
+        g["_drive"] = Kernel(g["_drive"]).dispatcher()
+        _COMPILED["drive"] = g["_drive"]
+    return _COMPILED["drive"]
 
 
 #: MuJoCo's bound on a control (``mj_isBad``): beyond it, or not finite, it warns.
@@ -735,15 +738,15 @@ def default_stepper() -> str:
 
 
 def _scratch(m: int, n: int, nI: int, q: int, ne: int, ni: int) -> tuple[np.ndarray, ...]:
-    """The scratch arrays of :func:`_one`, in the order it unpacks them (reused by every
+    """The scratch arrays of :func:`_run`, in the order it unpacks them (reused by every
     run and step: each is written before it is read; ``Mf``'s entries outside the ones
-    :func:`_one` writes stay 0)."""
+    :func:`_run` writes stay 0)."""
     p = 1
     nw = 2 * n + p
     return (np.empty(n), np.empty(m), np.empty(m), np.empty(n), np.empty(m), np.empty(m),
             np.empty(q), np.empty(m + nI + p + m), np.zeros((nw, nw)), np.empty(1 + p + m + p),
             np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw),
-            np.empty(n), np.empty(ne), np.empty(ni))  # fmt: skip
+            np.empty(n), np.empty(ne), np.empty(ni), np.empty(nw), np.empty(8))  # fmt: skip
 
 
 def supported(inp: BatchInputs) -> str:
@@ -820,15 +823,20 @@ def run_kernel(
             native = NativePlants(inp.plant.models)
         except RuntimeError:
             native = None
-    kern = compiled() if native is None else compiled_window()
+    kern = compiled()
+    # the window stepper's MuJoCo: function and struct addresses, state specs, time steps
+    mjargs = (native.fns, native.maddr, native.daddr, native.specs, native.timestep, MAXVAL) \
+        if native is not None else (np.zeros(3, np.int64), np.zeros(B, np.int64),
+                                    np.zeros(B, np.int64), np.zeros(2, np.int64), np.zeros(B),
+                                    MAXVAL)  # fmt: skip
     live: LiveStep | None = None
+    before = np.zeros((B, 8))  # a flagged run's row before its step (the window stepper)
     if native is not None:
         rows0 = np.zeros((B, 8))
         rows0[:, :5] = fullphysics_from_x(x0)
         cols = np.arange(8)
         # laid out as the Batch's counters (int32, strided): the same compiled types
         warn = np.zeros((B, 1, 2), dtype=np.int32)[:, :, 1]
-        before = np.zeros((B, 8))
     else:
         live = inp.plant.live(fullphysics_from_x(x0))
         rows0, cols, warn = live.rows, live.cols, live.warn
@@ -907,33 +915,22 @@ def run_kernel(
             a = (*mj, *win[:3], *win[4:-1], *consts, *state, *metric, *limits, *special,
                  win[-1], Rm, *timing)  # fmt: skip
             if native is not None:
-                if kern(native.fns, native.maddr, native.daddr, native.specs, native.timestep,
-                        MAXVAL, before, k0, k1 - k0, every, record, N, t_grid, t_prev, dt,
-                        inc_prev, win[3], a, scr):  # fmt: skip
+                if kern(True, *mjargs, before, k0, 0, k1 - k0, False, every, record, N, t_grid,
+                        t_prev, dt, inc_prev, win[3], a, scr):  # fmt: skip
                     for hit in np.flatnonzero(warn[:, 0] != 0).tolist():
                         if hit not in causes_mj:
                             causes_mj[hit] = step_cause(native.models[hit], before[hit])
             else:
                 assert live is not None
                 for j in range(k1 - k0):
-                    k = k0 + j
-                    t = float(t_grid[j])
-                    inc, fin_j = (win[3], j - 1) if j > 0 else (inc_prev, inc_prev.shape[1] - 1)
-                    rec_row = k // every if record and k % every == 0 else -1
-                    if kern(k == 0, t_prev + dt, t, dt, k > 0, j, inc, fin_j, rec_row, k,
-                            k % N == 0, a, scr):  # fmt: skip
+                    if kern(False, *mjargs, before, k0, j, j + 1, False, every, record, N,
+                            t_grid, t_prev, dt, inc_prev, win[3], a, scr):  # fmt: skip
                         live.clear()
                     live.step()
-                    t_prev = t
             t_prev = float(t_grid[-1])
-        if T and native is not None:  # the end of the last step: its increments and checks
-            kern(native.fns, native.maddr, native.daddr, native.specs, native.timestep, MAXVAL,
-                 before, T, 0, every, record, N, t_grid, t_prev, dt, win[3], win[3], a,
-                 scr)  # fmt: skip
-        elif T and live is not None:
-            t_done = t_prev + dt
-            if kern(False, t_done, t_done, dt, True, -1, win[3], win[3].shape[1] - 1, -1, T,
-                    False, a, scr):  # fmt: skip
+        if T:  # the end of the last step: its increments and checks
+            if kern(native is not None, *mjargs, before, T, 0, 1, True, every, record, N,
+                    t_grid, t_prev, dt, win[3], win[3], a, scr) and live is not None:  # fmt: skip
                 live.clear()
     finally:
         np.seterr(**err_state)
