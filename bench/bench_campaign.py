@@ -9,8 +9,11 @@
     and result writing included) is compared with MuJoCo's own ``rollout`` of the same
     compiled plants with precomputed controls (the nominal input plus the fault as ctrl,
     the disturbance torques as qfrc_applied), ``nstep`` = the whole run, the same RK4
-    integrator and the same cores (``Rollout(nthread=workers)``). Target: ratio >= 0.85.
-    Both are measured ``--repeat-a`` times, alternating, and the best of each compared
+    integrator and the same cores (``Rollout(nthread=workers)``). The engine steps MuJoCo
+    with its profiler timers off (:func:`ftc.model.timers.timers_off`), so the target is
+    judged against ``rollout`` with them off too (like for like): ratio >= 0.85; the ratio
+    to ``rollout`` as a Python user runs it by default (timers on) is printed beside it.
+    All are measured ``--repeat-a`` times, alternating, and the best of each compared
     (other processes on a shared machine only ever slow a measurement down).
 (b) The shipped campaign ``validation/campaigns/robustness.toml`` (384 runs of 60 s at
     1 ms) end to end through the ``ftc campaign`` command (a subprocess: start-up, the
@@ -34,6 +37,7 @@ import sys
 import tempfile
 import time
 import tomllib
+from contextlib import nullcontext
 from pathlib import Path
 
 import mujoco
@@ -43,6 +47,7 @@ from mujoco import rollout as mj_rollout
 from ftc.campaign.run import run_campaign
 from ftc.config.campaign import Campaign, parse_campaign
 from ftc.model.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
+from ftc.model.timers import timers_off
 from ftc.model.ts import PAPER_R
 from ftc.resources import VALIDATION_DIR
 from ftc.sim.actuator import fault_arrays
@@ -83,9 +88,10 @@ def campaign(duration: float, samples: int, batch: int, features: bool) -> Campa
     return parse_campaign(data, str(ROBUSTNESS))
 
 
-def rollout_baseline(camp: Campaign, nthread: int) -> tuple[float, int]:
+def rollout_baseline(camp: Campaign, nthread: int, timers: bool) -> tuple[float, int]:
     """Wall time of MuJoCo's rollout of the campaign's plants over the whole run with
-    precomputed controls, and the number of scenario-steps."""
+    precomputed controls (MuJoCo's profiler timers on or off), and the number of
+    scenario-steps."""
     scen = [camp.scenario(u) for u in range(camp.n_units)]
     T, dt = scen[0].steps, scen[0].dt
     t = np.arange(T) * dt
@@ -101,7 +107,7 @@ def rollout_baseline(camp: Campaign, nthread: int) -> tuple[float, int]:
     x0 = fullphysics_from_x(np.zeros((len(scen), 4)))
     datas = [mujoco.MjData(models[0]) for _ in range(nthread)]
     out = np.empty((len(scen), T, x0.shape[1]))
-    with mj_rollout.Rollout(nthread=nthread) as r:
+    with mj_rollout.Rollout(nthread=nthread) as r, nullcontext() if timers else timers_off():
         t0 = time.perf_counter()
         r.rollout(models, datas, x0, ctrl, control_spec=CONTROL_SPEC, nstep=T, state=out)
         wall = time.perf_counter() - t0
@@ -117,24 +123,29 @@ def part_a(args: argparse.Namespace, tmp: Path) -> None:
         f"the same plants, precomputed controls, nstep = whole run, "
         f"Rollout(nthread={args.workers}); {args.repeat_a} rounds, alternating"
     )
-    cls, bases = [], []
+    cls, bases, defaults = [], [], []
     for r in range(args.repeat_a):
         res = run_campaign(camp, tmp / f"a{r}", workers=args.workers, recordings=False,
                            plots=False, stream=open(os.devnull, "w"))  # fmt: skip
         cls.append(res.steps / res.phases["simulate"])
-        wall, steps = rollout_baseline(camp, args.workers)
+        wall, steps = rollout_baseline(camp, args.workers, timers=False)
         bases.append(steps / wall)
+        wall_on, _ = rollout_baseline(camp, args.workers, timers=True)
+        defaults.append(steps / wall_on)
         print(
             f"    round {r + 1}: closed loop {cls[-1]:,.0f} scenario-steps/s "
             f"({args.workers / cls[-1] * 1e6:.2f} us per scenario-step per core; simulation "
             f"phase {res.phases['simulate']:.1f} s incl. pool start-up), rollout "
-            f"{bases[-1]:,.0f} scenario-steps/s ({wall:.1f} s): ratio {cls[-1] / bases[-1]:.2f}"
+            f"{bases[-1]:,.0f} scenario-steps/s ({wall:.1f} s): ratio {cls[-1] / bases[-1]:.2f}; "
+            f"rollout with MuJoCo's timers on {defaults[-1]:,.0f} ({wall_on:.1f} s): ratio "
+            f"{cls[-1] / defaults[-1]:.2f}"
         )
     ratio = max(cls) / max(bases)
     print(
         f"    best closed loop / best rollout = {ratio:.2f} (target >= 0.85: "
         f"{'met' if ratio >= 0.85 else 'NOT met'}); per round: "
         + ", ".join(f"{c / b:.2f}" for c, b in zip(cls, bases, strict=True))
+        + f"; against rollout with MuJoCo's timers on: {max(cls) / max(defaults):.2f}"
     )
 
 

@@ -14,7 +14,9 @@ Rows (microseconds per scenario-step, wall and CPU time; ratios to (a) and (c)):
      (B seeds);
 (e)  :func:`ftc.sim.kernel.run_kernel` on the same batch;
 plus the kernel's compile time with an empty numba cache (cold) and from the cache (warm),
-each in a fresh process.
+each in a fresh process. Every row runs with MuJoCo's profiler timers off, as the engine
+steps it (:func:`ftc.model.timers.timers_off`); (a0) is (a) with them on, as MuJoCo is
+imported.
 
     .venv/bin/python bench/bench_kernel.py [--batches 5 64] [--duration 5]
 """
@@ -36,6 +38,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from ftc.model.plant import CONTROL_SPEC, BatchPlant, fullphysics_from_x, load_model
+from ftc.model.timers import timers_off
 from ftc.sim import kernel
 from ftc.sim.engine import run_numpy
 from ftc.suite.batch import prepare
@@ -164,6 +167,10 @@ def main() -> None:
     n = 20000
     rows: list[tuple[str, int, float, float]] = []
     w, c = timed(mj_loop(n))
+    rows.append(("(a0) bare mj_step Python loop, MuJoCo's timers on", 1, w / n, c / n))
+    off = timers_off()
+    off.__enter__()  # for every row below
+    w, c = timed(mj_loop(n))
     a_w, a_c = w / n, c / n
     rows.append(("(a)  bare mj_step Python loop", 1, a_w, a_c))
     kernel.compiled()
@@ -188,6 +195,7 @@ def main() -> None:
     for name, B, w, c in rows:
         rc = ref_c.get(B, (float("nan"),) * 2)[1]
         print(f"{name:52s} {B:3d} {w * 1e6:8.2f} {c * 1e6:7.2f} {c / a_c:6.2f} {c / rc:6.2f}")
+    off.__exit__(None, None, None)
     print("ratios on CPU time; (c) is per batch size")
     (cw, cc), (ww, wc) = cold_warm()
     print(f"kernel start, fresh process (compile/load + 10 steps): cold (empty cache) "

@@ -6,9 +6,10 @@ a voltage limit, the limit-aware law, two gains sets; ``--batch`` runs of ``--du
 seconds) runs through :func:`ftc.sim.kernel.run_kernel` with ``stepper="window"`` (MuJoCo
 called from the compiled loop, run after run) and ``stepper="batch"`` (``mujoco.batch``
 step after step), and ``rollout`` steps the same plants with precomputed controls (one
-thread), ``--repeat`` times in turn. Prints microseconds per scenario-step (wall), the min
-and the median of each, and the ratios rollout / closed loop (target of the engine-speed
-work: >= 0.85).
+thread; MuJoCo's profiler timers off, as the engine runs it:
+:func:`ftc.model.timers.timers_off`), ``--repeat`` times in turn. Prints microseconds per
+scenario-step (wall), the min and the median of each, and the ratios rollout / closed
+loop (target of the engine-speed work: >= 0.85).
 
     .venv/bin/python bench/bench_stepper.py [--duration 8] [--batch 128] [--repeat 5]
 """
@@ -30,6 +31,7 @@ from bench_campaign import campaign
 
 from ftc.campaign.run import make_task, resolve_gain_sets
 from ftc.model.plant import CONTROL_SPEC, PlantSettings, fullphysics_from_x, load_model
+from ftc.model.timers import timers_off
 from ftc.sim import kernel
 from ftc.suite.batch import prepare
 
@@ -60,9 +62,11 @@ def main() -> None:
         return time.perf_counter() - t0
 
     def rollout() -> float:
-        t0 = time.perf_counter()
-        roller.rollout(models, datas, x0, ctrl, control_spec=CONTROL_SPEC, nstep=T, state=out)
-        return time.perf_counter() - t0
+        with timers_off():  # as the engine steps MuJoCo: like for like
+            t0 = time.perf_counter()
+            roller.rollout(models, datas, x0, ctrl, control_spec=CONTROL_SPEC, nstep=T,
+                           state=out)  # fmt: skip
+            return time.perf_counter() - t0
 
     runs = {"window": lambda: closed("window"), "batch": lambda: closed("batch"),
             "rollout": rollout}  # fmt: skip

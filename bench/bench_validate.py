@@ -8,6 +8,10 @@ time (the first mismatch pass, not the second) against the bare stepping of its 
 runs (target at most 3). The machines are shared and noisy: compare ratios, and CPU
 time rather than wall time, not seconds.
 
+The engine steps MuJoCo with its profiler timers off (:func:`ftc.model.timers.timers_off`),
+so the bare loop the targets are judged against runs with them off too (like for like);
+the bare loop as a Python user runs it by default (timers on) is printed beside it.
+
 The statistics (:func:`ftc.suite.validate.run_mismatch`) are timed on their own after the
 engine run (:func:`ftc.suite.batch.run_scenarios`), twice: the first pass includes loading
 (or, with an empty cache, compiling) the compiled kernels of :mod:`ftc.sim.compiled`, the
@@ -38,6 +42,7 @@ from ftc.io.figures import paper_figures
 from ftc.io.html import write_validation_html
 from ftc.io.report import write_junit, write_report
 from ftc.model.plant import load_model
+from ftc.model.timers import timers_off
 from ftc.suite.batch import run_scenarios
 from ftc.suite.gains import resolve_gains
 from ftc.suite.outputs import report_header, write_run_files
@@ -105,7 +110,13 @@ def main() -> None:
             d.ctrl[0] = 0.1 * np.sin(1.5 * k * 1e-3)
             mujoco.mj_step(m, d)
 
-    _, mj_wall, mj_cpu = timed(bare)
+    _, _, on_cpu = timed(bare)  # MuJoCo as imported: its timers on
+
+    def bare_off() -> None:
+        with timers_off():
+            bare()
+
+    _, mj_wall, mj_cpu = timed(bare_off)
 
     t = {name: (wall, cpu) for name, wall, cpu in phases}
     for name, wall, cpu in phases:
@@ -122,7 +133,9 @@ def main() -> None:
     print(
         f"engine per scenario-step {per * 1e6:6.1f} us CPU; bare mj_step loop "
         f"{bare_step * 1e6:.1f} us CPU; ratio {per / bare_step:.2f} (target <= 2: "
-        f"{'met' if per / bare_step <= 2 else 'NOT met'})"
+        f"{'met' if per / bare_step <= 2 else 'NOT met'}; both with MuJoCo's timers off; "
+        f"the bare loop with them on {on_cpu / n * 1e6:.1f} us CPU, ratio "
+        f"{per / (on_cpu / n):.2f})"
     )
     suite = total[1] / (steps * bare_step)
     print(

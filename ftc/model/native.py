@@ -14,7 +14,7 @@ step it, ``tests/test_kernel.py``), with one ``mjData`` per scenario from
 A C ``mjData``'s warning counters are not part of its state vector: the loop tells a
 MuJoCo warning by its effect on this plant (a reset sets the time to 0 before the step,
 as :class:`ftc.model.plant.BatchPlant` sees on its rollout method; a bad control is one
-beyond ``mujoco.mjMAXVAL``: :func:`ftc.sim.kernel._window`), and
+beyond ``mujoco.mjMAXVAL``: :func:`ftc.sim.kernel._run`), and
 :func:`ftc.model.plant.step_cause` replays that one step on a Python ``MjData`` for the
 warning's text.
 """

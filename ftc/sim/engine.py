@@ -65,6 +65,7 @@ from ftc.control.laws import (
 )
 from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.plant import X_FROM_FULLPHYSICS, fullphysics_from_x
+from ftc.model.timers import timers_off
 from ftc.sim.delay import DelayLine
 from ftc.sim.loop_events import (
     AUTHORITY_GAP,
@@ -148,7 +149,9 @@ def run_batch(
 
     The compiled kernel (:func:`ftc.sim.kernel.run_kernel`) runs the batch when
     :func:`engine_path` says so, else the numpy loop (:func:`run_numpy`); both take these
-    arguments and give the same result within round-off (``docs/speed.md``).
+    arguments and give the same result within round-off (``docs/speed.md``). Either runs
+    with MuJoCo's profiler timers off (:func:`ftc.model.timers.timers_off`: the same
+    physics, 40 % less time per MuJoCo step of this plant).
     """
     if engine_path(inp) == "kernel":
         from ftc.sim.kernel import run_kernel
@@ -157,6 +160,7 @@ def run_batch(
     return run_numpy(inp, record, record_every, progress)
 
 
+@timers_off()
 def run_numpy(
     inp: BatchInputs,
     record: bool = False,

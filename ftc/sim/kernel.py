@@ -2,22 +2,22 @@
 
 :func:`run_kernel` runs the loop of :func:`ftc.sim.engine.run_batch` compiled by numba
 (through :mod:`ftc.sim.compiled`: ``njit(cache=True)``, no fastmath, cached once per
-machine). The per-run body of one step, :func:`_one`, does everything the engine does
-per step but the MuJoCo step: the measurement, the memberships, the blend of the packed
-vertex matrices, the observer output and the fault estimate (the exact sum of (7)), the
-law (8) with its algebraic loop solved exactly for ``p = 1``, the actuator model (gain,
-offset, stuck windows, saturation), the RK4 step of ``[x_r; z; q]``, the integral
-``x_I``, the divergence checks (bounds, non-finite values, MuJoCo warnings) and the
-online metric sums of :class:`ftc.sim.metrics.MetricAccumulator` (whose
-:meth:`~ftc.sim.metrics.MetricAccumulator.results` then gives the metrics). Two drivers
-step MuJoCo around it (``stepper``):
+machine). The per-run body, :func:`_run`, does everything the engine does per step but
+the MuJoCo step, over a range of steps of one run: the measurement, the memberships, the
+blend of the packed vertex matrices, the observer output and the fault estimate (the
+exact sum of (7)), the law (8) with its algebraic loop solved exactly for ``p = 1``, the
+actuator model (gain, offset, stuck windows, saturation), the RK4 step of
+``[x_r; z; q]``, the integral ``x_I``, the divergence checks (bounds, non-finite values, MuJoCo
+warnings) and the online metric sums of :class:`ftc.sim.metrics.MetricAccumulator`
+(whose :meth:`~ftc.sim.metrics.MetricAccumulator.results` then gives the metrics).
+Two drivers step MuJoCo around it (``stepper``), both :func:`_drive` (one compiled function):
 
-* ``"window"`` (default, :func:`_window`): one compiled call per signal window runs each
-  run through the window, calling ``mj_setState``, ``mj_step`` and ``mj_getState`` of
+* ``"window"`` (default): one compiled call per signal window runs each run through the
+  window, calling ``mj_setState``, ``mj_step`` and ``mj_getState`` of
   ``libmujoco`` by address on the run's own C model and data
   (:class:`ftc.model.native.NativePlants`): the order of MuJoCo's ``rollout``, no Python
   per step;
-* ``"batch"`` (:func:`_step`): one compiled call per step for the whole batch around
+* ``"batch"``: one compiled call per step for the whole batch around
   one ``mujoco.batch`` step on the plant's rows in place
   (:meth:`ftc.model.plant.BatchPlant.live`); the fallback, and ``FTC_STEPPER=batch``.
 
@@ -31,8 +31,10 @@ events), a control period with zero-order hold and measurement and input delays 
 ``rk4`` discretisation. Sensor faults, triggered faults and detection, the ``exact``
 discretisation and ``p > 1`` run on the numpy loop.
 
-Speed (``docs/speed.md``): the helpers are inlined into :func:`_step` (no reference
-counting per array argument), and the design matrices of a batch are one table of its
+Speed (``docs/speed.md``): the helpers are inlined into :func:`_drive`, the loop's arrays
+are unpacked once per run and window and MuJoCo's state calls take a row index, not a
+view (no reference counts per step: their atomic operations cost 7 % of a campaign's
+time), and the design matrices of a batch are one table of its
 distinct designs indexed per run (:func:`_designs`: a campaign batch of 128 runs over two
 gains sets holds two rows), so the working set stays in the cache between MuJoCo steps.
 
@@ -66,6 +68,7 @@ from ftc.model.disturbance import disturbance_qfrc
 from ftc.model.native import NativePlants
 from ftc.model.native import available as native_available
 from ftc.model.plant import LiveStep, fullphysics_from_x, step_cause
+from ftc.model.timers import timers_off
 from ftc.sim.compiled import Kernel, import_numba
 from ftc.sim.loop_events import (
     AUTHORITY_GAP,
@@ -781,6 +784,7 @@ def supports(sensing: bool, discretisation: str) -> str:
     return ""
 
 
+@timers_off()
 def run_kernel(
     inp: BatchInputs,
     record: bool = False,
@@ -791,9 +795,10 @@ def run_kernel(
     """:func:`ftc.sim.engine.run_batch` on the compiled kernel.
 
     ``stepper`` (default :func:`default_stepper`): ``"window"``, one compiled call per
-    signal window stepping MuJoCo itself run after run (:func:`_window`); ``"batch"``,
-    one compiled call per step around one ``mujoco.batch`` step of the batch
-    (:func:`_step`). The same bits either way (``tests/test_kernel.py``).
+    signal window stepping MuJoCo itself run after run; ``"batch"``, one compiled call
+    per step around one ``mujoco.batch`` step of the batch (both :func:`_drive`). The
+    same bits either way (``tests/test_kernel.py``). MuJoCo's profiler timers are off
+    while it runs (:func:`ftc.model.timers.timers_off`).
 
     Same arguments and result (:class:`ftc.sim.engine.BatchOutput`). Raises FTCError for
     a batch outside :func:`supported`. ``events`` hold the limit-aware law's texts
