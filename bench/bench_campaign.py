@@ -4,9 +4,11 @@
     observer, PID-FTTC with the D term, the paper's fault, Gaussian disturbance,
     measurement noise, a voltage limit, online metrics; recording off): 256 runs (the
     shipped robustness campaign's 128 samples x 2 gains sets, +-20 % on every parameter)
-    of ``--duration-a`` seconds at 1 ms on ``--workers`` processes. Its throughput in
-    scenario-steps per second (simulation phase, wall clock: pool start-up, task transfer
-    and result writing included) is compared with MuJoCo's own ``rollout`` of the same
+    of ``--duration-a`` seconds at 1 ms on ``--workers`` processes, in batches of the
+    shipped campaign's ``batch_size`` (64; ``--batch-a``). Its throughput in
+    scenario-steps per second (simulation phase, wall clock: task transfer, result writing
+    and what is left of the pool's start-up, which begins in the background during the
+    gains phase, included) is compared with MuJoCo's own ``rollout`` of the same
     compiled plants with precomputed controls (the nominal input plus the fault as ctrl,
     the disturbance torques as qfrc_applied), ``nstep`` = the whole run, the same RK4
     integrator and the same cores (``Rollout(nthread=workers)``). The engine steps MuJoCo
@@ -54,6 +56,7 @@ from ftc.sim.actuator import fault_arrays
 from ftc.sim.signals import DisturbanceStream, streams
 
 ROBUSTNESS = VALIDATION_DIR / "campaigns" / "robustness.toml"
+SHIPPED = tomllib.loads(ROBUSTNESS.read_text())
 FTC = Path(sys.executable).with_name("ftc")
 
 
@@ -217,7 +220,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--duration-a", type=float, default=20.0)
-    ap.add_argument("--batch-a", type=int, default=128)
+    ap.add_argument("--batch-a", type=int, default=SHIPPED["batch_size"])
     ap.add_argument("--repeat-a", type=int, default=2)
     ap.add_argument("--skip-b", action="store_true")
     ap.add_argument("--memory-n", type=int, default=128)

@@ -35,6 +35,7 @@ import multiprocessing as mp
 import os
 import resource
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
@@ -235,6 +236,10 @@ class Executor:
         the result's runs replaces the batch's partial seconds)."""
         raise NotImplementedError
 
+    def start(self) -> None:
+        """Start the workers now, before the first batch (the process pool: its processes
+        start and load the compiled engine while the client designs the gains)."""
+
     def close(self) -> None:
         """Release the workers (idempotent)."""
 
@@ -286,13 +291,33 @@ _LIVE: Any = None
 
 
 def _worker_init(client_pid: int | None = None, live: Any = None) -> None:
-    """Initialise a pool worker: one thread, exit when the client process is gone, and keep
-    the shared array ``live`` its batches write their simulated seconds to."""
+    """Initialise a pool worker: one thread, exit when the client process is gone, keep
+    the shared array ``live`` its batches write their simulated seconds to, and load the
+    compiled engine (:func:`warm_engine`)."""
     global _LIVE
     os.environ.update(SINGLE_THREAD_ENV)
     _LIVE = live
     if client_pid is not None:
         watch_client(client_pid)
+    warm_engine()
+
+
+def warm_engine() -> None:
+    """Load the compiled engine (:func:`ftc.sim.kernel.compiled`, from numba's cache) now
+    rather than in the first batch, when numba is there. A failure is left to the first
+    batch that needs the engine, which reports it."""
+    try:
+        from ftc.sim import kernel
+
+        if kernel.available():
+            kernel.compiled()
+    except Exception:  # reported by the batch that meets it again
+        pass
+
+
+def _started() -> None:
+    """The task :meth:`ProcessExecutor.start` submits: nothing (its workers' initialiser
+    does the work)."""
 
 
 def run_in_slot(task: BatchTask, slot: int) -> BatchResult:
@@ -362,6 +387,15 @@ def watch_client(client_pid: int) -> None:
     threading.Thread(target=wait_for_client, name="ftc-watch-client", daemon=True).start()
 
 
+#: What the process pool's fork server imports once for all its workers: the client's main
+#: module (which each worker would otherwise run again, as ``multiprocessing`` does for
+#: ``spawn``), the engine's modules and :mod:`ftc.campaign.warm` (the compiled engine
+#: loaded), so a worker forked from the server starts ready.
+FORKSERVER_PRELOAD = [
+    "__main__", "ftc.campaign.executors", "ftc.suite.batch", "ftc.sim.engine", "ftc.campaign.warm"
+]
+
+
 class ProcessExecutor(Executor):
     """Batches on a pool of worker processes (forkserver), ``window`` in flight."""
 
@@ -369,6 +403,7 @@ class ProcessExecutor(Executor):
         self.slots = workers
         self.window = window or 2 * workers
         self._pool: ProcessPoolExecutor | None = None
+        self._starting: threading.Thread | None = None  # start() in the background
         self._live: Any = None  # the current pool's shared array, a slot per batch in flight
         self.restarts = 0
 
@@ -377,10 +412,8 @@ class ProcessExecutor(Executor):
             os.environ.setdefault(k, v)
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(method)
-        if method == "forkserver":
-            ctx.set_forkserver_preload(
-                ["ftc.campaign.executors", "ftc.suite.batch", "ftc.sim.engine"]
-            )
+        if method == "forkserver":  # imported once by the server, inherited by each worker
+            ctx.set_forkserver_preload(FORKSERVER_PRELOAD)
         # a new array with each pool: no worker of a broken pool can write into this one
         self._live = ctx.Array("d", self.window, lock=False)  # one writer per slot
         return ProcessPoolExecutor(
@@ -390,6 +423,31 @@ class ProcessExecutor(Executor):
             initargs=(os.getpid(), self._live),
         )
 
+    def start(self) -> None:
+        """Start the pool's processes now, in a background thread (starting the fork
+        server and the workers takes a second or two, which the client spends designing
+        the gains): a first submission starts all of them. :meth:`run`, :meth:`close`
+        and :meth:`abort` wait for it."""
+        if self._pool is not None or self._starting is not None:
+            return
+
+        def start() -> None:
+            pool = self._new_pool()
+            self._pool = pool
+            try:
+                pool.submit(_started)
+            except BrokenProcessPool:  # run() rebuilds the pool and reports what it must
+                pass
+
+        self._starting = threading.Thread(target=start, name="ftc-pool-start", daemon=True)
+        self._starting.start()
+
+    def _started_pool(self) -> None:
+        """Wait for :meth:`start`'s thread, if any."""
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
+
     def run(
         self, tasks: Iterable[BatchTask], progress: RunProgress | None = None
     ) -> Iterator[BatchResult]:
@@ -398,6 +456,7 @@ class ProcessExecutor(Executor):
         slot_of: dict[Future, int] = {}  # the shared-array slot of each batch in flight
         attempts: dict[int, int] = {}
         retry: list[BatchTask] = []
+        self._started_pool()
         self._pool = self._pool or self._new_pool()
         timeout = None if progress is None else LIVE_POLL_S
 
@@ -463,11 +522,13 @@ class ProcessExecutor(Executor):
                 progress.set_partial(partial())
 
     def close(self) -> None:
+        self._started_pool()
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
     def abort(self) -> None:
+        self._started_pool()
         pool, self._pool = self._pool, None
         if pool is None:
             return

@@ -37,7 +37,6 @@ from ftc.files.outdir import CAMPAIGN_FILES, CAMPAIGN_PATTERNS, Owner, claim
 from ftc.progress import RunProgress
 from ftc.provenance import created, stamp
 from ftc.suite.batch import design_model
-from ftc.suite.gains import GainsResolver
 
 
 def simulated(rows: list[dict[str, Any]], per_run: float) -> tuple[float, float]:
@@ -54,6 +53,10 @@ def simulated(rows: list[dict[str, Any]], per_run: float) -> tuple[float, float]
 
 def resolve_gain_sets(camp: Campaign) -> list[Gains]:
     """The gains of every gains set, resolved once, Assumption 4 checked for each."""
+    # here, not at the top: a program importing this module (a worker process re-runs its
+    # main module) need not import the LMI solvers (cvxpy: 1.4 s) unless it designs
+    from ftc.suite.gains import GainsResolver
+
     resolve = GainsResolver()
     out = []
     for g, gs in enumerate(camp.gains):
@@ -201,8 +204,16 @@ def run_campaign(
     phases: dict[str, float] = {}
     steps, rss = 0, 0.0
     stream = stream or sys.stdout
-    gains = resolve_gain_sets(camp)
-    cert = None if camp.certificate is None else obtain_certificate(camp, gains[0])
+    # the executor first: an unreachable scheduler fails before --out is touched, and a
+    # process pool's workers start (and load the engine) while the gains are designed
+    ex = executor or make_executor(workers, scheduler, connect_timeout)
+    try:
+        ex.start()
+        gains = resolve_gain_sets(camp)
+        cert = None if camp.certificate is None else obtain_certificate(camp, gains[0])
+    except BaseException:
+        ex.abort()  # nothing of the campaign's is running yet
+        raise
     phases["gains"] = time.perf_counter() - t0
     digests = [gains_digest(g) for g in gains]
     if cert is not None:  # a resumed campaign must check the same certificate
@@ -210,8 +221,6 @@ def run_campaign(
     fp = camp.fingerprint(digests)
     out = Path(out)
     ran = 0
-    # the executor first: an unreachable scheduler fails before --out is touched
-    ex = executor or make_executor(workers, scheduler, connect_timeout)
     try:  # then the directory: locked, and no other run's outputs in it (ftc.files.outdir)
         outdir = claim(out, campaign_owner(camp, fp), overwrite=overwrite)
     except BaseException:
