@@ -295,7 +295,8 @@ def test_failed_criterion_is_1(tmp_path: Path, capsys: pytest.CaptureFixture[str
     impossible = '[[criteria]]\nmetric = "track_rms.theta_l"\nmax = 1e-12\n'
     path = scenario(tmp_path, impossible)
     out = tmp_path / "out"
-    argv = ["validate", str(path), "--out", str(out), "--no-figures", "--no-recordings"]
+    # --quiet: no progress line (a first run on a new machine compiles the loop for 30 s+)
+    argv = ["validate", str(path), "--out", str(out), "--no-figures", "--no-recordings", "--quiet"]
     assert main(argv) == 1
     assert capsys.readouterr().err == ""  # a verdict, not an error
     assert (out / "report.json").is_file()
