@@ -1,17 +1,18 @@
 """MuJoCo's profiler timers, switched off while the engine steps.
 
 MuJoCo times each stage of a step when its timer callback ``mjcb_time`` (a global of
-``libmujoco``) is set, reading the clock twice per timed stage, and an RK4 step runs the forward
-dynamics four times. The ``mujoco`` Python package sets
-``mjcb_time`` to its own high-resolution clock when it is imported (``mujoco.get_mjcb_time``
-still says None: that is the Python callback, which the C clock calls when set), so every
-``mj_step``, ``mujoco.batch`` and ``rollout`` step of a Python process pays them: measured
-here, a Python ``mj_step`` loop of the plant takes 10.9 us per step with the timers and
-6.7 us without (``bench/bench_kernel.py``, ``docs/speed.md``).
+``libmujoco``) is set, reading the clock twice per timed stage; an RK4 step runs the
+forward dynamics four times. The ``mujoco`` Python package sets ``mjcb_time`` to its own
+high-resolution clock when it is imported (``mujoco.get_mjcb_time`` still says None:
+that is the Python callback, which the C clock calls when set), so every ``mj_step``,
+``mujoco.batch`` and ``rollout`` step of a Python process pays them: measured here, a
+Python ``mj_step`` loop of the plant takes 10.9 us per step with the timers and 6.7 us
+without (``bench/bench_kernel.py``, ``docs/speed.md``).
 
 Nothing in ftc reads ``mjData.timer``, so :func:`timers_off` clears ``mjcb_time`` while
-the engine runs (:func:`ftc.sim.engine.run_batch`) and puts back what was there after.
-The physics is the same bit for bit: the callback only feeds ``mjData.timer[i].duration``
+the engine runs (it decorates :func:`ftc.sim.kernel.run_kernel` and
+:func:`ftc.sim.engine.run_numpy`) and puts back what was there after. The physics is the
+same bit for bit: the callback only feeds ``mjData.timer[i].duration``
 (``tests/test_timers.py``). ``mjcb_time`` is one per process: other threads stepping
 MuJoCo meanwhile (a Dask worker's other tasks) are not timed either.
 """
@@ -26,8 +27,13 @@ from contextlib import contextmanager
 from ftc.model.native import library
 
 _LOCK = threading.Lock()
-#: How many :func:`timers_off` blocks are open, and the callback the first one cleared.
-_STATE: dict[str, int | None] = {"depth": 0, "saved": None}
+
+
+class _Open:
+    """How many :func:`timers_off` blocks are open, and the callback the first one cleared."""
+
+    depth = 0
+    saved: int | None = None
 
 
 def _callback() -> ctypes.c_void_p | None:
@@ -52,15 +58,14 @@ def timers_off() -> Iterator[None]:
         yield
         return
     with _LOCK:
-        if _STATE["depth"] == 0:
-            _STATE["saved"] = cb.value
+        if _Open.depth == 0:
+            _Open.saved = cb.value
             cb.value = None
-        _STATE["depth"] = int(_STATE["depth"] or 0) + 1
+        _Open.depth += 1
     try:
         yield
     finally:
         with _LOCK:
-            _STATE["depth"] = int(_STATE["depth"] or 0) - 1
-            if _STATE["depth"] == 0:
-                cb.value = _STATE["saved"]
-                _STATE["saved"] = None
+            _Open.depth -= 1
+            if _Open.depth == 0:
+                cb.value, _Open.saved = _Open.saved, None
