@@ -157,22 +157,14 @@ def cold_warm() -> tuple[tuple[float, float], tuple[float, float]]:
     return got[0], got[1]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--batches", type=int, nargs="+", default=[5, 64])
-    ap.add_argument("--duration", type=float, default=5.0)
-    args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}; mujoco "
-          f"{mujoco.__version__}, numpy {np.__version__}")  # fmt: skip
-    n = 20000
+def measured(args: argparse.Namespace, n: int) -> tuple[list[tuple[str, int, float, float]],
+                                                       float, dict[int, tuple[float, float]]]:
+    """Rows (a)-(e) (name, B, wall, CPU per scenario-step), (a)'s CPU time and (c)'s per B;
+    run with MuJoCo's timers off, as the engine runs."""
     rows: list[tuple[str, int, float, float]] = []
     w, c = timed(mj_loop(n))
-    rows.append(("(a0) bare mj_step Python loop, MuJoCo's timers on", 1, w / n, c / n))
-    off = timers_off()
-    off.__enter__()  # for every row below
-    w, c = timed(mj_loop(n))
-    a_w, a_c = w / n, c / n
-    rows.append(("(a)  bare mj_step Python loop", 1, a_w, a_c))
+    a_c = c / n
+    rows.append(("(a)  bare mj_step Python loop", 1, w / n, a_c))
     kernel.compiled()
     ref_c: dict[int, tuple[float, float]] = {}
     for B in args.batches:
@@ -191,11 +183,25 @@ def main() -> None:
         inp = batch_inputs(B, args.duration)
         w, c = timed(lambda inp=inp: kernel.run_kernel(inp))
         rows.append(("(e)  run_kernel", B, w / (B * T), c / (B * T)))
+    return rows, a_c, ref_c
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", type=int, nargs="+", default=[5, 64])
+    ap.add_argument("--duration", type=float, default=5.0)
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}; mujoco "
+          f"{mujoco.__version__}, numpy {np.__version__}")  # fmt: skip
+    n = 20000
+    w, c = timed(mj_loop(n))
+    on = ("(a0) bare mj_step Python loop, MuJoCo's timers on", 1, w / n, c / n)
+    with timers_off():
+        rows, a_c, ref_c = measured(args, n)
     print(f"\n{'':52s} {'B':>3s} {'wall us':>8s} {'cpu us':>7s} {'/(a)':>6s} {'/(c)':>6s}")
-    for name, B, w, c in rows:
+    for name, B, w, c in [on, *rows]:
         rc = ref_c.get(B, (float("nan"),) * 2)[1]
         print(f"{name:52s} {B:3d} {w * 1e6:8.2f} {c * 1e6:7.2f} {c / a_c:6.2f} {c / rc:6.2f}")
-    off.__exit__(None, None, None)
     print("ratios on CPU time; (c) is per batch size")
     (cw, cc), (ww, wc) = cold_warm()
     print(f"kernel start, fresh process (compile/load + 10 steps): cold (empty cache) "
