@@ -32,6 +32,7 @@ Run: ``.venv/bin/python bench/bench_campaign.py [--workers 2] [--duration-a 20] 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import subprocess
@@ -79,7 +80,7 @@ def campaign(duration: float, samples: int, batch: int, features: bool) -> Campa
     Shorter than the shipped runs (60 s), the fault families' start times shrink in
     proportion, so that every fault starts inside the run (the campaign refuses a fault
     that starts after the run's end)."""
-    data = tomllib.loads(ROBUSTNESS.read_text())
+    data = copy.deepcopy(SHIPPED)
     data.update(samples=samples, batch_size=batch, name=f"bench_{samples}x{duration:g}s")
     base = tomllib.loads((ROBUSTNESS.parent / data["base"]).read_text())
     if duration < base["duration"]:
@@ -91,10 +92,10 @@ def campaign(duration: float, samples: int, batch: int, features: bool) -> Campa
     return parse_campaign(data, str(ROBUSTNESS))
 
 
-def rollout_baseline(camp: Campaign, nthread: int, timers: bool) -> tuple[float, int]:
-    """Wall time of MuJoCo's rollout of the campaign's plants over the whole run with
-    precomputed controls (MuJoCo's profiler timers on or off), and the number of
-    scenario-steps."""
+def rollout_baseline(camp: Campaign, nthread: int) -> tuple[float, float, int]:
+    """Wall times of MuJoCo's rollout of the campaign's plants over the whole run with
+    precomputed controls, MuJoCo's profiler timers off and then on (the same plants and
+    controls), and the number of scenario-steps."""
     scen = [camp.scenario(u) for u in range(camp.n_units)]
     T, dt = scen[0].steps, scen[0].dt
     t = np.arange(T) * dt
@@ -110,12 +111,16 @@ def rollout_baseline(camp: Campaign, nthread: int, timers: bool) -> tuple[float,
     x0 = fullphysics_from_x(np.zeros((len(scen), 4)))
     datas = [mujoco.MjData(models[0]) for _ in range(nthread)]
     out = np.empty((len(scen), T, x0.shape[1]))
-    with mj_rollout.Rollout(nthread=nthread) as r, nullcontext() if timers else timers_off():
-        t0 = time.perf_counter()
-        r.rollout(models, datas, x0, ctrl, control_spec=CONTROL_SPEC, nstep=T, state=out)
-        wall = time.perf_counter() - t0
-    assert np.isfinite(out).all()
-    return wall, len(scen) * T
+    walls = []
+    with mj_rollout.Rollout(nthread=nthread) as r:
+        for timers in (False, True):
+            with nullcontext() if timers else timers_off():
+                t0 = time.perf_counter()
+                r.rollout(models, datas, x0, ctrl, control_spec=CONTROL_SPEC, nstep=T,
+                          state=out)  # fmt: skip
+                walls.append(time.perf_counter() - t0)
+            assert np.isfinite(out).all()
+    return walls[0], walls[1], len(scen) * T
 
 
 def part_a(args: argparse.Namespace, tmp: Path) -> None:
@@ -131,9 +136,8 @@ def part_a(args: argparse.Namespace, tmp: Path) -> None:
         res = run_campaign(camp, tmp / f"a{r}", workers=args.workers, recordings=False,
                            plots=False, stream=open(os.devnull, "w"))  # fmt: skip
         cls.append(res.steps / res.phases["simulate"])
-        wall, steps = rollout_baseline(camp, args.workers, timers=False)
+        wall, wall_on, steps = rollout_baseline(camp, args.workers)
         bases.append(steps / wall)
-        wall_on, _ = rollout_baseline(camp, args.workers, timers=True)
         defaults.append(steps / wall_on)
         print(
             f"    round {r + 1}: closed loop {cls[-1]:,.0f} scenario-steps/s "
